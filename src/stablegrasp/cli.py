@@ -1,0 +1,89 @@
+"""The ``stablegrasp`` command line: one program, one sub-command per task.
+
+Heavy libraries (torch, open3d, pybullet) are imported inside each command, so ``--help`` and the
+error paths stay fast. Bad input of any kind ends in one line on stderr naming the file and the
+problem, a non-zero exit code, and nothing on stdout.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from stablegrasp.errors import InputError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Stable two-finger grasps from point clouds.",
+)
+
+EXIT_BAD_INPUT = 2
+
+
+def _emit(payload: dict, as_json: bool, text: str) -> None:
+    typer.echo(json.dumps(payload, indent=2) if as_json else text)
+
+
+@app.command()
+def label(
+    cloud: Path = typer.Argument(..., help="A cloud: .npy (3xn, nx3, 6xn, nx6), .ply or .pcd."),
+    top: int = typer.Option(5, "--top", min=1, help="How many pairs to print."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Analytic stability S of every keypoint pair of CLOUD; print the best TOP pairs."""
+    raise NotImplementedError("label: see issue 3")
+
+
+@app.command()
+def predict(
+    cloud: Path = typer.Argument(..., help="A cloud: .npy (3xn, nx3, 6xn, nx6), .ply or .pcd."),
+    model: Optional[Path] = typer.Option(None, "--model", help="A trained model (default: this checkout's)."),
+    top: int = typer.Option(5, "--top", min=1, help="How many grasps to print."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the cloud and grasps to this PNG."),
+) -> None:
+    """Grasps predicted by the trained L2G network for CLOUD, best first."""
+    raise NotImplementedError("predict: see issue 4")
+
+
+@app.command("critical-mass")
+def critical_mass(
+    mesh: Path = typer.Argument(..., help="A mesh file trimesh reads (.obj, .stl, .ply, ...)."),
+    grasp: Path = typer.Option(..., "--grasp", help="One grasp as JSON (at least c1, c2, angle)."),
+    mass: Optional[float] = typer.Option(None, "--mass", help="Object mass in kg (default: from the mesh and density)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda."""
+    raise NotImplementedError("critical-mass: see issue 5")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app, turning bad input into one line on stderr and exit code 2."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        app(args=argv, standalone_mode=False)
+    except InputError as err:
+        print(f"stablegrasp: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (typer.Exit, SystemExit) as exc:
+        code = getattr(exc, "exit_code", getattr(exc, "code", 0))
+        return int(code or 0)
+    except typer.Abort:
+        print("stablegrasp: aborted", file=sys.stderr)
+        return 1
+    except typer.TyperException as exc:  # usage errors carry their own one-line message
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        print(f"stablegrasp: error: {' '.join(message.split())}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", EXIT_BAD_INPUT))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
