@@ -1,0 +1,1 @@
+"""Pictures of the pipeline's results, one module per stage (``dataset``, ``labels``, ...)."""
