@@ -20,12 +20,17 @@ stages:
     deps:
       - stages/keypoints.py
       - src/stablegrasp/keypoints.py
+      - src/stablegrasp/shapes.py
+      - src/stablegrasp/plots/dataset.py
+      - src/stablegrasp/plots/common.py
       - data/objects
     params:
       - base.seed
       - keypoints
     outs:
       - data/keypoints
+      - reports/metrics/keypoints.json:
+          cache: false
       - reports/figures/dataset:
           cache: false
 
@@ -47,6 +52,97 @@ stages:
       - reports/metrics/label.json:
           cache: false
 
+  pretrain:
+    cmd: python stages/pretrain.py
+    deps:
+      - stages/pretrain.py
+      - src/stablegrasp/model/pretraining.py
+      - src/stablegrasp/model/deco.py
+      - src/stablegrasp/model/clouds.py
+      - src/stablegrasp/model/split.py
+      - data/objects
+    params:
+      - base.seed
+      - pretrain
+      - train.cloud_source
+      - train.split
+      - train.model
+      - train.threads
+    outs:
+      - models/deco_pretrained.pt
+
+  train:
+    cmd: python stages/train.py
+    deps:
+      - stages/train.py
+      - src/stablegrasp/model
+      - src/stablegrasp/grasp.py
+      - src/stablegrasp/plots/training.py
+      - data/objects
+      - data/keypoints
+      - data/labels
+      - models/deco_pretrained.pt
+    params:
+      - base
+      - train
+    outs:
+      - models/l2g.pt
+      - models/l2g.json
+      - models/split.json
+      - reports/metrics/train.json:
+          cache: false
+      - reports/figures/train:
+          cache: false
+
+  evaluate:
+    cmd: python stages/evaluate.py
+    deps:
+      - stages/evaluate.py
+      - src/stablegrasp/evaluation.py
+      - src/stablegrasp/inference.py
+      - src/stablegrasp/model
+      - src/stablegrasp/mechanics
+      - src/stablegrasp/grasp.py
+      - src/stablegrasp/plots/predictor.py
+      - src/stablegrasp/plots/common.py
+      - models
+      - data/objects
+      - data/keypoints
+      - data/labels
+    params:
+      - base.seed
+      - evaluate
+      - label.mu
+      - label.torsion_k
+      - label.torsion_alpha
+      - label.n_max
+      - label.f_ref
+      - label.torque_length
+      - label.gravity
+      - label.g
+      - label.n_directions
+      - train.cloud_source
+      - train.positive_ratio
+    outs:
+      - reports/metrics/predictor.json:
+          cache: false
+      - reports/figures/predictor:
+          cache: false
+
 metrics:
   - reports/metrics/generate.json
   - reports/metrics/label.json
+  - reports/metrics/train.json
+  - reports/metrics/predictor.json
+
+plots:
+  - reports/figures/train/history.json:
+      x: epoch
+      y: [train/loss, val/loss]
+  - reports/figures/train/curves.png
+  - reports/figures/predictor/objects.csv:
+      template: bar_horizontal
+      x: stability_ratio
+      y: object
+  - reports/figures/predictor/stability_ratio.png
+  - reports/figures/predictor/examples.png

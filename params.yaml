@@ -20,17 +20,18 @@ generate:
     sections: 64               # facets around a cylinder or a hemisphere's rim
   cameras:
     count: 4
-    width: 160
-    height: 120
-    fov_deg: 45.0              # horizontal field of view
+    width: 240                 # ~0.9 mm pixels at 0.35 m: the smallest sphere keeps > 2000 voxels
+    height: 180
+    fov_deg: 35.0              # horizontal; the largest object (radius 0.08 m) fits the 4:3 frame
     distance: 0.35             # m from the object's centre
     elevation_deg: 35.0        # above the horizon, looking down at the object
   noise:                       # axial depth noise, sigma(z) = base + quadratic * z^2 (m)
     base: 0.0002
     quadratic: 0.002
   table_clearance: 0.002       # m: stitched points below this height are the table
-  voxel_size: 0.0015           # m
+  voxel_size: 0.001            # m
   normal_neighbours: 20
+  n_jobs: 2                    # parallel workers (the output does not depend on it)
 
 keypoints:
   count: 50
@@ -51,12 +52,15 @@ label:
   backend: loky                # loky | dask
   scheduler: ""                # dask scheduler address; empty: a local cluster
 
-pretrain:
+pretrain:                      # DeCo's pretext tasks on the training clouds (train.model's encoder)
   epochs: 4
   batch_size: 8
   lr: 1.0e-3
-  noise_sigma: 0.02
-  temperature: 0.1
+  noise_sigma: 0.02            # denoising: Gaussian noise in the normalised frame
+  temperature: 0.1             # contrast: NT-Xent temperature
+  crop: 0.2                    # contrast: fraction of points removed nearest a random viewpoint
+  scale: [0.8, 1.2]            # contrast: random scaling of a view
+  max_objects: 0               # 0: every training object
 
 train:
   cloud_source: stitched       # stitched | sampled
@@ -64,29 +68,81 @@ train:
   split: {train: 0.7, val: 0.1, test: 0.2}
   positive_ratio: 0.9          # positives: S / S_max at least this
   negative_ratio: 0.5          # negatives: S / S_max below this (or S = 0)
+  negatives: 64                # negatives kept per object (a seeded sample)
+  contact_radius: 0.005        # m: cloud points this close to a positive's contact are the sampler's target
+  classifier_grasps: 32        # ground-truth grasps the classifier sees per object and step (half positive)
   augment: {rotate_z: true, jitter: 0.001}
+  # The paper's settings are batch 4, Adam, lr 1e-4, weight decay 1e-4, 500 epochs, halving every
+  # 100; the default lr is higher so that the 20-minute CPU budget converges.
   batch_size: 4
   lr: 1.0e-4
   weight_decay: 1.0e-4
   lr_step_epochs: 100
+  lr_gamma: 0.5
   max_epochs: 6
+  loss_weights: {simplification: 10.0, projection: 1.0, prediction: 1.0, classification: 1.0}
+  rotation_weight: 0.1         # prediction loss: weight of the rotation angle against the centre error
+  model:                       # kwargs of stablegrasp.model.L2G (see l2g.py and deco.py)
+    feature_dim: 128
+    candidates: 50
+    neighbours: 20
+    projection_neighbours: 10
+    initial_temperature: 0.1
+    sampler_hidden: [256, 256, 256]
+    local_widths: [33, 66, 99]
+    local_blocks: 2
+    local_k: 8
+    local_rank: 33
+    global_widths: [64, 64, 128, 256]
+    global_k: 16
+    global_dim: 1024
+    graph: static              # static: one xyz k-NN graph for every layer | dynamic: DGCNN's
+  threads: 0                   # torch threads; 0: every core
   accelerator: cpu
   devices: 1
   num_nodes: 1
   strategy: auto
   num_workers: 0
   mlflow_uri: sqlite:///mlflow.db
+  mlflow_artifacts: mlartifacts
   experiment: stablegrasp
   registered_model: stablegrasp-l2g
 
 evaluate:
-  top: 1
-  success_threshold: 0.9
+  top: 1                       # top grasps per object the rule success counts
+  success_threshold: 0.9       # success@0.9: stability ratio at least this
+  reference_pairs: 5           # the labels' best pairs re-scored on the mesh; the reference is their max
+  rule_distance: 0.025         # m: L2G's rule, grasp centres this close ...
+  rule_angle_deg: 30.0         # ... and grasp axes within this angle
 
 simulate:
-  objects_per_shape: 2
-  mass_bounds: [0.0, 5.0]
-  tolerance: 0.05
+  # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
+  objects_per_shape: 2         # test objects per shape for the four grasps
+  validity_grasps: 30          # keypoint pairs per shape, spread over the quantiles of S
+  approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
+  mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass
+  tolerance: 0.02              # kg
   n_jobs: 2
+  time_step: 0.004166666666666667   # s (1/240)
+  robot_offset: [-0.5, 0.0]    # m, the Panda's base from the object's centre of mass
+  carry_height: 0.3            # m, P: the grasp centre this high above the object's start
+  approach_distance: 0.06      # m, pre-grasp back along the approach axis
+  retreat_step: 0.0025         # m, backing off along the approach when the palm or arm would touch
+  max_retreat: 0.02            # m
+  approach_time: 0.3           # s
+  close_time: 0.4              # s
+  carry_time: 1.0              # s
+  settle_time: 0.3             # s
+  ball_radius: 0.015           # m
+  drop_height: 0.04            # m, the ball starts at rest this high above the flat run
+  incline_deg: 20.0
+  run_length: 0.04             # m, flat run before P
+  ramp_gap: 0.005              # m, run end to the object's farthest point along the path
+  aim_along_axis: 0.005        # m, aim point from the centroid along the grasp axis ...
+  aim_below: 0.01              # m, ... and below the grasp line
+  roll_timeout: 1.5            # s, no contact by then: not impacted
+  observe_time: 0.5            # s after the impact
+  slip_tolerance: 0.01         # m, object's displacement in the hand frame
+  turn_tolerance_deg: 10.0     # object's rotation in the hand frame
 
 report: {}

@@ -50,7 +50,27 @@ def predict(
     plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the cloud and grasps to this PNG."),
 ) -> None:
     """Grasps predicted by the trained L2G network for CLOUD, best first."""
-    raise NotImplementedError("predict: see issue 4")
+    import numpy as np
+
+    from stablegrasp.inference import Predictor
+    from stablegrasp.loader import load_cloud
+
+    points = load_cloud(cloud).points
+    grasps = Predictor.load(model).predict(points, top=top)
+    if plot is not None:
+        from stablegrasp.plots.common import save_figure
+        from stablegrasp.plots.predictor import draw_grasps
+
+        try:
+            save_figure(draw_grasps(points, grasps, title=cloud.name), plot)
+        except OSError as exc:
+            raise InputError(plot, f"cannot write the plot: {exc.strerror or exc}") from None
+    lines = [f"{'#':>2} {'score':>6} {'width mm':>8} {'angle deg':>9}  c1 (m)  c2 (m)"]
+    lines += [f"{i:>2} {g.score:6.3f} {g.width * 1e3:8.1f} {np.degrees(g.theta):9.1f}  "
+              f"{np.array2string(np.asarray(g.c1), precision=4)}  "
+              f"{np.array2string(np.asarray(g.c2), precision=4)}"
+              for i, g in enumerate(grasps, start=1)]
+    _emit({"grasps": [g.to_json() for g in grasps]}, as_json, "\n".join(lines))
 
 
 @app.command("critical-mass")
@@ -61,7 +81,21 @@ def critical_mass(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda."""
-    raise NotImplementedError("critical-mass: see issue 5")
+    from stablegrasp.params import load_params
+    from stablegrasp.sim.critical_mass import critical_mass as bisect_mass
+    from stablegrasp.sim.inputs import load_grasp, load_mesh
+    from stablegrasp.sim.scene import SimConfig, SimObject
+
+    shape = load_mesh(mesh)
+    the_grasp = load_grasp(grasp)
+    params = load_params()
+    if mass is not None and not (mass > 0 and mass < float("inf")):
+        raise InputError("--mass", f"must be a positive number of kg, got {mass}")
+    object_mass = float(mass) if mass is not None else float(shape.volume * params["generate"]["density"])
+    result = bisect_mass(SimObject.from_mesh(shape, object_mass), the_grasp, SimConfig.from_params(params))
+    payload = {**result.to_json(), "object_mass": object_mass}
+    held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
+    _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg (held before the ball: {held})")
 
 
 def main(argv: list[str] | None = None) -> int:

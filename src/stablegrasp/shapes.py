@@ -1,9 +1,108 @@
 """The six object kinds of the paper and their meshes.
 
-KINDS is the one list of kind names; every table and figure uses this order.
+KINDS is the one list of kind names; every table and figure uses this order. SOURCES names the
+two dense clouds every object has (``docs/data.md``). Each kind is built
+upright, centred on the world z axis, turned by its yaw about z and lifted so that it rests
+stably on the table at z = 0: prisms and the cylinder stand on an end face, the sphere and the
+two-hemisphere object on their lowest point (the large dome down, the small dome on top, so the
+ring of the large flat face is exposed and the object is not convex). Every mesh is watertight.
+
+Sizes are drawn uniformly from the ranges of ``params.yaml`` (``generate.sizes``); every range
+keeps at least one horizontal width within the Franka Panda hand's opening (at most 0.08 m).
 """
 
 from __future__ import annotations
 
+from typing import Mapping
+
+import numpy as np
+import trimesh
+
 KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagonal_prism",
          "two_hemispheres")
+SOURCES = ("sampled", "stitched")
+
+#: The size names each kind draws from ``generate.sizes`` (metres, except the ratio).
+SIZE_NAMES = {
+    "sphere": ("radius",),
+    "cylinder": ("radius", "height"),
+    "triangular_prism": ("side", "height"),
+    "rectangular_prism": ("lx", "ly", "lz"),
+    "octagonal_prism": ("radius", "height"),
+    "two_hemispheres": ("radius_large", "radius_ratio"),
+}
+
+
+def draw_sizes(kind: str, ranges: Mapping[str, Mapping[str, list]], rng: np.random.Generator
+               ) -> dict[str, float]:
+    """Sizes of one object of ``kind``, each uniform in ``ranges[kind][name] = [low, high]``.
+
+    The two-hemisphere object also gets its derived ``radius_small`` (metres).
+    """
+    if kind not in SIZE_NAMES:
+        raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+    sizes = {}
+    for name in SIZE_NAMES[kind]:
+        low, high = (float(v) for v in ranges[kind][name])
+        sizes[name] = float(rng.uniform(low, high))
+    if kind == "two_hemispheres":
+        sizes["radius_small"] = sizes["radius_large"] * sizes["radius_ratio"]
+    return sizes
+
+
+def _hemispheres_profile(radius_large: float, radius_small: float, sections: int) -> np.ndarray:
+    """``(m, 2)`` (radius, height) profile: the large dome from its lowest point up to its rim,
+    inwards along the flat face to the small dome's rim, over the small dome to the axis."""
+    arc = np.linspace(0.0, np.pi / 2, max(sections // 4, 4) + 1)
+    large = np.column_stack([radius_large * np.sin(arc), radius_large * (1.0 - np.cos(arc))])
+    small = np.column_stack([radius_small * np.cos(arc),
+                             radius_large + radius_small * np.sin(arc)])
+    large[0, 0] = small[-1, 0] = 0.0  # exactly on the axis, so the revolved solid is closed
+    return np.vstack([large, small])
+
+
+def canonical_mesh(kind: str, sizes: Mapping[str, float], sphere_subdivisions: int,
+                   sections: int) -> trimesh.Trimesh:
+    """The upright mesh of ``kind``: centred on the z axis, lowest point at z = 0, yaw 0."""
+    if kind == "sphere":
+        mesh = trimesh.creation.icosphere(subdivisions=sphere_subdivisions, radius=sizes["radius"])
+    elif kind == "cylinder":
+        mesh = trimesh.creation.cylinder(radius=sizes["radius"], height=sizes["height"],
+                                         sections=sections)
+    elif kind == "triangular_prism":
+        mesh = trimesh.creation.cylinder(radius=sizes["side"] / np.sqrt(3.0),
+                                         height=sizes["height"], sections=3)
+    elif kind == "rectangular_prism":
+        mesh = trimesh.creation.box(extents=(sizes["lx"], sizes["ly"], sizes["lz"]))
+    elif kind == "octagonal_prism":
+        mesh = trimesh.creation.cylinder(radius=sizes["radius"], height=sizes["height"],
+                                         sections=8)
+    elif kind == "two_hemispheres":
+        profile = _hemispheres_profile(sizes["radius_large"], sizes["radius_small"], sections)
+        mesh = trimesh.creation.revolve(profile, sections=sections)
+    else:
+        raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+    mesh.apply_translation([0.0, 0.0, -mesh.bounds[0, 2]])
+    return mesh
+
+
+def build_mesh(kind: str, sizes: Mapping[str, float], yaw: float, sphere_subdivisions: int,
+               sections: int) -> trimesh.Trimesh:
+    """The object as it lies on the table: :func:`canonical_mesh` turned by ``yaw`` about z."""
+    mesh = canonical_mesh(kind, sizes, sphere_subdivisions, sections)
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(yaw, [0.0, 0.0, 1.0]))
+    mesh.apply_translation([0.0, 0.0, -mesh.bounds[0, 2]])
+    if not mesh.is_watertight:
+        raise RuntimeError(f"{kind} mesh with sizes {dict(sizes)} is not watertight")
+    return mesh
+
+
+def mass_properties(mesh: trimesh.Trimesh, density: float) -> dict:
+    """Mass (kg), centre of mass ``(3,)`` and inertia ``(3, 3)`` about it (world axes), uniform
+    ``density`` (kg/m^3)."""
+    mesh.density = float(density)
+    return {
+        "mass": float(mesh.mass),
+        "center_of_mass": np.asarray(mesh.center_mass, dtype=np.float64),
+        "inertia": np.asarray(mesh.moment_inertia, dtype=np.float64),
+    }

@@ -1,0 +1,304 @@
+"""The evaluate stage: how stable the predictor's grasps are against the analytic traversal's best.
+
+For each test object (``models/split.json``) the predictor runs on the object's cloud
+(``train.cloud_source``). Its top grasp's contacts are snapped to the mesh surface (trimesh's
+closest point) and take the mesh's face normals there as outward normals; their stability S comes
+from :func:`stablegrasp.mechanics.pair_stability` with the label params. The reference is computed
+the same way, like for like: the best keypoint pairs of the labels (the ``reference_pairs`` highest
+S of the label matrix) snapped to the mesh, S by the same function, the largest of them. Their
+quotient is the object's **stability ratio** (where no reference pair holds on the mesh: 1 if
+the prediction holds, else 0, with a warning); per shape we report its mean and the fraction of
+objects at or above ``success_threshold``.
+
+Beside it, L2G's rule-based figures: a predicted grasp succeeds when its centre lies within
+``rule_distance`` of a positive ground-truth grasp's centre and its hand frame within
+``rule_angle_deg`` of that grasp's (the smaller angle over the hand's half turn, so the order of
+c1 and c2 does not matter). The ground truth is the training's own
+(:func:`stablegrasp.model.targets.grasp_targets`: label S / S_max at least
+``train.positive_ratio``, each with its collision-free approach closest to straight down). The
+rule success is that rate over the top grasps, the coverage the fraction of positives matched by
+some candidate. Latency is the median time of
+:meth:`Predictor.predict` over the test clouds on one torch thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import io
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import torch
+import trimesh
+from tqdm import tqdm
+
+from stablegrasp.errors import InputError
+from stablegrasp.grasp import Grasp
+from stablegrasp.inference import Predictor
+from stablegrasp.mechanics import StabilityConfig, pair_stability
+from stablegrasp.model.losses import rotation_angle
+from stablegrasp.model.targets import grasp_targets
+from stablegrasp.plots.common import save_figure
+from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
+from stablegrasp.shapes import KINDS
+from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
+
+log = logging.getLogger(__name__)
+
+#: Grasps drawn per object in the examples figure.
+EXAMPLE_GRASPS = 5
+#: The per-object table's columns (``dvc plots``), in order.
+OBJECT_COLUMNS = ("object", "kind", "s_predicted", "s_reference", "s_label_best", "stability_ratio",
+                  "rule_success", "coverage", "candidates")
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """The ``evaluate`` params group, plus the ``train`` keys it shares.
+
+    top : grasps per object the rule success counts (the stability ratio always takes the first).
+    success_threshold : a stability ratio at least this is a success (success@0.9).
+    reference_pairs : how many of the labels' best keypoint pairs make the reference.
+    rule_distance : metres; rule_angle_deg : degrees (L2G's 25 mm and 30 deg).
+    positive_ratio : ground-truth positives have S / S_max at least this (``train``).
+    cloud_source : the clouds the network sees (``train``).
+    """
+
+    top: int = 1
+    success_threshold: float = 0.9
+    reference_pairs: int = 5
+    rule_distance: float = 0.025
+    rule_angle_deg: float = 30.0
+    positive_ratio: float = 0.9
+    cloud_source: str = "stitched"
+
+    @classmethod
+    def from_params(cls, params: dict) -> "EvaluationConfig":
+        """From the whole params dict: the ``evaluate`` group and ``train``'s shared keys."""
+        group = dict(params.get("evaluate") or {})
+        train = params.get("train") or {}
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(group) - known
+        if unknown:
+            raise InputError("params.yaml", f"unknown evaluate keys: {sorted(unknown)}")
+        group.setdefault("positive_ratio", train.get("positive_ratio", cls.positive_ratio))
+        group.setdefault("cloud_source", train.get("cloud_source", cls.cloud_source))
+        return cls(**group)
+
+    @property
+    def success_key(self) -> str:
+        return f"success_at_{self.success_threshold:g}"
+
+
+@dataclass(frozen=True)
+class Paths:
+    """Where the stage reads and writes (``docs/data.md``)."""
+
+    objects: Path
+    keypoints: Path
+    labels: Path
+    models: Path
+    metrics: Path
+    figures: Path
+
+    @classmethod
+    def under(cls, root: Path) -> "Paths":
+        return cls(objects=root / "data/objects", keypoints=root / "data/keypoints",
+                   labels=root / "data/labels", models=root / "models",
+                   metrics=root / "reports/metrics/predictor.json",
+                   figures=root / "reports/figures/predictor")
+
+
+def snap_to_mesh(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The closest surface points of ``mesh`` to ``points`` ``(k, 3)`` and the outward unit face
+    normals there; both ``(k, 3)`` float64."""
+    closest, _, faces = trimesh.proximity.closest_point(mesh, np.asarray(points, dtype=np.float64))
+    return np.asarray(closest, dtype=np.float64), np.asarray(mesh.face_normals[faces], dtype=np.float64)
+
+
+def mesh_pair_stability(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray, *, center: np.ndarray,
+                        mass: float, config: StabilityConfig, radius: float) -> float:
+    """S of the two contacts ``c1``, ``c2`` ``(3,)`` once snapped to ``mesh`` with its normals.
+
+    radius : the object radius that ``torque_length="object_radius"`` takes (metres).
+    """
+    points, normals = snap_to_mesh(mesh, np.stack([c1, c2]))
+    return float(pair_stability(points[0], normals[0], points[1], normals[1], center=center,
+                                mass=mass, config=config, radius=radius))
+
+
+def stability_ratio(s_predicted: float, s_reference: float) -> float:
+    """``s_predicted / s_reference``; with a zero reference, 1 if the prediction holds, else 0."""
+    if s_reference > 0.0:
+        return s_predicted / s_reference
+    return 1.0 if s_predicted > 0.0 else 0.0
+
+
+def rule_matches(predicted: list[Grasp], positives: list[Grasp], distance: float,
+                 angle_deg: float) -> np.ndarray:
+    """``(m, p)`` bool: predicted grasp i within ``distance`` (metres, between the centres) and
+    ``angle_deg`` (between the hand frames, modulo the hand's half turn) of positive j."""
+    def frames(grasps):
+        return torch.from_numpy(np.array([g.rotation for g in grasps]).reshape(-1, 3, 3))
+
+    gap = np.linalg.norm(np.array([g.center for g in predicted]).reshape(-1, 1, 3)
+                         - np.array([g.center for g in positives]).reshape(1, -1, 3), axis=2)
+    angle = rotation_angle(frames(predicted)[:, None], frames(positives)[None]).numpy()
+    return (gap <= distance) & (angle <= np.radians(angle_deg))
+
+
+def rule_scores(predicted: list[Grasp], positives: list[Grasp], top: int,
+                config: EvaluationConfig) -> tuple[float, float]:
+    """``(success over the first top of predicted, coverage of positives by all of predicted)``;
+    ``predicted`` best first."""
+    if not predicted or not positives:
+        return 0.0, 0.0
+    matches = rule_matches(predicted, positives, config.rule_distance, config.rule_angle_deg)
+    return float(matches[:top].any(axis=1).mean()), float(matches.any(axis=0).mean())
+
+
+def reference_pairs(S: np.ndarray, count: int) -> np.ndarray:
+    """``(r, 2)`` int: the ``count`` keypoint pairs (i < j) of highest S, best first (r <= count)."""
+    i, j = np.triu_indices(len(S), k=1)
+    order = np.argsort(-S[i, j], kind="stable")[:count]
+    return np.column_stack([i[order], j[order]])
+
+
+def positive_grasps(S: np.ndarray, keypoints: np.ndarray, cloud: np.ndarray,
+                    ratio: float) -> list[Grasp]:
+    """The training's positive ground-truth grasps of one object, with their approach angles.
+
+    S : (n, n) label stability; keypoints : (n, 3); cloud : (N, 3) the object's points.
+    """
+    # No negatives are asked for (at most 0), so the random stream is never drawn from.
+    targets = grasp_targets(S, keypoints, cloud, ratio, 0.0, 0, np.random.default_rng(0))
+    return [Grasp(c1=keypoints[a], c2=keypoints[b], theta=float(t))
+            for (a, b), t in zip(targets.positives, targets.positive_theta)]
+
+
+@contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """Run torch on one thread inside the block (the latency figure is for one core)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _load_mesh(path: Path) -> trimesh.Trimesh:
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"not a readable mesh: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(path, "not a triangle mesh")
+    return mesh
+
+
+def evaluate_object(oid: str, predictor: Predictor, paths: Paths, config: EvaluationConfig,
+                    stability_config: StabilityConfig
+                    ) -> tuple[dict, list[Grasp], np.ndarray, float]:
+    """One test object: ``(record, grasps best first, cloud (n, 3), predict seconds)``.
+
+    The object radius of the torque length is taken over the keypoints, as the labels take it.
+    """
+    meta = load_json(paths.objects / oid / "meta.json")
+    mesh = _load_mesh(paths.objects / oid / "mesh.obj")
+    cloud = load_npy(paths.objects / oid / f"{config.cloud_source}.npy").T.astype(np.float64)
+    keypoints = load_npy(paths.keypoints / oid / f"{config.cloud_source}.npy").astype(np.float64)
+    S = load_npz(paths.labels / oid / f"{config.cloud_source}.npz")["S"]
+    center = np.asarray(meta["center_of_mass"], dtype=np.float64)
+    mass = float(meta["mass"])
+    points = keypoints[:3].T
+    radius = float(np.linalg.norm(points - center, axis=1).max())
+
+    start = time.perf_counter()
+    grasps = predictor.predict(cloud, top=None)
+    seconds = time.perf_counter() - start
+
+    def s_of(c1, c2):
+        return mesh_pair_stability(mesh, c1, c2, center=center, mass=mass,
+                                   config=stability_config, radius=radius)
+
+    s_reference = max(s_of(points[a], points[b]) for a, b in reference_pairs(S, config.reference_pairs))
+    if s_reference == 0.0:
+        log.warning("%s: none of the labels' best %d pairs holds on the mesh; its ratio is 1 if "
+                    "the prediction holds, else 0", oid, config.reference_pairs)
+    s_predicted = s_of(grasps[0].c1, grasps[0].c2) if grasps else 0.0
+    positives = positive_grasps(S, points, cloud, config.positive_ratio)
+    success, coverage = rule_scores(grasps, positives, config.top, config)
+    record = {"object": oid, "kind": meta["kind"], "s_predicted": s_predicted,
+              "s_reference": s_reference, "s_label_best": float(S.max()),
+              "stability_ratio": stability_ratio(s_predicted, s_reference),
+              "rule_success": success, "coverage": coverage, "candidates": len(grasps)}
+    return record, grasps, cloud, seconds
+
+
+def summarise(records: list[dict], latencies: list[float], config: EvaluationConfig) -> dict:
+    """The metrics file: per shape of :data:`KINDS` the means, and the median latency in ms."""
+    metrics: dict = {}
+    for kind in KINDS:
+        rows = [r for r in records if r["kind"] == kind]
+        ratios = np.array([r["stability_ratio"] for r in rows], dtype=np.float64)
+        metrics[kind] = {
+            "objects": len(rows),
+            "stability_ratio": float(ratios.mean()) if len(rows) else None,
+            "stability_ratio_median": float(np.median(ratios)) if len(rows) else None,
+            config.success_key: float((ratios >= config.success_threshold).mean()) if len(rows) else None,
+            "rule_success": float(np.mean([r["rule_success"] for r in rows])) if rows else None,
+            "coverage": float(np.mean([r["coverage"] for r in rows])) if rows else None,
+        }
+    metrics["latency_ms"] = float(np.median(latencies) * 1e3) if latencies else None
+    return metrics
+
+
+def write_objects_csv(path: Path, records: list[dict]) -> None:
+    """The per-object table (``dvc plots``), atomically; floats to 6 significant digits."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(OBJECT_COLUMNS)
+    for r in records:
+        writer.writerow([f"{r[c]:.6g}" if isinstance(r[c], float) else r[c] for c in OBJECT_COLUMNS])
+    with atomic_path(path, ".csv") as tmp:
+        tmp.write_text(buffer.getvalue(), encoding="utf-8")
+
+
+def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
+    """Run the stage: evaluate every test object, write the metrics, table and figures.
+
+    params : the whole params dict (``base``, ``label``, ``train``, ``evaluate``).
+    model : the ``l2g.pt`` to evaluate (default ``paths.models / "l2g.pt"``).
+    Returns the metrics written to ``paths.metrics``.
+    """
+    config = EvaluationConfig.from_params(params)
+    stability_config = StabilityConfig.from_params(params["label"])
+    split = load_json(paths.models / "split.json")
+    test_ids = split.get("test") if isinstance(split, dict) else None
+    if not test_ids:
+        raise InputError(paths.models / "split.json", "no 'test' list of object ids")
+    predictor = Predictor.load(model or paths.models / "l2g.pt", seed=int(params["base"]["seed"]))
+    records, latencies, examples = [], [], {}
+    with one_thread():
+        for oid in tqdm(test_ids, desc="evaluate", unit="object", disable=None):
+            record, grasps, cloud, seconds = evaluate_object(oid, predictor, paths, config,
+                                                             stability_config)
+            records.append(record)
+            latencies.append(seconds)
+            examples.setdefault(record["kind"], (oid, cloud, grasps[:EXAMPLE_GRASPS]))
+    metrics = summarise(records, latencies, config)
+    save_json(paths.metrics, metrics)
+    paths.figures.mkdir(parents=True, exist_ok=True)
+    write_objects_csv(paths.figures / "objects.csv", records)
+    ratios = {k: [r["stability_ratio"] for r in records if r["kind"] == k] for k in KINDS}
+    save_figure(draw_stability_ratios({k: v for k, v in ratios.items() if v},
+                                      config.success_threshold), paths.figures / "stability_ratio.png")
+    save_figure(draw_examples(examples), paths.figures / "examples.png")
+    return metrics

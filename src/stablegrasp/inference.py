@@ -1,0 +1,150 @@
+"""Grasps from a trained L2G network: loading a model file and predicting on a user's cloud.
+
+:class:`Predictor` wraps the network of :mod:`stablegrasp.model` with everything around it that a
+caller should not have to know: the cloud is resampled to the network's N points with a fixed
+random stream (so the same cloud always gives the same grasps), normalised to the unit sphere, run
+through the network under ``torch.inference_mode``, and the candidates are mapped back to the
+input's frame and units. Each first contact c1 is snapped by the network to its nearest cloud
+point (as L2G does at inference; eval mode returns its index), and candidates whose snapped c1 repeats a better-scored one are dropped. Grasps come
+back best first as :class:`stablegrasp.grasp.Grasp`.
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stablegrasp.errors import InputError
+from stablegrasp.grasp import DEGENERATE, Grasp
+from stablegrasp.model import L2G, denormalise, normalise, resample
+from stablegrasp.params import REPO_ROOT, load_params, rng
+from stablegrasp.storage import load_json
+
+#: The model this checkout's pipeline trains (stage ``train``).
+DEFAULT_MODEL = REPO_ROOT / "models" / "l2g.pt"
+#: The network's cloud size when its ``l2g.json`` does not say (the paper's N).
+DEFAULT_POINTS = 2000
+#: The names of the random stream that resamples a cloud, under ``base.seed``.
+RESAMPLE_STREAM = ("inference", "resample")
+#: The network's outputs used here (eval mode), and their shapes for B clouds and M candidates:
+#: c1 snapped to cloud points and their indices into the cloud.
+OUTPUT_SHAPES = {"c1_index": ("B", "M"), "c2": ("B", "M", 3), "cos_theta": ("B", "M"),
+                 "score": ("B", "M")}
+
+
+def metadata_path(model_path: str | Path) -> Path:
+    """The ``l2g.json`` that describes the state dict at ``model_path`` (same name, ``.json``)."""
+    return Path(model_path).with_suffix(".json")
+
+
+@dataclass
+class Predictor:
+    """A trained network ready to predict.
+
+    net : the L2G ``nn.Module`` (in eval mode); forward maps ``(B, N, 3)`` float32 normalised
+        points to the dict of :data:`OUTPUT_SHAPES`.
+    points : N, the cloud size the network takes.
+    seed : ``base.seed``; the resampling stream derives from it.
+    """
+
+    net: torch.nn.Module
+    points: int = DEFAULT_POINTS
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.net.eval()
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, seed: int | None = None) -> "Predictor":
+        """Load ``path`` (default: :data:`DEFAULT_MODEL`) and its ``l2g.json`` beside it.
+
+        A missing, corrupt or mismatched file is an :class:`InputError` naming it. ``seed``
+        defaults to ``base.seed`` of this checkout's ``params.yaml``.
+        """
+        path = Path(path) if path is not None else DEFAULT_MODEL
+        if not path.is_file():
+            hint = " (train one with `dvc repro train`, or pass --model)" if path == DEFAULT_MODEL else ""
+            raise InputError(path, f"no such model file{hint}")
+        meta_file = metadata_path(path)
+        if not meta_file.is_file():
+            raise InputError(meta_file, "no such file: a model needs its l2g.json beside it")
+        meta = load_json(meta_file)
+        config = meta.get("config") if isinstance(meta, dict) else None
+        if not isinstance(config, dict):
+            raise InputError(meta_file, "expected a JSON object with a 'config' object")
+        points = meta.get("points", DEFAULT_POINTS)
+        if not isinstance(points, int) or isinstance(points, bool) or points < 1:
+            raise InputError(meta_file, f"'points' must be a positive integer, not {points!r}")
+        try:
+            net = L2G(**config)
+        except (TypeError, ValueError) as exc:
+            raise InputError(meta_file, f"not a valid network config: {exc}") from None
+        state = _load_state_dict(path)
+        try:
+            net.load_state_dict(state, strict=True)
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()
+            raise InputError(path, f"does not match the network of {meta_file.name}: "
+                                   f"{' '.join(first[1:3]) or first[0]}") from None
+        if seed is None:
+            seed = int(load_params()["base"]["seed"])
+        return cls(net=net, points=points, seed=seed)
+
+    def predict(self, points: np.ndarray, top: int | None = 5) -> list[Grasp]:
+        """Grasps for a cloud, best first.
+
+        points : (n, 3) float, metres, any frame; any n >= 1 (resampled to N).
+        top : how many grasps at most; None for every distinct candidate.
+        Returns at most ``top`` grasps in the input's frame and units.
+        """
+        cloud = validate_cloud(points)
+        sample = resample(cloud, count=self.points, rng=rng(self.seed, *RESAMPLE_STREAM))
+        normalised, centre, scale = normalise(sample)
+        normalised = np.ascontiguousarray(normalised, dtype=np.float32)
+        with torch.inference_mode():
+            out = self.net(torch.from_numpy(normalised)[None])
+        nearest = out["c1_index"][0].numpy()
+        c2, cos_theta, score = (out[k][0].double().numpy() for k in ("c2", "cos_theta", "score"))
+        order = np.argsort(-score, kind="stable")
+        # By position, not index: a small cloud resampled with repeats holds a point twice.
+        _, first = np.unique(sample[nearest[order]], axis=0, return_index=True)
+        keep = order[np.sort(first)]
+        c1_world = np.asarray(sample[nearest[keep]], dtype=np.float64)
+        c2_world = np.asarray(denormalise(c2[keep], centre, scale), dtype=np.float64)
+        theta = np.arccos(np.clip(cos_theta[keep], -1.0, 1.0))
+        grasps = [Grasp(c1=a, c2=b, theta=float(t), score=float(s))
+                  for a, b, t, s in zip(c1_world, c2_world, theta, score[keep])
+                  if np.linalg.norm(a - b) > DEGENERATE]
+        return grasps if top is None else grasps[:top]
+
+
+def validate_cloud(points: np.ndarray) -> np.ndarray:
+    """``points`` as ``(n, 3)`` float64, or an :class:`InputError` saying what is wrong."""
+    cloud = np.asarray(points, dtype=np.float64)
+    if cloud.ndim != 2 or cloud.shape[1] != 3:
+        raise InputError(None, f"a cloud must be an (n, 3) array, not {cloud.shape}")
+    if len(cloud) == 0:
+        raise InputError(None, "the cloud is empty")
+    if not np.isfinite(cloud).all():
+        raise InputError(None, "the cloud holds NaN or infinite coordinates")
+    if np.ptp(cloud, axis=0).max() <= DEGENERATE:
+        raise InputError(None, "the cloud's points all coincide")
+    return cloud
+
+
+def _load_state_dict(path: Path) -> dict:
+    """The state dict at ``path``, read with ``weights_only=True`` (never unpickling code)."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
+            zipfile.BadZipFile) as exc:
+        problem = " ".join(str(exc).split())[:200] or type(exc).__name__
+        raise InputError(path, f"not a readable PyTorch state_dict ({problem})") from None
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise InputError(path, "not a state_dict: expected a mapping of names to tensors")
+    return state

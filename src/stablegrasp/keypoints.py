@@ -1,0 +1,103 @@
+"""The ~50 grasp feature points of a dense cloud, and the keypoints stage.
+
+The paper keeps "only the key grasping feature points ... and removed redundant points". Here
+that is farthest-point sampling in a joint space of position and normal (``feature_fps``): each
+point is ``(p / scale, w * n)`` with ``scale`` the cloud's RMS radius about its centroid and
+``w`` the normal weight, so the picks spread over the surface AND over the directions of its
+normals: every flat face, the bands of turning normals along edges and the curved patches are
+represented, while a second point close in both position and normal to one already chosen is
+never taken. ``fps`` is plain farthest-point sampling on positions, ``random`` a seeded choice.
+Every method starts from, or draws with, the caller's generator, so it is deterministic.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+from tqdm import tqdm
+
+from stablegrasp.params import rng
+from stablegrasp.shapes import SOURCES
+from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
+
+log = logging.getLogger(__name__)
+
+METHODS = ("feature_fps", "fps", "random")
+#: ``keypoints.normal_weight`` when the caller gives none.
+DEFAULT_NORMAL_WEIGHT = 0.5
+#: Below this RMS radius (m) a cloud is treated as a point and positions are not rescaled.
+DEGENERATE_SCALE = 1e-9
+
+
+def farthest_point_sampling(features: np.ndarray, count: int, start: int) -> np.ndarray:
+    """``(count,)`` int64 indices into ``features`` ``(n, d)``, greedily each farthest (in
+    Euclidean distance) from those already chosen, beginning with ``start``."""
+    if count > len(features):
+        raise ValueError(f"cannot choose {count} of {len(features)} points")
+    chosen = np.empty(count, dtype=np.int64)
+    chosen[0] = start
+    nearest = np.sum((features - features[start]) ** 2, axis=1)
+    for i in range(1, count):
+        chosen[i] = int(np.argmax(nearest))
+        np.minimum(nearest, np.sum((features - features[chosen[i]]) ** 2, axis=1), out=nearest)
+    return chosen
+
+
+def feature_space(points: np.ndarray, normals: np.ndarray,
+                  normal_weight: float = DEFAULT_NORMAL_WEIGHT) -> np.ndarray:
+    """``(n, 6)``: ``points`` ``(n, 3)`` over their RMS radius beside ``normal_weight * normals``
+    ``(n, 3)``."""
+    centred = points - points.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum(centred ** 2, axis=1))))
+    scale = scale if scale > DEGENERATE_SCALE else 1.0
+    return np.hstack([centred / scale, normal_weight * normals])
+
+
+def select_keypoints(points: np.ndarray, normals: np.ndarray, count: int, method: str,
+                     rng: np.random.Generator,
+                     normal_weight: float = DEFAULT_NORMAL_WEIGHT) -> np.ndarray:
+    """``(count,)`` int64 indices of the keypoints of a cloud ``points``/``normals`` ``(n, 3)``.
+
+    ``method`` is one of :data:`METHODS`; ``rng`` picks the first point (or all, ``random``).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    n = len(points)
+    if method not in METHODS:
+        raise ValueError(f"unknown keypoint method {method!r}; expected one of {METHODS}")
+    if not 0 < count <= n:
+        raise ValueError(f"cannot choose {count} keypoints from {n} points")
+    if method == "random":
+        return np.sort(rng.choice(n, size=count, replace=False)).astype(np.int64)
+    features = feature_space(points, normals, normal_weight) if method == "feature_fps" else points
+    return farthest_point_sampling(features, count, int(rng.integers(n)))
+
+
+def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapping[str, Any],
+                      seed: int, metrics_path: str | Path | None = None) -> dict:
+    """Write ``data/keypoints/`` (``out_dir``, replaced atomically) for every object of
+    ``objects_dir`` and both sources, from the ``keypoints`` params group; returns the metrics."""
+    start = time.perf_counter()
+    objects_dir = Path(objects_dir)
+    index = load_json(objects_dir / "index.json")["objects"]
+    with atomic_dir(out_dir) as tmp:
+        for entry in tqdm(index, desc="keypoints", unit="object", disable=None):
+            oid = entry["id"]
+            for source in SOURCES:
+                points = load_npy(objects_dir / oid / f"{source}.npy").T.astype(np.float64)
+                normals = load_npy(objects_dir / oid / f"{source}_normals.npy").T.astype(np.float64)
+                chosen = select_keypoints(points, normals, int(params["count"]), params["method"],
+                                          rng(seed, "keypoints", oid, source),
+                                          float(params["normal_weight"]))
+                keys = np.hstack([points[chosen], normals[chosen]]).T.astype(np.float32)
+                save_npy(tmp / oid / f"{source}.npy", keys)
+                save_npy(tmp / oid / f"{source}_index.npy", chosen)
+    metrics = {"objects": len(index), "sources": list(SOURCES), "count": int(params["count"]),
+               "method": params["method"], "seconds": round(time.perf_counter() - start, 2)}
+    if metrics_path is not None:
+        save_json(metrics_path, metrics)
+    return metrics

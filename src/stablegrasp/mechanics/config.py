@@ -1,0 +1,109 @@
+"""The parameters of the stability model and every numerical tolerance of ``stablegrasp.mechanics``.
+
+:class:`StabilityConfig` holds the physical parameters of Eq. 1-3 with the defaults of
+``shared/design/stability-model.md`` (the ``label`` group of ``params.yaml`` fills it). The module
+constants below are the one place where the package's tolerances and precision knobs live.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+#: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
+#: or less: the domain D is flat and S = 0 exactly.
+RANK_RTOL = 1e-9
+#: A contact normal closer than this to vertical (|n x z| below it) takes x in place of z for its
+#: tangent frame.
+VERTICAL_TOL = 1e-9
+#: The origin is in D when the gate's phase-I programme finds a margin below minus this (in
+#: normalised normal force, N / n_max): boundary cases within it count as not holding.
+GATE_TOL = 1e-9
+#: Radial function: the barrier method stops when its duality bound nu / tau is below
+#: max(RHO_RTOL * t, RHO_ATOL) (normalised wrench units; rho is typically 0.1-10, and a ray of
+#: length 1e-6 adds about 1e-42 to S).
+RHO_RTOL = 1e-6
+RHO_ATOL = 1e-6
+#: Newton iterations stop when the Newton decrement squared is below NEWTON_TOL (final
+#: centring, and the gate) or LOOSE_TOL (intermediate centrings of the long-step method).
+NEWTON_TOL = 1e-10
+LOOSE_TOL = 1.0
+#: The barrier parameter starts at TAU_START and grows by BARRIER_GROWTH between centrings.
+TAU_START = 1.0
+BARRIER_GROWTH = 30.0
+#: Coarse pass of object_stability: this many directions (a prefix of the direction set) for
+#: every pair that holds ...
+COARSE_DIRECTIONS = 128
+#: ... then the full set for every pair whose coarse S is at least this fraction of the object's
+#: best coarse S (and at least REFINE_MIN_PAIRS pairs). Labels threshold S / S_max at 0.9 and 0.5;
+#: the coarse estimate's error (see metrics) is well inside the margin this leaves.
+REFINE_FRACTION = 0.5
+REFINE_MIN_PAIRS = 10
+#: Local refinement of Ferrari-Canny epsilon: pattern-search steps on the unit sphere.
+EPSILON_SEARCH_STEPS = 60
+#: Seed of the fixed (scrambled Sobol) direction set: part of the estimator's definition.
+DIRECTION_SEED = 20240611
+#: The paper's literal method: sampled feasible force combinations per pair, and its seed.
+LITERAL_SAMPLES = 2000
+LITERAL_SEED = 7
+
+TORQUE_LENGTH_NAMES = ("object_radius", "grasp_span")
+
+
+@dataclasses.dataclass(frozen=True)
+class StabilityConfig:
+    """Physical parameters of the soft-finger model (design page, "Defaults and ablations").
+
+    mu : friction coefficient; torsion_k, torsion_alpha : k and alpha of Eq. 2
+    (a^2 + b^2 + k |M|^alpha <= mu^2 N^2); n_max : largest normal force per finger (N);
+    f_ref : disturbance scale (N); torque_length : metres, ``"object_radius"`` or
+    ``"grasp_span"``; gravity : hold the object's weight (D = E - w_g) or not (D = E);
+    g : m/s^2; n_directions : size of the fixed direction set that estimates Eq. 1.
+    """
+
+    mu: float = 0.5
+    torsion_k: float = 1.0e4
+    torsion_alpha: float = 2.0
+    n_max: float = 20.0
+    f_ref: float = 5.0
+    torque_length: float | str = "object_radius"
+    gravity: bool = True
+    g: float = 9.81
+    n_directions: int = 2000
+
+    def __post_init__(self) -> None:
+        for name in ("mu", "torsion_k", "n_max", "f_ref", "g"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"StabilityConfig.{name} must be a positive number, got {value!r}")
+        if not (isinstance(self.torsion_alpha, (int, float)) and self.torsion_alpha >= 1.0):
+            raise ValueError("StabilityConfig.torsion_alpha must be at least 1 "
+                             f"(below 1 the contact set has no closed convex hull here), "
+                             f"got {self.torsion_alpha!r}")
+        if isinstance(self.torque_length, str):
+            if self.torque_length not in TORQUE_LENGTH_NAMES:
+                raise ValueError(f"StabilityConfig.torque_length must be a number or one of "
+                                 f"{TORQUE_LENGTH_NAMES}, got {self.torque_length!r}")
+        elif not (math.isfinite(self.torque_length) and self.torque_length > 0):
+            raise ValueError(f"StabilityConfig.torque_length must be positive, got "
+                             f"{self.torque_length!r}")
+        if not (isinstance(self.n_directions, int) and self.n_directions >= 16):
+            raise ValueError(f"StabilityConfig.n_directions must be an integer >= 16, got "
+                             f"{self.n_directions!r}")
+
+    @classmethod
+    def from_params(cls, group: Mapping[str, Any]) -> "StabilityConfig":
+        """The config from the ``label`` params group (keys that are not fields are ignored)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        values = {k: v for k, v in group.items() if k in names}
+        if isinstance(values.get("torque_length"), (int, float)):
+            values["torque_length"] = float(values["torque_length"])
+        for name in ("mu", "torsion_k", "torsion_alpha", "n_max", "f_ref", "g"):
+            if isinstance(values.get(name), int):
+                values[name] = float(values[name])
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields as a plain dict (for fingerprints and JSON)."""
+        return dataclasses.asdict(self)

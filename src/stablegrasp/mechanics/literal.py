@@ -1,0 +1,3 @@
+"""placeholder"""
+def literal_pair_stability(*a, **k):
+    raise NotImplementedError

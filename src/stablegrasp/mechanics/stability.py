@@ -1,0 +1,249 @@
+"""The stability S of Eq. 1, Ferrari-Canny epsilon and force closure, for a pair and for an object.
+
+S = pi^3 * mean over a fixed direction set of a^-6 Gamma(7) P(7, a rho(u)) with a = phi(u)
+(design page, "Stability"), 0 when the origin is not in D (the gate) or G has rank 5 or less.
+rho comes from :mod:`stablegrasp.mechanics.domain` (alpha = 2) or
+:mod:`stablegrasp.mechanics.torsion` (other alpha).
+
+The traversal (:func:`object_labels`) is coarse-to-fine, and its answer is that of the full set
+wherever it matters: every pair is first gated (rank, then phase I: most pairs stop here); each
+holding pair's S is estimated on the first COARSE_DIRECTIONS directions of the set; every pair
+whose coarse S is at least REFINE_FRACTION of the object's best coarse S (at least
+REFINE_MIN_PAIRS pairs) is then computed on the whole set, reusing the coarse directions. Pairs
+below that keep the coarse estimate, whose relative error against the full set (measured on the
+refined pairs, returned in ``ObjectLabels.coarse_error``) is typically 5-10 %: far from the
+labels' thresholds at S / S_max = 0.9 and 0.5.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from stablegrasp.mechanics import domain, torsion
+from stablegrasp.mechanics.config import (COARSE_DIRECTIONS, EPSILON_SEARCH_STEPS,
+                                          REFINE_FRACTION, REFINE_MIN_PAIRS, StabilityConfig)
+from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closure,
+                                           gravity_wrench, normalise_wrenches,
+                                           resolve_torque_length)
+from stablegrasp.mechanics.directions import check_directions, direction_set
+
+SPHERE_AREA = math.pi ** 3  # |S^5|
+
+
+@dataclasses.dataclass
+class ObjectLabels:
+    """Labels of every keypoint pair of one object.
+
+    S, epsilon : (K, K) float64 symmetric, zero diagonal; force_closure : (K, K) bool;
+    refined : (K, K) bool, pairs computed on the full direction set (the others: coarse);
+    best_pair : (2,) int64; coarse_error : (m,) float64, |S_coarse / S - 1| of the refined pairs.
+    """
+
+    S: np.ndarray
+    epsilon: np.ndarray
+    force_closure: np.ndarray
+    refined: np.ndarray
+    best_pair: np.ndarray
+    coarse_error: np.ndarray
+
+
+@dataclasses.dataclass
+class _Pair:
+    """One pair's factored domain (alpha = 2: scaled grasp matrix and its factors)."""
+
+    Gs: np.ndarray
+    wg: np.ndarray
+    holds: bool
+    P: np.ndarray | None = None
+    Z: np.ndarray | None = None
+    f0: np.ndarray | None = None
+    w0: np.ndarray | None = None
+
+
+def _as_vec(x, name: str) -> np.ndarray:
+    v = np.asarray(x, dtype=np.float64).reshape(-1)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be a finite 3-vector")
+    return v
+
+
+def _unit_rows(normals: np.ndarray) -> np.ndarray:
+    norms = np.linalg.norm(normals, axis=1, keepdims=True)
+    if np.any(norms < 1e-12):
+        raise ValueError("normals must be non-zero")
+    return normals / norms
+
+
+def _scaled_columns(config: StabilityConfig) -> np.ndarray:
+    """Column scale taking the unit isotropic cone to (a, b, N, M) in N and N m (alpha = 2)."""
+    return config.n_max * np.array([1.0, 1.0, 1.0, 1.0 / math.sqrt(config.torsion_k)])
+
+
+def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
+    full, P, Z, f0 = domain.pair_setup(Gs, wg)
+    pair = _Pair(Gs=Gs, wg=wg, holds=False)
+    if not full:
+        return pair
+    holds, _, w0 = domain.gate(f0, Z, mu)
+    if holds:
+        pair.holds, pair.P, pair.Z, pair.f0, pair.w0 = True, P, Z, f0, w0
+    return pair
+
+
+def _pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
+                 config: StabilityConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair."""
+    length = resolve_torque_length(config, span, radius)
+    G = normalise_wrenches(np.concatenate([wrench[0], wrench[1]], axis=1), config.f_ref, length)
+    return G, gravity_wrench(mass, config, length)
+
+
+def _epsilon(pair: _Pair, mu: float, rho_min: float, u_min: np.ndarray) -> float:
+    return float(domain.inradius(pair.Gs, pair.wg, mu, np.ascontiguousarray(u_min), rho_min,
+                                 EPSILON_SEARCH_STEPS))
+
+
+def _pair_terms(pair: _Pair, directions: np.ndarray, phi: np.ndarray, start: int, stop: int,
+                mu: float) -> tuple[float, float, int]:
+    return domain.radial_sum(pair.P, pair.Z, pair.f0, pair.w0, mu, directions, phi, start, stop)
+
+
+def _validate_pair(p1, o1, p2, o2, center, mass):
+    p1, p2 = _as_vec(p1, "p1"), _as_vec(p2, "p2")
+    o = _unit_rows(np.stack([_as_vec(o1, "o1"), _as_vec(o2, "o2")]))
+    c = _as_vec(center, "center")
+    if not (math.isfinite(mass) and mass >= 0):
+        raise ValueError("mass must be a non-negative number")
+    return np.stack([p1, p2]), o, c
+
+
+def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
+                directions: np.ndarray | None = None, radius: float | None = None
+                ) -> tuple[float, float, bool]:
+    """(S, epsilon, force closure) of one pair on the given (or the built-in) direction set.
+
+    p1, p2 : (3,) contact points (m); o1, o2 : (3,) outward normals; center : (3,) centre of
+    mass; mass : kg; directions : (K, 6) or None (the first config.n_directions of the set);
+    radius : the object radius for ``torque_length="object_radius"`` (default: the larger
+    distance of the two contacts from the centre).
+    """
+    points, outward, c = _validate_pair(p1, o1, p2, o2, center, mass)
+    dirs = direction_set(config.n_directions) if directions is None else check_directions(directions)
+    span = float(np.linalg.norm(points[1] - points[0]))
+    if radius is None:
+        radius = float(np.max(np.linalg.norm(points - c, axis=1)))
+    fc = bool(force_closure(points[0], outward[0], points[1], outward[1], config.mu))
+    wrench = contact_wrench_matrices(points, outward, c)
+    G, wg = _pair_domain(wrench, span, radius, mass, config)
+    if config.torsion_alpha != 2.0:
+        S, eps = torsion.pair_stability_general(G, wg, config, dirs)
+        return S, eps, fc
+    pair = _factor(G * np.tile(_scaled_columns(config), 2), wg, config.mu)
+    if not pair.holds:
+        return 0.0, 0.0, fc
+    phi = domain.direction_weights(dirs)
+    total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)
+    S = SPHERE_AREA * total / len(dirs)
+    return S, _epsilon(pair, config.mu, rho_min, dirs[k_min]), fc
+
+
+def pair_stability(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
+                   directions: np.ndarray | None = None, radius: float | None = None) -> float:
+    """S of one pair (Eq. 1); arguments as :func:`pair_labels`."""
+    return pair_labels(p1, o1, p2, o2, center=center, mass=mass, config=config,
+                       directions=directions, radius=radius)[0]
+
+
+def _validate_object(points, normals, center, mass):
+    pts = np.asarray(points, dtype=np.float64)
+    nrm = np.asarray(normals, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or nrm.shape != pts.shape or len(pts) < 2:
+        raise ValueError(f"points and normals must be (K, 3) arrays with K >= 2, got "
+                         f"{pts.shape} and {nrm.shape}")
+    if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(nrm))):
+        raise ValueError("points and normals must be finite")
+    c = _as_vec(center, "center")
+    if not (math.isfinite(mass) and mass >= 0):
+        raise ValueError("mass must be a non-negative number")
+    return pts, _unit_rows(nrm), c
+
+
+def object_labels(points, normals, *, center, mass: float, config: StabilityConfig,
+                  directions: np.ndarray | None = None) -> ObjectLabels:
+    """S, epsilon and force closure of every keypoint pair of one object (the traversal).
+
+    points : (K, 3) keypoints (m); normals : (K, 3) outward normals; center : (3,); mass : kg;
+    directions : (M, 6) or None (the built-in set of config.n_directions). The object radius
+    (``torque_length="object_radius"``) is the largest distance from the centre to the points.
+    """
+    pts, nrm, c = _validate_object(points, normals, center, mass)
+    dirs = direction_set(config.n_directions) if directions is None else check_directions(directions)
+    K = len(pts)
+    radius = float(np.max(np.linalg.norm(pts - c, axis=1)))
+    wrench = contact_wrench_matrices(pts, nrm, c)
+    I, J = np.triu_indices(K, 1)
+    fc = np.zeros((K, K), dtype=bool)
+    fc[I, J] = force_closure(pts[I], nrm[I], pts[J], nrm[J], config.mu)
+    S = np.zeros((K, K))
+    eps = np.zeros((K, K))
+    refined = np.zeros((K, K), dtype=bool)
+    spans = np.linalg.norm(pts[J] - pts[I], axis=1)
+    if config.torsion_alpha != 2.0:
+        for i, j, span in zip(I, J, spans):
+            G, wg = _pair_domain(wrench[[i, j]], span, radius, mass, config)
+            S[i, j], eps[i, j] = torsion.pair_stability_general(G, wg, config, dirs)
+        refined[I, J] = True
+        coarse_error = np.zeros(0)
+    else:
+        coarse_error = _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined)
+    S, eps, fc, refined = (m | m.T if m.dtype == bool else m + m.T for m in (S, eps, fc, refined))
+    best = np.unravel_index(int(np.argmax(S)), S.shape)
+    return ObjectLabels(S=S, epsilon=eps, force_closure=fc, refined=refined,
+                        best_pair=np.array(sorted(best), dtype=np.int64), coarse_error=coarse_error)
+
+
+def _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined) -> np.ndarray:
+    """The alpha = 2 coarse-to-fine pass; fills the upper triangles of S, eps and refined."""
+    mu = config.mu
+    scale = np.tile(_scaled_columns(config), 2)
+    phi = domain.direction_weights(dirs)
+    n_dirs = len(dirs)
+    n_coarse = min(COARSE_DIRECTIONS, n_dirs)
+    held = []
+    for i, j, span in zip(I, J, spans):
+        G, wg = _pair_domain(wrench[[i, j]], span, radius, mass, config)
+        pair = _factor(G * scale, wg, mu)
+        if pair.holds:
+            total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, n_coarse, mu)
+            held.append((i, j, pair, total, rho_min, k_min))
+    if not held:
+        return np.zeros(0)
+    coarse = np.array([h[3] for h in held]) * SPHERE_AREA / n_coarse
+    order = np.argsort(-coarse, kind="stable")
+    cut = REFINE_FRACTION * coarse[order[0]]
+    errors = []
+    for rank, idx in enumerate(order):
+        i, j, pair, total, rho_min, k_min = held[idx]
+        if n_coarse < n_dirs and (rank < REFINE_MIN_PAIRS or coarse[idx] >= cut):
+            more, rho_more, k_more = _pair_terms(pair, dirs, phi, n_coarse, n_dirs, mu)
+            total += more
+            if rho_more < rho_min:
+                rho_min, k_min = rho_more, k_more
+            S[i, j] = SPHERE_AREA * total / n_dirs
+            refined[i, j] = True
+            if S[i, j] > 0:
+                errors.append(abs(coarse[idx] / S[i, j] - 1.0))
+        else:
+            S[i, j] = coarse[idx]
+            refined[i, j] = n_coarse == n_dirs
+        eps[i, j] = _epsilon(pair, mu, rho_min, dirs[k_min])
+    return np.array(errors)
+
+
+def object_stability(points, normals, *, center, mass: float, config: StabilityConfig
+                     ) -> np.ndarray:
+    """S of every keypoint pair: (K, K) float64, symmetric, zero diagonal (see object_labels)."""
+    return object_labels(points, normals, center=center, mass=mass, config=config).S

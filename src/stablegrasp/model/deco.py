@@ -1,0 +1,223 @@
+"""The DeCo encoder: a local denoising graph-conv branch and a global DGCNN branch, fused per point.
+
+Points come in as ``(B, N, 3)`` in the normalised frame; the encoder returns per-point features
+``(B, N, F)`` (F = 128) and the global descriptor ``(B, G)`` (G = 1024). Both branches keep the
+channel axis last so that neighbour gathers are plain indexing.
+
+Two linear identities keep the cost per point, not per edge: an EdgeConv weight applied to
+``[x_j - x_i, x_i]`` equals ``A x_j + B x_i`` (so A and B act on points before the gather), and the
+low-rank edge operator of the graph convolution, ``U diag(P e) Q``, sums over neighbours before
+``U``. Two choices trade DGCNN's letter for speed (inference within 100 ms a cloud on one core):
+the EdgeConv's batch norm and LeakyReLU come after the max over neighbours (the same function
+wherever the norm's scale is positive, since both are then monotone per channel), and with
+``graph="static"`` every layer reuses one k-NN graph of the xyz points instead of rebuilding it
+in feature space (``graph="dynamic"`` is DGCNN's and DeCo's way). The pretext heads (denoising, contrast) used by :mod:`stablegrasp.model.pretraining` live
+here with the branches they train.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+#: LeakyReLU slope of DeCo and DGCNN.
+LEAKY_SLOPE = 0.2
+#: Width of the exponential damping of graph-conv messages, exp(-|e|^2 / EDGE_DAMPING).
+EDGE_DAMPING = 10.0
+#: How the encoder's neighbour graphs are built (see the module docstring).
+GRAPHS = ("static", "dynamic")
+
+
+def knn(x: torch.Tensor, k: int, queries: torch.Tensor | None = None,
+        exclude_self: bool = False) -> torch.Tensor:
+    """Indices ``(B, Q, k)`` of the k nearest rows of ``x`` ``(B, N, C)``, nearest first.
+
+    queries : ``(B, Q, C)``, default ``x``. With ``exclude_self`` (queries = x) a point is never its
+    own neighbour, even when the cloud holds repeated points.
+    """
+    q = x if queries is None else queries
+    # |q|^2 is the same along a row, so |x_j|^2 - 2 q.x_j orders the neighbours as well.
+    d = torch.baddbmm((x * x).sum(-1)[:, None, :], q, x.transpose(1, 2), alpha=-2.0)
+    if exclude_self:
+        d.diagonal(dim1=1, dim2=2).fill_(float("inf"))
+    return d.topk(k, dim=-1, largest=False, sorted=True).indices
+
+
+def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Rows of ``x`` ``(B, N, C)`` at ``idx`` ``(B, Q, k)``: returns ``(B, Q, k, C)``."""
+    b, n, c = x.shape
+    flat = idx + torch.arange(b, device=idx.device).view(b, 1, 1) * n
+    return x.reshape(b * n, c).index_select(0, flat.reshape(-1)).view(*idx.shape, c)
+
+
+class GraphConv(nn.Module):
+    """One GPDNet-style graph convolution at width C with a rank-r edge-conditioned operator.
+
+    The message from neighbour j to point i is ``exp(-|e|^2/10) U diag(P e) Q h_j`` with
+    ``e = h_j - h_i``; with the self-loop ``W h_i`` the k + 1 terms are averaged, a bias added and
+    LeakyReLU applied.
+    """
+
+    def __init__(self, width: int, rank: int):
+        super().__init__()
+        self.p = nn.Linear(width, rank, bias=False)
+        self.q = nn.Linear(width, rank, bias=False)
+        self.u = nn.Linear(rank, width, bias=False)
+        self.self_loop = nn.Linear(width, width, bias=False)
+        self.bias = nn.Parameter(torch.zeros(width))
+        self.act = nn.LeakyReLU(LEAKY_SLOPE)
+
+    def forward(self, h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """h : (B, N, C), idx : (B, N, k) neighbours; returns (B, N, C)."""
+        k = idx.shape[-1]
+        ph, qh = self.p(h), self.q(h)
+        near = gather(torch.cat([h, ph, qh], dim=-1), idx)
+        c, r = h.shape[-1], ph.shape[-1]
+        e2 = ((near[..., :c] - h[:, :, None, :]) ** 2).sum(-1, keepdim=True)
+        pe = near[..., c:c + r] - ph[:, :, None, :]
+        messages = (torch.exp(-e2 / EDGE_DAMPING) * pe * near[..., c + r:]).sum(2)
+        return self.act((self.u(messages) + self.self_loop(h)) / (k + 1) + self.bias)
+
+
+class LocalBranch(nn.Module):
+    """DeCo's local (denoising) branch: a point MLP then residual blocks of graph convolutions.
+
+    points (B, N, 3) -> features (B, N, widths[-1]).
+    """
+
+    def __init__(self, widths: tuple[int, ...] = (33, 66, 99), blocks: int = 2,
+                 layers_per_block: int = 3, k: int = 8, rank: int = 33):
+        super().__init__()
+        mlp, previous = [], 3
+        for w in widths:
+            mlp += [nn.Linear(previous, w), nn.LeakyReLU(LEAKY_SLOPE)]
+            previous = w
+        self.mlp = nn.Sequential(*mlp)
+        self.blocks = nn.ModuleList(
+            nn.ModuleList(GraphConv(previous, rank) for _ in range(layers_per_block))
+            for _ in range(blocks))
+        self.k = k
+        self.width = previous
+
+    def forward(self, points: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
+        """points (B, N, 3); graph (B, N, >= k) fixed neighbours, or None to build them per block."""
+        h = self.mlp(points)
+        for block in self.blocks:
+            idx = knn(h, self.k, exclude_self=True) if graph is None else graph[..., :self.k]
+            out = h
+            for layer in block:
+                out = layer(out, idx)
+            h = h + out
+        return h
+
+
+class EdgeConv(nn.Module):
+    """A DGCNN EdgeConv: ``LeakyReLU(BN(max_j W [x_j - x_i, x_i]))`` over k neighbours.
+
+    x : (B, N, C_in), idx : (B, N, k) -> (B, N, C_out).
+    """
+
+    def __init__(self, c_in: int, c_out: int):
+        super().__init__()
+        self.neighbour = nn.Linear(c_in, c_out, bias=False)
+        self.centre = nn.Linear(c_in, c_out, bias=False)
+        self.norm = nn.BatchNorm1d(c_out)
+        self.act = nn.LeakyReLU(LEAKY_SLOPE)
+
+    def forward(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        a = self.neighbour(x)
+        h = gather(a, idx).amax(dim=2) + self.centre(x) - a
+        b, n, c = h.shape
+        return self.act(self.norm(h.reshape(b * n, c))).reshape(b, n, c)
+
+
+class GlobalBranch(nn.Module):
+    """DeCo's global (contrastive) branch, DGCNN: points (B, N, 3) -> descriptor (B, out_dim).
+
+    Each EdgeConv rebuilds its k-NN graph in its input space (the first in xyz); the layers'
+    outputs are concatenated, lifted by a 1x1 conv to ``out_dim`` and max-pooled over the points.
+    """
+
+    def __init__(self, widths: tuple[int, ...] = (64, 64, 128, 256), k: int = 24,
+                 out_dim: int = 1024):
+        super().__init__()
+        layers, previous = [], 3
+        for w in widths:
+            layers.append(EdgeConv(previous, w))
+            previous = w
+        self.layers = nn.ModuleList(layers)
+        self.lift = nn.Linear(sum(widths), out_dim, bias=False)
+        self.norm = nn.BatchNorm1d(out_dim)
+        self.act = nn.LeakyReLU(LEAKY_SLOPE)
+        self.k = k
+        self.out_dim = out_dim
+
+    def forward(self, points: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
+        """points (B, N, 3); graph (B, N, >= k) fixed neighbours, or None to rebuild per layer."""
+        x, outs = points, []
+        for layer in self.layers:
+            idx = knn(x, self.k, exclude_self=True) if graph is None else graph[..., :self.k]
+            x = layer(x, idx)
+            outs.append(x)
+        h = self.lift(torch.cat(outs, dim=-1))
+        b, n, c = h.shape
+        h = self.act(self.norm(h.reshape(b * n, c))).reshape(b, n, c)
+        return h.amax(dim=1)
+
+
+class DeCoEncoder(nn.Module):
+    """Both branches and their fusion: points (B, N, 3) -> (features (B, N, F), global (B, G)).
+
+    Fusion: a 1x1 conv of the local features plus a linear map of the global descriptor broadcast
+    over the points, summed, LeakyReLU.
+    """
+
+    def __init__(self, feature_dim: int = 128, local_widths: tuple[int, ...] = (33, 66, 99),
+                 local_blocks: int = 2, local_k: int = 8, local_rank: int = 33,
+                 global_widths: tuple[int, ...] = (64, 64, 128, 256), global_k: int = 24,
+                 global_dim: int = 1024, graph: str = "static"):
+        super().__init__()
+        if graph not in GRAPHS:
+            raise ValueError(f"graph must be one of {GRAPHS}, not {graph!r}")
+        self.graph = graph
+        self.local = LocalBranch(tuple(local_widths), local_blocks, 3, local_k, local_rank)
+        self.glob = GlobalBranch(tuple(global_widths), global_k, global_dim)
+        self.fuse_local = nn.Linear(self.local.width, feature_dim)
+        self.fuse_global = nn.Linear(global_dim, feature_dim, bias=False)
+        self.act = nn.LeakyReLU(LEAKY_SLOPE)
+        self.feature_dim = feature_dim
+        self.global_dim = global_dim
+
+    def neighbour_graph(self, points: torch.Tensor) -> torch.Tensor | None:
+        """The shared xyz graph (B, N, k) of ``graph="static"``; None for per-layer graphs."""
+        if self.graph == "static":
+            return knn(points, max(self.local.k, self.glob.k), exclude_self=True)
+        return None
+
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        graph = self.neighbour_graph(points)
+        g = self.glob(points, graph)
+        f = self.act(self.fuse_local(self.local(points, graph)) + self.fuse_global(g)[:, None, :])
+        return f, g
+
+
+class DenoiseHead(nn.Module):
+    """Pretext head of the local branch: features (B, N, C) -> displacement (B, N, 3) to clean."""
+
+    def __init__(self, width: int):
+        super().__init__()
+        self.out = nn.Linear(width, 3)
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return self.out(features)
+
+
+class ContrastHead(nn.Module):
+    """Pretext head of the global branch (SimCLR projection): (B, G) -> unit vectors (B, D)."""
+
+    def __init__(self, global_dim: int, hidden: int = 512, out_dim: int = 128):
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(global_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
+
+    def forward(self, g: torch.Tensor) -> torch.Tensor:
+        return nn.functional.normalize(self.mlp(g), dim=-1)

@@ -1,0 +1,69 @@
+"""Saving and loading the network's weights: atomic, byte-stable, and never unpickling.
+
+``models/l2g.pt`` holds the L2G ``state_dict`` and ``models/l2g.json`` its constructor arguments;
+``models/deco_pretrained.pt`` the pretext-trained encoder branches (no fusion layers).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from stablegrasp.errors import InputError
+from stablegrasp.model.l2g import L2G
+from stablegrasp.storage import atomic_path, load_json
+
+
+def save_state(state: dict[str, torch.Tensor], path: str | Path) -> None:
+    """``torch.save`` a state dict atomically, with bytes that do not depend on ``path``."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    with atomic_path(path, ".pt") as tmp:
+        tmp.write_bytes(buffer.getvalue())
+
+
+def load_state(path: str | Path) -> dict[str, torch.Tensor]:
+    """A state dict read with ``weights_only=True``; any failure is an :class:`InputError`."""
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except Exception as exc:  # torch raises many types for a corrupt or foreign file
+        raise InputError(path, f"not a weights-only torch file: {str(exc).splitlines()[0]}") from None
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise InputError(path, "expected a state dict of tensors")
+    return state
+
+
+def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]]:
+    """The trained network in eval mode and its ``l2g.json`` (``config``, ``points``, ``params``)."""
+    info = load_json(meta)
+    if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
+        raise InputError(meta, "expected {\"config\": {...}, \"points\": n, ...}")
+    try:
+        net = L2G(**info["config"])
+        net.load_state_dict(load_state(weights))
+    except (TypeError, RuntimeError, ValueError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(weights, f"does not fit {meta}: {str(exc).splitlines()[0]}") from None
+    return net.eval(), info
+
+
+def encoder_branches(net: L2G) -> dict[str, torch.Tensor]:
+    """The encoder's pretext-trained part (both branches, not the fusion) as a state dict."""
+    return {k: v for k, v in net.encoder.state_dict().items() if not k.startswith("fuse_")}
+
+
+def load_pretrained_encoder(net: L2G, path: str | Path) -> None:
+    """Load ``models/deco_pretrained.pt`` into ``net.encoder`` (the fusion stays as it is)."""
+    state = load_state(path)
+    if set(state) != set(encoder_branches(net)):
+        raise InputError(path, "weights do not fit train.model (pretrained with another config?)")
+    try:
+        net.encoder.load_state_dict(state, strict=False)
+    except RuntimeError as exc:
+        raise InputError(path, f"weights do not fit train.model: {str(exc).splitlines()[0]}") from None

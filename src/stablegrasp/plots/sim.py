@@ -1,0 +1,80 @@
+"""Pictures of the knock experiment: a film strip of one trial, critical masses by grasp and shape,
+and S against the critical mass.
+
+The film strip is rendered by pybullet's software renderer (``ER_TINY_RENDERER``, no display
+needed) from a fixed camera beside P: before the ball rolls, at the impact, after the observation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stablegrasp.plots.common import SHAPE_COLOURS, plt, save_figure
+from stablegrasp.shapes import KINDS
+
+#: The camera, relative to the object: looking from the robot's side and above.
+CAMERA_OFFSET = np.array([-0.15, -0.45, 0.2])
+FRAME_SIZE = (320, 240)
+PHASES = ("before", "impact", "after")
+GRASP_NAMES = ("network", "analytic_best", "intuitive", "random")
+
+
+class FilmStrip:
+    """A ``trial.Snapshot`` that renders one RGB frame (H, W, 3) uint8 per phase."""
+
+    def __init__(self) -> None:
+        self.frames: dict[str, np.ndarray] = {}
+
+    def __call__(self, world, phase: str) -> None:
+        import pybullet as p
+
+        target = np.asarray(p.getBasePositionAndOrientation(world.obj, physicsClientId=world.client)[0])
+        view = p.computeViewMatrix((target + CAMERA_OFFSET).tolist(), target.tolist(), [0, 0, 1])
+        width, height = FRAME_SIZE
+        proj = p.computeProjectionMatrixFOV(45.0, width / height, 0.02, 3.0)
+        image = p.getCameraImage(width, height, view, proj, renderer=p.ER_TINY_RENDERER,
+                                 physicsClientId=world.client)[2]
+        self.frames[phase] = np.reshape(np.asarray(image, dtype=np.uint8), (height, width, 4))[..., :3]
+
+
+def film_strip(frames: dict[str, np.ndarray], title: str, path: str | Path) -> Path:
+    """Write the frames (each (H, W, 3) uint8) side by side, in ``PHASES`` order, as PNG."""
+    shown = [ph for ph in PHASES if ph in frames]
+    fig, axes = plt.subplots(1, max(1, len(shown)), figsize=(3.4 * max(1, len(shown)), 2.8))
+    for ax, phase in zip(np.atleast_1d(axes), shown):
+        ax.imshow(frames[phase])
+        ax.set_title(phase)
+        ax.axis("off")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def critical_mass_bars(per_shape: dict[str, dict[str, float]], path: str | Path) -> Path:
+    """Bars of the median critical mass (kg) of each grasp (``GRASP_NAMES``) for each shape."""
+    shapes = [k for k in KINDS if k in per_shape]
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    width = 0.8 / len(GRASP_NAMES)
+    x = np.arange(len(shapes))
+    for i, name in enumerate(GRASP_NAMES):
+        values = [per_shape[s].get(name) for s in shapes]
+        ax.bar(x + i * width, [np.nan if v is None else v for v in values], width, label=name)
+    ax.set_xticks(x + width * (len(GRASP_NAMES) - 1) / 2, [s.replace("_", "\n") for s in shapes])
+    ax.set_ylabel("critical ball mass (kg)")
+    ax.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
+def stability_scatter(points: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path) -> Path:
+    """Per shape, S (n,) against the critical mass (n,) kg, one panel each."""
+    shapes = [k for k in KINDS if k in points]
+    fig, axes = plt.subplots(1, max(1, len(shapes)), figsize=(2.8 * max(1, len(shapes)), 2.8),
+                             squeeze=False)
+    for ax, shape in zip(axes[0], shapes):
+        s, m = points[shape]
+        ax.scatter(s, m, s=10, color=SHAPE_COLOURS[shape])
+        ax.set_title(shape, fontsize=9)
+        ax.set_xlabel("S")
+    axes[0][0].set_ylabel("critical ball mass (kg)")
+    return save_figure(fig, path)

@@ -1,0 +1,52 @@
+"""The critical ball mass of one grasp: bisection on the ball's mass, each trial a fresh world.
+
+The first trial uses the upper bound of ``mass_bounds``: a grasp that does not hold the object
+(or cannot be executed) has critical mass 0, one that survives the heaviest ball has the upper
+bound. Otherwise the bracket [low, high] (survived, failed) halves until it is narrower than
+``tolerance``, and the critical mass is its lower end: the heaviest ball seen survived. A trial
+is deterministic, so the same inputs give the same number.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from stablegrasp.grasp import Grasp
+from stablegrasp.sim.scene import SimConfig, SimObject
+from stablegrasp.sim.trial import run_trial
+
+
+@dataclass(frozen=True)
+class CriticalMass:
+    """``critical_mass`` kg; ``held``: the grasp held the object before any ball; ``feasible``:
+    the robot could execute it; ``impacted``: the heaviest ball (the first trial) touched
+    the object; ``trials``: how many simulations it took."""
+
+    critical_mass: float
+    held: bool
+    feasible: bool
+    impacted: bool
+    trials: int
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMass:
+    """Bisect the ball's mass for ``grasp`` on ``obj`` (see the module docstring)."""
+    low, high = (float(b) for b in config.mass_bounds)
+    first = run_trial(obj, grasp, high, config)
+    if not first.held:
+        return CriticalMass(0.0, False, first.feasible, False, 1)
+    if first.survived:
+        return CriticalMass(high, True, True, first.impacted, 1)
+    trials = 1
+    while high - low > config.tolerance:
+        mid = 0.5 * (low + high)
+        result = run_trial(obj, grasp, mid, config)
+        trials += 1
+        if result.survived:
+            low = mid
+        else:
+            high = mid
+    return CriticalMass(low, True, True, first.impacted, trials)

@@ -1,0 +1,325 @@
+"""The ``simulate`` stage: critical ball masses of four grasps per test object, the validity of S,
+and Fig. 10 of the paper.
+
+* **Objects.** Per shape, the first ``objects_per_shape`` test objects of ``models/split.json``
+  (in its order); without a split, a seeded choice per shape (``rng(seed, "simulate", kind)``)
+  from ``data/objects/index.json``, logged as such.
+* **Four grasps** per object (``grasps``): network (when a trained model loads; otherwise null),
+  analytic best, intuitive, random antipodal. Per shape the medians over the objects.
+* **Validity.** ``validity_grasps`` keypoint pairs per shape, shared out over its objects,
+  spanning the range of S; Spearman's rho of S (and, beside it, of Ferrari-Canny epsilon) with the
+  critical mass over the feasible ones (a grasp the Panda cannot execute says nothing about S).
+  S and epsilon are the model's (``mechanics.pair_labels``) on the snapped contacts, with the
+  object radius taken over the keypoints as the labels take it.
+* **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
+  across its shorter and across its longer horizontal side; S from the box's exact faces.
+* Every bisection runs in a joblib worker (``n_jobs``), results in input order, so the output is
+  the same for any number of workers.
+
+``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
+"random": kg (medians), "spearman", "spearman_epsilon", "validity_grasps", "infeasible", ...},
+"fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
+``reports/figures/simulate/``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+from joblib import Parallel, delayed
+from tqdm import tqdm
+
+from stablegrasp.grasp import Grasp, approach_angles
+from stablegrasp.params import rng
+from stablegrasp.shapes import KINDS
+from stablegrasp.sim import grasps as grasp_sets
+from stablegrasp.sim.critical_mass import critical_mass
+from stablegrasp.sim.inputs import load_mesh
+from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
+from stablegrasp.sim.trial import choose_approach, run_trial
+from stablegrasp.storage import load_json, load_npy, load_npz, save_json
+
+log = logging.getLogger(__name__)
+
+GRASP_NAMES = ("network", "analytic_best", "intuitive", "random")
+#: Fig. 10 of the paper: index, size [lx, ly, lz] (m), critical mass shorter / longer span (kg).
+FIG10 = (
+    (1, (0.03, 0.02, 0.06), 2.31, 2.61),
+    (2, (0.06, 0.04, 0.06), 2.62, 5.28),
+    (3, (0.05, 0.01, 0.06), 2.72, 2.97),
+    (4, (0.05, 0.07, 0.06), 1.57, 3.55),
+    (5, (0.03, 0.02, 0.10), 2.43, 2.60),
+)
+#: The Fig. 10 trial drawn as the film strip: box 2, longer span.
+FILM_BOX, FILM_SPAN = 2, "long"
+
+
+@dataclass(frozen=True)
+class Paths:
+    """Where the stage reads and writes (``docs/data.md``)."""
+
+    objects: Path
+    keypoints: Path
+    labels: Path
+    models: Path
+    metrics: Path
+    figures: Path
+
+    @classmethod
+    def under(cls, root: Path) -> "Paths":
+        return cls(root / "data/objects", root / "data/keypoints", root / "data/labels",
+                   root / "models", root / "reports/metrics/simulate.json",
+                   root / "reports/figures/simulate")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One grasp to bisect: its group ("grasp", "validity", "fig10"), kind, name, the object's
+    id and index, contacts (3,) snapped with normals (3,), the angles to try, and the model's S
+    and epsilon of the pair."""
+
+    group: str
+    kind: str
+    name: str
+    oid: str
+    obj: int
+    p1: np.ndarray
+    o1: np.ndarray
+    p2: np.ndarray
+    o2: np.ndarray
+    angles: tuple[float, ...]
+    S: float
+    epsilon: float
+
+
+def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple[float, ...],
+                   config: SimConfig) -> dict[str, Any]:
+    """The critical mass of the pair at the first feasible approach angle (JSON-ready dict)."""
+    theta = choose_approach(obj, p1, p2, list(angles), config)
+    if theta is None:
+        return {"critical_mass": 0.0, "held": False, "feasible": False, "impacted": False,
+                "trials": 0, "angle": None}
+    return {**critical_mass(obj, Grasp(p1, p2, theta), config).to_json(), "angle": theta}
+
+
+def run_jobs(jobs: list[Job], objects: list[SimObject], config: SimConfig, n_jobs: int
+             ) -> list[dict[str, Any]]:
+    """Bisect every job in parallel; results in ``jobs`` order."""
+    calls = (delayed(simulate_grasp)(objects[j.obj], j.p1, j.p2, j.angles, config) for j in jobs)
+    results = Parallel(n_jobs=n_jobs, return_as="generator")(calls)
+    return list(tqdm(results, total=len(jobs), desc="simulate", unit="grasp", disable=None))
+
+
+def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]]:
+    """Per kind, the ids of its first ``per_shape`` test objects (see the module docstring)."""
+    index = load_json(paths.objects / "index.json")["objects"]
+    kind_of = {o["id"]: o["kind"] for o in index}
+    split_file = paths.models / "split.json"
+    chosen: dict[str, list[str]] = {}
+    if split_file.is_file():
+        test = load_json(split_file)["test"]
+        for kind in KINDS:
+            chosen[kind] = [oid for oid in test if kind_of.get(oid) == kind][:per_shape]
+        return chosen
+    log.warning("%s missing: choosing %d objects per shape at random (seeded)", split_file, per_shape)
+    for kind in KINDS:
+        ids = sorted(oid for oid, k in kind_of.items() if k == kind)
+        pick = rng(seed, "simulate", kind).choice(len(ids), min(per_shape, len(ids)), replace=False)
+        chosen[kind] = [ids[i] for i in sorted(pick)]
+    return chosen
+
+
+def _load_predictor(paths: Paths, seed: int):
+    from stablegrasp.errors import InputError
+    from stablegrasp.inference import Predictor
+
+    try:
+        return Predictor.load(paths.models / "l2g.pt", seed=seed)
+    except InputError as exc:
+        log.warning("no network grasps: %s", exc)
+        return None
+
+
+class _Builder:
+    """Collects objects and jobs with their model S and epsilon."""
+
+    def __init__(self, stability, fan: tuple[float, ...]):
+        self.stability = stability
+        self.fan = fan
+        self.objects: list[SimObject] = []
+        self.ids: list[str] = []
+        self.jobs: list[Job] = []
+
+    def add_object(self, oid: str, obj: SimObject) -> int:
+        self.ids.append(oid)
+        self.objects.append(obj)
+        return len(self.objects) - 1
+
+    def add(self, group: str, kind: str, name: str, index: int, mesh: trimesh.Trimesh,
+            c1: np.ndarray, c2: np.ndarray, radius: float, first_angle: float | None = None) -> None:
+        from stablegrasp.mechanics import pair_labels
+
+        obj = self.objects[index]
+        p1, o1, p2, o2 = grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2))
+        S, eps, _ = pair_labels(p1, o1, p2, o2, center=obj.center_of_mass, mass=obj.mass,
+                                config=self.stability, radius=radius)
+        angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
+        self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles, float(S), float(eps)))
+
+
+def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
+                     predictor, validity_count: int) -> None:
+    source = params["train"]["cloud_source"]
+    seed = int(params["base"]["seed"])
+    mesh = load_mesh(paths.objects / oid / "mesh.obj")
+    meta = load_json(paths.objects / oid / "meta.json")
+    index = builder.add_object(oid, SimObject.from_record(mesh, meta))
+    keypoints = load_npy(paths.keypoints / oid / f"{source}.npy").astype(np.float64)
+    labels = load_npz(paths.labels / oid / f"{source}.npz")
+    points = keypoints[:3].T
+    center = builder.objects[index].center_of_mass
+    radius = float(np.linalg.norm(points - center, axis=1).max())
+    if predictor is not None:
+        cloud = load_npy(paths.objects / oid / f"{source}.npy").T.astype(np.float64)
+        top = predictor.predict(cloud, top=1)
+        if top:
+            builder.add("grasp", kind, "network", index, mesh, top[0].c1, top[0].c2, radius,
+                        first_angle=top[0].theta)
+    a, b = (int(v) for v in labels["best_pair"])
+    builder.add("grasp", kind, "analytic_best", index, mesh, points[a], points[b], radius)
+    c1, c2 = grasp_sets.intuitive_pair(mesh, center)
+    builder.add("grasp", kind, "intuitive", index, mesh, c1, c2, radius)
+    pair = grasp_sets.random_antipodal_pair(keypoints, builder.stability.mu,
+                                            rng(seed, "simulate", oid, "random"))
+    if pair is not None:
+        builder.add("grasp", kind, "random", index, mesh, points[pair[0]], points[pair[1]], radius)
+    for i, j in grasp_sets.validity_pairs(labels["S"], points, validity_count):
+        builder.add("validity", kind, f"{i}-{j}", index, mesh, points[i], points[j], radius)
+
+
+def fig10_pairs(size: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Through the centroid of a box of ``size`` (3,) resting at the origin: the contacts (3,)
+    across its shorter (``"short"``) and its longer (``"long"``) horizontal side."""
+    center = np.array([0.0, 0.0, size[2] / 2])
+    pairs = {}
+    for span, axis in (("short", int(np.argmin(size[:2]))), ("long", int(np.argmax(size[:2])))):
+        offset = np.zeros(3)
+        offset[axis] = size[axis] / 2
+        pairs[span] = (center + offset, center - offset)
+    return pairs
+
+
+def _spearman(x: list[float], y: list[float]) -> float | None:
+    from scipy.stats import spearmanr
+
+    if len(x) < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    return float(spearmanr(x, y).statistic)
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per shape: medians of the four grasps, validity correlations and counts."""
+    metrics: dict[str, Any] = {}
+    for kind in KINDS:
+        rows = [(j, r) for j, r in zip(jobs, results) if j.kind == kind]
+        if not rows:
+            continue
+        entry: dict[str, Any] = {}
+        for name in GRASP_NAMES:
+            entry[name] = _median([r["critical_mass"] for j, r in rows
+                                   if j.group == "grasp" and j.name == name])
+        valid = [(j, r) for j, r in rows if j.group == "validity" and r["feasible"]]
+        masses = [r["critical_mass"] for _, r in valid]
+        entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
+        entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
+        entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
+        entry["validity_feasible"] = len(valid)
+        entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
+        entry["not_impacted"] = sum(r["held"] and not r["impacted"] for _, r in rows)
+        entry["objects"] = sorted({j.oid for j, _ in rows})
+        metrics[kind] = entry
+    return metrics
+
+
+def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    table = []
+    for index, size, short, long in FIG10:
+        row: dict[str, Any] = {"index": index, "size": list(size),
+                               "paper": {"short": short, "long": long}}
+        for j, r in zip(jobs, results):
+            if j.group == "fig10" and j.name.startswith(f"{index}:"):
+                row[j.name.split(":")[1]] = {"critical_mass": r["critical_mass"], "S": j.S,
+                                             "epsilon": j.epsilon, "held": r["held"],
+                                             "feasible": r["feasible"]}
+        row["longer_holds_more"] = row["long"]["critical_mass"] > row["short"]["critical_mass"]
+        row["S_agrees"] = (row["long"]["S"] > row["short"]["S"]) == row["longer_holds_more"]
+        table.append(row)
+    return table
+
+
+def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]],
+                config: SimConfig, path: Path) -> None:
+    from stablegrasp.plots.sim import FilmStrip, film_strip
+
+    for j, r in zip(jobs, results):
+        if j.group == "fig10" and j.name == f"{FILM_BOX}:{FILM_SPAN}" and r["feasible"]:
+            mass = min(r["critical_mass"] + config.tolerance, config.mass_bounds[1])
+            strip = FilmStrip()
+            trial = run_trial(builder.objects[j.obj], Grasp(j.p1, j.p2, r["angle"]), mass, config,
+                              snapshot=strip)
+            verdict = "survived" if trial.survived else "failed"
+            film_strip(strip.frames, f"Fig. 10 box {FILM_BOX}, {FILM_SPAN} span: "
+                                     f"{mass:.2f} kg ball, {verdict}", path)
+            return
+
+
+def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
+    """Run the stage (see the module docstring); returns the metrics written."""
+    from stablegrasp.mechanics import StabilityConfig
+    from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
+
+    sim = params["simulate"]
+    seed = int(params["base"]["seed"])
+    config = SimConfig.from_params(params)
+    builder = _Builder(StabilityConfig.from_params(params["label"]),
+                       tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))))
+    chosen = test_objects(paths, int(sim["objects_per_shape"]), seed)
+    predictor = _load_predictor(paths, seed)
+    for kind in KINDS:
+        ids = chosen.get(kind, [])
+        for k, oid in enumerate(ids):
+            share = int(sim["validity_grasps"]) // len(ids) + (k < int(sim["validity_grasps"]) % len(ids))
+            _add_test_object(builder, oid, kind, paths, params, predictor, share)
+    density = float(params["generate"]["density"])
+    for index, size, _, _ in FIG10:
+        mesh = box_mesh(np.asarray(size), [0.0, 0.0, size[2] / 2])
+        obj = builder.add_object(f"box_{index}", SimObject.from_mesh(mesh, mesh.volume * density))
+        radius = float(np.linalg.norm(np.asarray(size)) / 2)
+        for span, (c1, c2) in fig10_pairs(np.asarray(size)).items():
+            builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
+    results = run_jobs(builder.jobs, builder.objects, config, int(sim["n_jobs"]))
+
+    metrics = summarise(builder.jobs, results)
+    metrics["fig10"] = _fig10_table(builder.jobs, results)
+    save_json(paths.metrics, metrics)
+    paths.figures.mkdir(parents=True, exist_ok=True)
+    critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS},
+                       paths.figures / "critical_mass.png")
+    scatter = {}
+    for kind in KINDS:
+        rows = [(j.S, r["critical_mass"]) for j, r in zip(builder.jobs, results)
+                if j.kind == kind and j.group == "validity" and r["feasible"]]
+        if rows:
+            scatter[kind] = tuple(np.asarray(v) for v in zip(*rows))
+    stability_scatter(scatter, paths.figures / "stability_vs_mass.png")
+    _film_strip(builder, builder.jobs, results, config, paths.figures / "film_strip.png")
+    return metrics

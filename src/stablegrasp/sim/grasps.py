@@ -1,0 +1,86 @@
+"""The grasps the knock experiment compares, as contact pairs on the object's mesh.
+
+* **network**: the trained predictor's top grasp on the object's cloud (``train.cloud_source``),
+  with its predicted approach angle tried first;
+* **analytic_best**: the labels' ``best_pair`` of keypoints;
+* **intuitive**: what a person would do: through the centre of mass, across the narrowest
+  horizontal width (``INTUITIVE_DIRECTIONS`` directions, contacts by ray casting from the centre
+  of mass), from straight above;
+* **random**: a random antipodal keypoint pair (force closure at the model's mu, narrower than the
+  open hand), drawn from ``rng(seed, "simulate", id, "random")``;
+* **validity**: keypoint pairs with S > 0 that fit the hand, at evenly spaced ranks of S (so they
+  span its range), for the rank correlation of S with the critical mass.
+
+Every pair's contacts are snapped to the mesh (closest point, that face's outward normal) before
+it is simulated and before its S and epsilon are computed, so the physics and the model see the
+same contacts. Keypoint pairs have no angle: they try the approach fan of
+``grasp.approach_angles`` (from straight above outwards) and take the first feasible angle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from stablegrasp.evaluation import snap_to_mesh
+from stablegrasp.sim.robot import WIDTH_MARGIN
+from stablegrasp.sim.scene import FINGER_OPEN
+
+#: Horizontal directions (over half a turn) searched for the narrowest width.
+INTUITIVE_DIRECTIONS = 180
+#: The widest pair the hand can take, m.
+MAX_WIDTH = 2 * FINGER_OPEN - WIDTH_MARGIN
+
+
+def snapped_pair(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(p1, o1, p2, o2): the contacts (3,) snapped to ``mesh`` and its outward normals there."""
+    points, normals = snap_to_mesh(mesh, np.stack([c1, c2]))
+    return points[0], normals[0], points[1], normals[1]
+
+
+def intuitive_pair(mesh: trimesh.Trimesh, center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Contacts (3,) each: the narrowest horizontal chord of ``mesh`` through ``center`` (3,)."""
+    phi = np.arange(INTUITIVE_DIRECTIONS) * np.pi / INTUITIVE_DIRECTIONS
+    dirs = np.column_stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)])
+    rays = np.vstack([dirs, -dirs])
+    origins = np.repeat(np.asarray(center, dtype=np.float64)[None], len(rays), axis=0)
+    hits, ray_ids, _ = mesh.ray.intersects_location(origins, rays, multiple_hits=False)
+    reach = np.full(len(rays), np.inf)
+    np.minimum.at(reach, ray_ids, np.linalg.norm(hits - origins[ray_ids], axis=1))
+    width = reach[:INTUITIVE_DIRECTIONS] + reach[INTUITIVE_DIRECTIONS:]
+    k = int(np.argmin(width))
+    return center + reach[k] * dirs[k], center - reach[INTUITIVE_DIRECTIONS + k] * dirs[k]
+
+
+def random_antipodal_pair(keypoints: np.ndarray, mu: float, gen: np.random.Generator
+                          ) -> tuple[int, int] | None:
+    """A random keypoint pair (i, j) in force closure that fits the hand; None if none does.
+
+    keypoints : (6, n) rows x, y, z, nx, ny, nz (``docs/data.md``).
+    """
+    from stablegrasp.mechanics import force_closure
+
+    points, normals = keypoints[:3].T, keypoints[3:].T
+    i, j = np.triu_indices(points.shape[0], k=1)
+    for k in gen.permutation(len(i)):
+        a, b = int(i[k]), int(j[k])
+        if (np.linalg.norm(points[a] - points[b]) <= MAX_WIDTH
+                and force_closure(points[a], normals[a], points[b], normals[b], mu)):
+            return a, b
+    return None
+
+
+def validity_pairs(S: np.ndarray, points: np.ndarray, count: int) -> list[tuple[int, int]]:
+    """Up to ``count`` pairs (i, j) with S > 0 that fit the hand, at evenly spaced ranks of S.
+
+    S : (n, n) the labels' stability; points : (n, 3) the keypoints.
+    """
+    i, j = np.triu_indices(len(S), k=1)
+    fits = (S[i, j] > 0) & (np.linalg.norm(points[i] - points[j], axis=1) <= MAX_WIDTH)
+    i, j = i[fits], j[fits]
+    if len(i) == 0:
+        return []
+    order = np.argsort(S[i, j], kind="stable")
+    ranks = np.unique(np.round(np.linspace(0, len(order) - 1, min(count, len(order)))).astype(int))
+    return [(int(i[order[r]]), int(j[order[r]])) for r in ranks]

@@ -1,0 +1,201 @@
+"""One deterministic trial: grasp, carry to P, knock with a ball of one mass, judge.
+
+The rules, fixed before any result was seen (``../shared/design/evaluation.md``):
+
+* **P.** The grasp centre is carried on a straight line to the point ``carry_height`` above the
+  object's starting centre of mass (so P is the same point in the robot's frame for every object
+  and grasp); the hand keeps its orientation. It then holds still for ``settle_time``.
+* **Held.** After settling, both finger links touch the object and its centre of mass has risen
+  at least half the lift. The object's pose in the frame of ``panda_grasptarget`` is recorded
+  then: it is the reference for slip.
+* **The same knock for every grasp**, defined in the grasp's frame at P: the ball's centre travels
+  horizontally along ``u``, the horizontal unit vector perpendicular to the grasp axis X, aimed at
+  ``A = C + aim_along_axis * X - aim_below * z`` with C the point of the grasp line nearest the
+  centre of mass. The ball comes from the side away from the palm (``u . Z < 0`` for the start
+  side); when the approach is vertical, from the side away from the robot. The ramp's flat run
+  ends ``ramp_gap`` beyond the object's farthest point along ``u``; the ball starts at rest
+  ``drop_height`` above the run on an incline of ``incline_deg``.
+* **Failure.** Within ``observe_time`` after the first ball-object contact, the object's pose in the
+  hand frame moves more than ``slip_tolerance`` (m) or turns more than ``turn_tolerance_deg``. If
+  the ball never touches the object within ``roll_timeout`` the trial is survived but marked as
+  not impacted (the same rule for every grasp; the stage reports how often).
+* **Infeasible** grasps (see ``robot``) are never executed and are not held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stablegrasp.grasp import DEGENERATE, Grasp
+from stablegrasp.sim import robot
+from stablegrasp.sim.scene import FINGER_JOINTS, FINGER_OPEN, SimConfig, SimObject, World, build_world, ramp_and_ball
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+#: A hook that sees the live world at the phases "before", "impact" and "after".
+Snapshot = Callable[[World, str], None]
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """What one trial found. ``slip`` m and ``turn`` degrees are the largest after the impact."""
+
+    ball_mass: float | None
+    feasible: bool
+    held: bool
+    impacted: bool
+    survived: bool
+    slip: float
+    turn: float
+    retreat: float
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def run_trial(obj: SimObject, grasp: Grasp, ball_mass: float | None, config: SimConfig,
+              snapshot: Snapshot | None = None) -> TrialResult:
+    """Grasp ``obj``, carry it to P and, unless ``ball_mass`` is None, knock it with the ball."""
+    world = build_world(obj, config)
+    try:
+        return _trial(world, obj, grasp, ball_mass, config, snapshot)
+    finally:
+        world.close()
+
+
+def carry_goal(obj: SimObject, config: SimConfig) -> np.ndarray:
+    """P (3,): ``carry_height`` above the object's starting centre of mass."""
+    return np.array([obj.center_of_mass[0], obj.center_of_mass[1], config.carry_height])
+
+
+def choose_approach(obj: SimObject, c1: np.ndarray, c2: np.ndarray, angles: list[float],
+                    config: SimConfig) -> float | None:
+    """The first of ``angles`` (rad) at which the grasp ``c1``, ``c2`` (3,) is feasible, or None.
+
+    Only plans (IK and the pad-only collision check of ``robot.plan_grasp``); nothing moves.
+    """
+    world = build_world(obj, config)
+    try:
+        for theta in angles:
+            grasp = Grasp(np.asarray(c1), np.asarray(c2), float(theta))
+            if robot.plan_grasp(world, grasp.center, grasp.rotation, grasp.width,
+                                carry_goal(obj, config), config):
+                return float(theta)
+        return None
+    finally:
+        world.close()
+
+
+def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
+           config: SimConfig, snapshot: Snapshot | None) -> TrialResult:
+    import pybullet as p
+
+    c = world.client
+    plan = robot.plan_grasp(world, np.asarray(grasp.center), grasp.rotation, grasp.width,
+                            carry_goal(obj, config), config)
+    if plan is None:
+        return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
+    robot.set_arm(world, plan.q_pre, FINGER_OPEN)
+    robot.drive(world, [plan.q_pre, plan.q_grasp], config.approach_time, config)
+    robot.close_fingers(world, plan.q_grasp, config)
+    robot.drive(world, plan.carry, config.carry_time, config)
+    robot.hold(world, plan.carry[-1], config.settle_time, config)
+
+    lifted = p.getBasePositionAndOrientation(world.obj, physicsClientId=c)[0][2] - obj.center_of_mass[2]
+    pads = all(p.getContactPoints(world.robot, world.obj, linkIndexA=j, physicsClientId=c)
+               for j in FINGER_JOINTS)
+    held = bool(pads and lifted > 0.5 * (config.carry_height - grasp.center[2]))
+    if ball_mass is None or not held:
+        return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat)
+
+    reference = _object_in_hand(world)
+    aim, direction, end = knock_path(world, obj, grasp, plan, config)
+    ball = ramp_and_ball(world, aim, direction, end, ball_mass, config)
+    if snapshot:
+        snapshot(world, "before")
+    steps = int(round(config.roll_timeout / config.time_step))
+    impacted = False
+    for _ in range(steps):
+        p.stepSimulation(physicsClientId=c)
+        if p.getContactPoints(ball, world.obj, physicsClientId=c):
+            impacted = True
+            break
+    slip = turn = 0.0
+    if impacted:
+        if snapshot:
+            snapshot(world, "impact")
+        tol_turn = np.radians(config.turn_tolerance_deg)
+        for _ in range(int(round(config.observe_time / config.time_step))):
+            p.stepSimulation(physicsClientId=c)
+            moved, turned = _pose_change(reference, _object_in_hand(world))
+            slip, turn = max(slip, moved), max(turn, turned)
+            if slip > config.slip_tolerance or turn > tol_turn:
+                break
+    if snapshot:
+        snapshot(world, "after")
+    survived = slip <= config.slip_tolerance and turn <= np.radians(config.turn_tolerance_deg)
+    return TrialResult(ball_mass, True, True, impacted, bool(survived), float(slip),
+                       float(np.degrees(turn)), plan.retreat)
+
+
+def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPlan",
+               config: SimConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """The ball's path at P: aim point (3,), travel-reversed unit direction ``u`` (3,), run end (m).
+
+    The grasp frame at P is the planned one turned with the hand, so the fingers' half-turn
+    alternative of ``robot.plan_grasp`` does not change the knock.
+    """
+    import pybullet as p
+
+    position, hand_now = robot.grasp_frame(world)
+    frame = hand_now @ plan.rotation.T @ grasp.rotation
+    x_axis, approach = frame[:, 0], frame[:, 2]
+    center = position - plan.retreat * approach
+    pos, quat = p.getBasePositionAndOrientation(world.obj, physicsClientId=world.client)
+    com = np.asarray(pos)
+    nearest = center + np.dot(com - center, x_axis) * x_axis
+    aim = nearest + config.aim_along_axis * x_axis - config.aim_below * _UP
+    u = np.cross(_UP, x_axis)
+    if np.linalg.norm(u) < DEGENERATE:
+        u = frame[:, 1] - np.dot(frame[:, 1], _UP) * _UP
+    u /= np.linalg.norm(u)
+    side = np.dot(u, approach)
+    if abs(side) > KNOCK_SIDE_TIE:
+        u = -u if side > 0 else u
+    elif np.dot(u, com - world.base) < 0:
+        u = -u
+    rot = Rotation.from_quat(quat).as_matrix()
+    verts = (obj.vertices - obj.center_of_mass) @ rot.T + com
+    end = float(np.max((verts - aim) @ u)) + config.ramp_gap
+    return aim, u, end
+
+
+#: Below this |u . Z| the approach counts as vertical for choosing the ball's side.
+KNOCK_SIDE_TIE = 1e-3
+
+
+def _object_in_hand(world: World) -> np.ndarray:
+    """The object's pose (4, 4) in the frame of ``panda_grasptarget``."""
+    import pybullet as p
+
+    link_pos, link_quat = p.getLinkState(world.robot, robot.GRASP_LINK, computeForwardKinematics=True,
+                                         physicsClientId=world.client)[4:6]
+    obj_pos, obj_quat = p.getBasePositionAndOrientation(world.obj, physicsClientId=world.client)
+    return np.linalg.inv(_pose(link_pos, link_quat)) @ _pose(obj_pos, obj_quat)
+
+
+def _pose(pos, quat) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_quat(quat).as_matrix()
+    out[:3, 3] = pos
+    return out
+
+
+def _pose_change(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Translation (m) and rotation angle (rad) between two poses (4, 4)."""
+    delta = np.linalg.inv(a) @ b
+    return float(np.linalg.norm(b[:3, 3] - a[:3, 3])), float(Rotation.from_matrix(delta[:3, :3]).magnitude())

@@ -1,0 +1,234 @@
+"""The predictor: loading a model file, predicting in the input's frame, and the ``predict`` CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from helpers_inference import TEST_POINTS, box_cloud, saved_model  # noqa: F401
+from stablegrasp.errors import InputError
+from stablegrasp.inference import Predictor, metadata_path, validate_cloud
+
+GRASP_KEYS = {"c1", "c2", "angle", "width", "score", "position", "quaternion"}
+
+
+def test_round_trip_predicts_sorted_distinct_grasps_from_the_cloud(saved_model):
+    predictor = Predictor.load(saved_model, seed=1)
+    assert predictor.points == TEST_POINTS
+    cloud = box_cloud()
+    grasps = predictor.predict(cloud, top=None)
+    assert len(grasps) >= 2
+    scores = [g.score for g in grasps]
+    assert scores == sorted(scores, reverse=True)
+    c1 = np.array([g.c1 for g in grasps])
+    assert len(np.unique(c1, axis=0)) == len(c1), "duplicate first contacts survived"
+    # Snapped c1 are points of the user's cloud, in its units.
+    assert np.min(np.linalg.norm(c1[:, None] - cloud[None], axis=2), axis=1).max() < 1e-12
+    assert all(0.0 <= g.theta <= np.pi for g in grasps)
+    assert len(predictor.predict(cloud, top=3)) == min(3, len(grasps))
+
+
+def test_prediction_is_deterministic_and_follows_the_input_frame(saved_model):
+    predictor = Predictor.load(saved_model, seed=1)
+    cloud = box_cloud()
+    first = predictor.predict(cloud, top=4)
+    again = predictor.predict(cloud, top=4)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a.c1, b.c1)
+        np.testing.assert_array_equal(a.c2, b.c2)
+    shift = np.array([1.0, -2.0, 0.5])
+    moved = predictor.predict(cloud + shift, top=4)
+    millimetres = predictor.predict(cloud * 1000.0, top=4)
+    for a, b, c in zip(first, moved, millimetres):
+        np.testing.assert_allclose(b.c1, a.c1 + shift, atol=1e-9)
+        np.testing.assert_allclose(b.c2, a.c2 + shift, atol=1e-5)
+        np.testing.assert_allclose(c.c2, a.c2 * 1000.0, rtol=1e-4, atol=1e-3)
+        assert b.theta == pytest.approx(a.theta, abs=1e-4)
+
+
+@pytest.mark.parametrize("count", [30, TEST_POINTS, 5000])
+def test_any_cloud_size(saved_model, count):
+    predictor = Predictor.load(saved_model, seed=1)
+    assert 1 <= len(predictor.predict(box_cloud(count), top=2)) <= 2
+    c1 = np.array([g.c1 for g in predictor.predict(box_cloud(count), top=None)])
+    assert len(np.unique(c1, axis=0)) == len(c1)
+
+
+def test_the_model_weights_decide_the_grasps(saved_model, tmp_path):
+    """A reloaded model predicts what the original network predicts (the state dict round trip)."""
+    from helpers_inference import build_network, save_model, SMALL_CONFIG
+
+    net = build_network()
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(torch.randn_like(p) * 0.5)
+    path = save_model(tmp_path / "other", net, SMALL_CONFIG)
+    direct = Predictor(net=net, points=TEST_POINTS, seed=1).predict(box_cloud(), top=3)
+    loaded = Predictor.load(path, seed=1).predict(box_cloud(), top=3)
+    for a, b in zip(direct, loaded):
+        np.testing.assert_allclose(a.c2, b.c2, atol=1e-6)
+        assert a.score == pytest.approx(b.score, abs=1e-6)
+
+
+def _corrupt(path):
+    path.write_bytes(b"not a zip archive at all")
+
+
+def _pickle_object(path):
+    import argparse
+
+    torch.save({"weights": argparse.Namespace(code="not a tensor")}, path)
+
+
+def _wrong_keys(path):
+    torch.save({"unrelated.weight": torch.zeros(2, 2)}, path)
+
+
+def _no_metadata(path):
+    metadata_path(path).unlink()
+
+
+def _bad_metadata(path):
+    metadata_path(path).write_text('{"points": 10}')
+
+
+@pytest.mark.parametrize("spoil, needle", [
+    (_corrupt, "state_dict"), (_pickle_object, "state_dict"), (_wrong_keys, "does not match"),
+    (_no_metadata, "l2g.json"), (_bad_metadata, "config"),
+])
+def test_bad_model_files_are_one_line_input_errors(saved_model, spoil, needle):
+    spoil(saved_model)
+    with pytest.raises(InputError) as err:
+        Predictor.load(saved_model, seed=1)
+    assert needle in str(err.value) and "\n" not in str(err.value)
+
+
+def test_missing_model_file(tmp_path):
+    with pytest.raises(InputError, match="no such model file"):
+        Predictor.load(tmp_path / "none.pt", seed=1)
+
+
+@pytest.mark.parametrize("points", [np.zeros((5, 2)), np.zeros((0, 3)), np.full((4, 3), np.nan),
+                                    np.ones((10, 3))])
+def test_bad_clouds_are_rejected(points):
+    with pytest.raises(InputError):
+        validate_cloud(points)
+
+
+# --- the command line -------------------------------------------------------------------------
+
+def _run(capsys, *args):
+    from stablegrasp.cli import main
+
+    code = main([*map(str, args)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _write_ply(path, points):
+    header = ("ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\n"
+              "property float z\nend_header\n").format(len(points))
+    path.write_text(header + "\n".join(" ".join(f"{v:.6f}" for v in p) for p in points) + "\n")
+
+
+@pytest.mark.parametrize("fmt", ["npy_3xn", "npy_nx3", "ply"])
+def test_cli_predict_json(saved_model, tmp_path, capsys, fmt):
+    pytest.importorskip("stablegrasp.loader")
+    cloud = box_cloud(400)
+    path = tmp_path / ("cloud.ply" if fmt == "ply" else "cloud.npy")
+    if fmt == "ply":
+        _write_ply(path, cloud)
+    else:
+        np.save(path, cloud.T if fmt == "npy_3xn" else cloud)
+    code, out, err = _run(capsys, "predict", path, "--model", saved_model, "--top", 3, "--json")
+    assert code == 0, err
+    payload = json.loads(out)
+    assert set(payload) == {"grasps"} and 1 <= len(payload["grasps"]) <= 3
+    for g in payload["grasps"]:
+        assert set(g) == GRASP_KEYS
+        assert len(g["c1"]) == len(g["c2"]) == len(g["position"]) == 3 and len(g["quaternion"]) == 4
+        assert np.linalg.norm(g["quaternion"]) == pytest.approx(1.0)
+        assert g["width"] == pytest.approx(np.linalg.norm(np.subtract(g["c1"], g["c2"])))
+        assert np.min(np.linalg.norm(cloud - np.array(g["c1"]), axis=1)) < 1e-5
+    scores = [g["score"] for g in payload["grasps"]]
+    assert scores == sorted(scores, reverse=True)
+
+
+def test_cli_predict_text_and_plot(saved_model, tmp_path, capsys):
+    pytest.importorskip("stablegrasp.loader")
+    path = tmp_path / "cloud.npy"
+    np.save(path, box_cloud(300))
+    png = tmp_path / "out" / "grasps.png"
+    code, out, err = _run(capsys, "predict", path, "--model", saved_model, "--top", 2, "--plot", png)
+    assert code == 0, err
+    assert len(out.strip().splitlines()) in (2, 3) and "score" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("case", ["missing_cloud", "text_as_npy", "missing_model", "bad_top"])
+def test_cli_predict_bad_input(saved_model, tmp_path, capsys, case):
+    pytest.importorskip("stablegrasp.loader")
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, box_cloud(300))
+    args = ["predict", cloud, "--model", saved_model, "--json"]
+    if case == "missing_cloud":
+        args[1] = tmp_path / "nothing.npy"
+    elif case == "text_as_npy":
+        (tmp_path / "text.npy").write_text("hello")
+        args[1] = tmp_path / "text.npy"
+    elif case == "missing_model":
+        args[3] = tmp_path / "nothing.pt"
+    else:
+        args += ["--top", "0"]
+    code, out, err = _run(capsys, *args)
+    assert code != 0
+    assert out == ""
+    assert len(err.strip().splitlines()) == 1 and err.startswith("stablegrasp: error:")
+
+
+def test_cli_bad_model_in_a_fresh_process_prints_nothing_on_stdout(saved_model, tmp_path):
+    """torch and the model package are imported for real here: nothing of theirs reaches stdout."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("stablegrasp.loader")
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, box_cloud(300))
+    saved_model.write_bytes(b"garbage")
+    run = subprocess.run([sys.executable, "-m", "stablegrasp.cli", "predict", str(cloud), "--model",
+                          str(saved_model), "--json"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert run.stdout == ""
+    assert run.stderr.count("\n") == 1 and "state_dict" in run.stderr
+
+
+def test_default_model_is_this_checkouts(saved_model, tmp_path, monkeypatch):
+    import stablegrasp.inference as inference
+
+    monkeypatch.setattr(inference, "DEFAULT_MODEL", tmp_path / "models" / "l2g.pt")
+    with pytest.raises(InputError, match="dvc repro train"):
+        Predictor.load()
+    monkeypatch.setattr(inference, "DEFAULT_MODEL", saved_model)
+    predictor = Predictor.load()
+    from stablegrasp.params import load_params
+
+    assert predictor.seed == load_params()["base"]["seed"]
+
+
+class _EveryPoint(torch.nn.Module):
+    """A fake network: every cloud point is a candidate, scored by its order, c2 its mirror."""
+
+    def forward(self, points):
+        n = points.shape[1]
+        return {"c1_index": torch.arange(n)[None], "c2": -points, "cos_theta": torch.zeros(1, n),
+                "score": torch.linspace(1.0, 0.0, n)[None]}
+
+
+def test_repeated_points_of_a_small_cloud_give_one_grasp_each():
+    cloud = box_cloud(30)
+    grasps = Predictor(net=_EveryPoint(), points=64, seed=1).predict(cloud, top=None)
+    assert len(grasps) == 30
+    assert all(g.theta == pytest.approx(np.pi / 2) for g in grasps)

@@ -1,0 +1,112 @@
+"""The six kinds: watertight meshes resting stably at z = 0, sizes in range, graspable widths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import ConvexHull
+
+from helpers_data import tiny_generate_params
+from stablegrasp import shapes
+
+GEN = tiny_generate_params()
+SUBDIV, SECTIONS = GEN["mesh"]["sphere_subdivisions"], GEN["mesh"]["sections"]
+PANDA_OPENING = 0.08
+
+
+def _mesh(kind: str, seed: int = 0, yaw: float = 0.7) -> tuple[dict, trimesh.Trimesh]:
+    sizes = shapes.draw_sizes(kind, GEN["sizes"], np.random.default_rng(seed))
+    return sizes, shapes.build_mesh(kind, sizes, yaw, SUBDIV, SECTIONS)
+
+
+def _narrowest_horizontal_width(mesh: trimesh.Trimesh) -> float:
+    angles = np.linspace(0.0, np.pi, 360, endpoint=False)
+    dirs = np.column_stack([np.cos(angles), np.sin(angles)])
+    proj = mesh.vertices[:, :2] @ dirs.T
+    return float(np.min(proj.max(axis=0) - proj.min(axis=0)))
+
+
+@pytest.mark.parametrize("kind", shapes.KINDS)
+def test_mesh_is_watertight_and_rests_on_the_table(kind):
+    sizes, mesh = _mesh(kind)
+    assert mesh.is_watertight and mesh.volume > 0
+    assert mesh.bounds[0, 2] == pytest.approx(0.0, abs=1e-12)
+    com = mesh.center_mass
+    if kind in ("sphere", "two_hemispheres"):
+        # on a dome: stable when the centre of mass is below the dome's centre (a sphere's is
+        # at it: neutral)
+        assert np.allclose(com[:2], 0.0, atol=1e-6)
+        if kind == "sphere":
+            assert com[2] == pytest.approx(sizes["radius"], rel=1e-3)
+        else:
+            assert com[2] < 0.95 * sizes["radius_large"]
+    else:
+        base = mesh.vertices[np.abs(mesh.vertices[:, 2]) < 1e-9][:, :2]
+        hull = ConvexHull(base)
+        margin = hull.equations[:, :2] @ com[:2] + hull.equations[:, 2]
+        assert np.all(margin < -1e-3)  # at least a millimetre inside the footprint
+
+
+@pytest.mark.parametrize("kind", shapes.KINDS)
+def test_sizes_lie_in_their_ranges(kind):
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        sizes = shapes.draw_sizes(kind, GEN["sizes"], rng)
+        for name, (low, high) in GEN["sizes"][kind].items():
+            assert low <= sizes[name] <= high
+    if kind == "two_hemispheres":
+        assert sizes["radius_small"] == pytest.approx(sizes["radius_large"] * sizes["radius_ratio"])
+
+
+@pytest.mark.parametrize("kind", shapes.KINDS)
+def test_the_largest_object_of_each_kind_fits_the_panda_hand(kind):
+    largest = {name: float(high) for name, (low, high) in GEN["sizes"][kind].items()}
+    if kind == "two_hemispheres":
+        largest["radius_small"] = largest["radius_large"] * largest["radius_ratio"]
+    mesh = shapes.build_mesh(kind, largest, 0.3, SUBDIV, SECTIONS)
+    assert _narrowest_horizontal_width(mesh) <= PANDA_OPENING
+
+
+def test_volumes_match_the_formulas():
+    r, h = 0.03, 0.08
+    sphere = shapes.canonical_mesh("sphere", {"radius": r}, SUBDIV, SECTIONS)
+    assert sphere.volume == pytest.approx(4 / 3 * np.pi * r ** 3, rel=0.01)
+    box = shapes.canonical_mesh("rectangular_prism", {"lx": 0.02, "ly": 0.05, "lz": h}, 1, 8)
+    assert box.volume == pytest.approx(0.02 * 0.05 * h, rel=1e-9)
+    tri = shapes.canonical_mesh("triangular_prism", {"side": 0.05, "height": h}, 1, 8)
+    assert tri.volume == pytest.approx(np.sqrt(3) / 4 * 0.05 ** 2 * h, rel=1e-9)
+    octa = shapes.canonical_mesh("octagonal_prism", {"radius": r, "height": h}, 1, 8)
+    assert octa.volume == pytest.approx(2 * np.sqrt(2) * r ** 2 * h, rel=1e-9)
+    sizes = {"radius_large": 0.03, "radius_ratio": 0.5, "radius_small": 0.015}
+    domes = shapes.canonical_mesh("two_hemispheres", sizes, SUBDIV, SECTIONS)
+    assert domes.volume == pytest.approx(2 / 3 * np.pi * (0.03 ** 3 + 0.015 ** 3), rel=0.01)
+    assert domes.extents[2] == pytest.approx(0.045, rel=1e-9)
+
+
+def test_two_hemispheres_is_not_convex_and_exposes_the_ring():
+    sizes, mesh = _mesh("two_hemispheres")
+    assert not mesh.is_convex
+    ring = (np.abs(mesh.face_normals[:, 2] - 1.0) < 1e-9) & (
+        np.abs(mesh.triangles_center[:, 2] - sizes["radius_large"]) < 1e-9)
+    expected = np.pi * (sizes["radius_large"] ** 2 - sizes["radius_small"] ** 2)
+    assert mesh.area_faces[ring].sum() == pytest.approx(expected, rel=0.02)
+
+
+def test_yaw_turns_the_object_about_z():
+    sizes = {"lx": 0.02, "ly": 0.06, "lz": 0.05}
+    mesh = shapes.build_mesh("rectangular_prism", sizes, np.pi / 2, 1, 8)
+    assert mesh.extents == pytest.approx([0.06, 0.02, 0.05])
+
+
+def test_mass_properties_follow_the_density():
+    _, mesh = _mesh("cylinder")
+    props = shapes.mass_properties(mesh, 700.0)
+    assert props["mass"] == pytest.approx(700.0 * mesh.volume)
+    inertia = props["inertia"]
+    assert np.allclose(inertia, inertia.T) and np.all(np.linalg.eigvalsh(inertia) > 0)
+
+
+def test_unknown_kind_is_refused():
+    with pytest.raises(ValueError, match="unknown kind"):
+        shapes.draw_sizes("cone", GEN["sizes"], np.random.default_rng(0))

@@ -1,0 +1,207 @@
+"""The knock experiment: hand frame, physical sense, determinism, feasibility, inputs, CLI, stage."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pybullet as p
+import pytest
+import trimesh
+
+from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_grasp
+from stablegrasp.cli import main
+from stablegrasp.errors import InputError
+from stablegrasp.grasp import Grasp
+from stablegrasp.sim import grasps as grasp_sets
+from stablegrasp.sim import robot
+from stablegrasp.sim.critical_mass import critical_mass
+from stablegrasp.sim.inputs import grasp_from_json, load_mesh
+from stablegrasp.sim.scene import FINGER_OPEN, HAND_LINK, SimConfig, SimObject, build_world
+from stablegrasp.sim.trial import carry_goal, run_trial
+
+
+@pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 3])
+def test_panda_hand_closes_along_grasp_axis_with_palm_towards_approach(theta):
+    obj = box()
+    grasp = centre_grasp(theta=theta, height=0.05)
+    world = build_world(obj, SimConfig())
+    try:
+        plan = robot.plan_grasp(world, grasp.center, grasp.rotation, grasp.width,
+                                carry_goal(obj, SimConfig()), SimConfig())
+        assert plan is not None
+        robot.set_arm(world, plan.q_grasp, FINGER_OPEN)
+        left, right, hand, target = (
+            np.asarray(p.getLinkState(world.robot, k, computeForwardKinematics=True,
+                                      physicsClientId=world.client)[4]) for k in (9, 10, HAND_LINK, 11))
+    finally:
+        world.close()
+    x_axis, approach = grasp.rotation[:, 0], grasp.rotation[:, 2]
+    closing = (left - right) / np.linalg.norm(left - right)
+    assert abs(np.dot(closing, x_axis)) > 0.999
+    palm = (hand - target) / np.linalg.norm(hand - target)
+    assert np.dot(palm, approach) > 0.999
+    assert np.linalg.norm(target - (grasp.center + plan.retreat * approach)) < 2e-3
+
+
+def test_held_with_friction_dropped_without():
+    grasp = centre_grasp()
+    assert run_trial(box(), grasp, None, SimConfig()).held
+    slippery = run_trial(box(), grasp, None, SimConfig(mu=1e-3))
+    assert slippery.feasible and not slippery.held
+
+
+def test_larger_gripping_force_raises_critical_mass():
+    grasp = centre_grasp()
+    weak = critical_mass(box(), grasp, coarse(n_max=5.0))
+    strong = critical_mass(box(), grasp, coarse(n_max=40.0))
+    assert weak.held and strong.held
+    assert strong.critical_mass > weak.critical_mass
+
+
+def test_same_inputs_same_trial_and_critical_mass():
+    grasp = centre_grasp()
+    first = run_trial(box(), grasp, 0.3, SimConfig())
+    assert first.impacted
+    assert run_trial(box(), grasp, 0.3, SimConfig()) == first
+    config = coarse()
+    assert critical_mass(box(), grasp, config) == critical_mass(box(), grasp, config)
+
+
+def test_heavier_ball_fails_where_lighter_survives():
+    grasp = centre_grasp()
+    assert run_trial(box(), grasp, 0.02, SimConfig()).survived
+    assert not run_trial(box(), grasp, 2.0, SimConfig()).survived
+
+
+def test_too_wide_and_palm_collisions_are_never_executed():
+    wide = (0.09, 0.02, 0.05)
+    result = critical_mass(box(wide), centre_grasp(wide), SimConfig())
+    assert not result.feasible and result.critical_mass == 0.0 and result.trials == 1
+    tall = (0.03, 0.02, 0.15)
+    assert not run_trial(box(tall), centre_grasp(tall), None, SimConfig()).feasible
+    # 10 cm box through its centre: the palm would touch, the hand backs off along the approach.
+    box5 = (0.03, 0.02, 0.10)
+    backed = run_trial(box(box5), centre_grasp(box5), None, SimConfig())
+    assert backed.feasible and backed.retreat > 0
+
+
+def test_non_convex_object_is_decomposed():
+    big = trimesh.creation.icosphere(subdivisions=2, radius=0.03)
+    small = trimesh.creation.icosphere(subdivisions=2, radius=0.015).apply_translation([0, 0, 0.035])
+    union = trimesh.boolean.union([big, small])
+    assert len(SimObject.from_mesh(union, 0.1).hulls) > 1
+    assert len(box().hulls) == 1
+
+
+def test_friction_follows_the_stability_model():
+    config = SimConfig.from_params({"label": {"mu": 0.4, "torsion_k": "1.0e4", "n_max": 15},
+                                    "simulate": {"mass_bounds": [0.0, 3.0], "n_jobs": 2}})
+    assert config.mu == 0.4 and config.n_max == 15.0 and config.mass_bounds == (0.0, 3.0)
+    assert config.pad_spinning == pytest.approx(0.4 / 100.0)
+
+
+def test_load_mesh_rejects_bad_files(tmp_path):
+    with pytest.raises(InputError, match="no such"):
+        load_mesh(tmp_path / "missing.obj")
+    broken = tmp_path / "broken.stl"
+    broken.write_bytes(b"\x00garbage")
+    with pytest.raises(InputError):
+        load_mesh(broken)
+    open_box = trimesh.creation.box(extents=[0.03, 0.03, 0.03])
+    open_box.update_faces(np.arange(len(open_box.faces) - 2))
+    open_box.export(tmp_path / "open.obj")
+    with pytest.raises(InputError, match="watertight"):
+        load_mesh(tmp_path / "open.obj")
+
+
+@pytest.mark.parametrize("data, problem", [
+    ([1, 2], "JSON object"),
+    ({"c1": [0, 0, 0], "c2": [1, 0, 0]}, "lacks angle"),
+    ({"c1": [0, 0], "c2": [1, 0, 0], "angle": 1.0}, "three numbers"),
+    ({"c1": [0, 0, float("nan")], "c2": [1, 0, 0], "angle": 1.0}, "non-finite"),
+    ({"c1": [0, 0, 0], "c2": [0, 0, 0], "angle": 1.0}, "coincide"),
+    ({"c1": "abc", "c2": [1, 0, 0], "angle": 1.0}, "three numbers"),
+])
+def test_grasp_json_is_validated(data, problem):
+    with pytest.raises(InputError, match=problem):
+        grasp_from_json(data, "g.json")
+
+
+def test_cli_prints_clean_json(tmp_path, capsys):
+    trimesh.creation.box(extents=BOX).apply_translation([0, 0, BOX[2] / 2]).export(tmp_path / "box.obj")
+    grasp = write_grasp(tmp_path / "g.json", centre_grasp())
+    assert main(["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp), "--json",
+                 "--mass", "0.025"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["held"] is True and 0.0 < out["critical_mass"] <= 2.0
+    assert out["object_mass"] == 0.025
+
+
+def test_cli_bad_input_is_one_line_and_no_stdout(tmp_path, capsys):
+    trimesh.creation.box(extents=BOX).export(tmp_path / "box.obj")
+    (tmp_path / "bad.json").write_text("{not json", encoding="utf-8")
+    grasp = write_grasp(tmp_path / "g.json", centre_grasp())
+    for argv in (["critical-mass", str(tmp_path / "none.obj"), "--grasp", str(grasp)],
+                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "bad.json")],
+                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp), "--mass", "nan"]):
+        assert main(argv) == 2
+        captured = capsys.readouterr()
+        assert captured.out == ""
+        assert len(captured.err.strip().splitlines()) == 1
+
+
+def test_intuitive_grasp_is_the_narrowest_chord_through_the_centre():
+    mesh = trimesh.creation.box(extents=[0.05, 0.02, 0.06])
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(0.3, [0, 0, 1]))
+    c1, c2 = grasp_sets.intuitive_pair(mesh, np.zeros(3))
+    assert np.linalg.norm(c1 - c2) == pytest.approx(0.02, abs=2e-4)
+    assert np.allclose((c1 + c2) / 2, 0.0, atol=1e-3)
+
+
+def test_validity_pairs_span_the_range_of_S():
+    rng = np.random.default_rng(0)
+    S = rng.random((12, 12))
+    S = np.triu(S, 1) + np.triu(S, 1).T
+    S[0, 1] = S[1, 0] = 0.0
+    points = rng.random((12, 3)) * 0.05
+    pairs = grasp_sets.validity_pairs(S, points, 5)
+    values = [S[i, j] for i, j in pairs]
+    positive = S[np.triu_indices(12, 1)]
+    positive = positive[positive > 0]
+    assert len(pairs) == 5 and values == sorted(values)
+    assert values[0] == positive.min() and values[-1] == positive.max()
+
+
+def test_random_antipodal_pair_is_seeded_and_antipodal():
+    from helpers_sim import box_keypoints
+
+    keypoints = box_keypoints()
+    a = grasp_sets.random_antipodal_pair(keypoints, 0.5, np.random.default_rng(3))
+    assert a == grasp_sets.random_antipodal_pair(keypoints, 0.5, np.random.default_rng(3))
+    assert np.dot(keypoints[3:, a[0]], keypoints[3:, a[1]]) < -0.99
+
+
+@pytest.mark.slow
+def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
+    from stablegrasp.params import load_params
+    from stablegrasp.sim import experiments
+
+    monkeypatch.setattr(experiments, "FIG10", experiments.FIG10[1:2])
+    params = load_params()
+    params["simulate"].update(objects_per_shape=1, validity_grasps=3, mass_bounds=[0.0, 1.0],
+                              tolerance=0.25, approach_angles=3)
+    params["label"]["torsion_k"] = 1.0e4
+    texts = []
+    for run in ("a", "b"):
+        paths = experiments.Paths.under(write_dataset(tmp_path / run))
+        metrics = experiments.simulate(params, paths)
+        texts.append(paths.metrics.read_text())
+        assert (paths.figures / "film_strip.png").is_file()
+        assert (paths.figures / "critical_mass.png").is_file()
+    assert texts[0] == texts[1]
+    entry = metrics["rectangular_prism"]
+    assert entry["network"] is None and entry["analytic_best"] is not None
+    assert entry["validity_grasps"] == 3
+    assert [row["index"] for row in metrics["fig10"]] == [2]
+    assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
