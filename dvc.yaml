@@ -129,11 +129,50 @@ stages:
       - reports/figures/predictor:
           cache: false
 
+  simulate:
+    cmd: python stages/simulate.py
+    deps:
+      - stages/simulate.py
+      - src/stablegrasp/sim
+      - src/stablegrasp/plots/sim.py
+      - src/stablegrasp/plots/common.py
+      - src/stablegrasp/mechanics
+      - src/stablegrasp/inference.py
+      - src/stablegrasp/model
+      - src/stablegrasp/evaluation.py
+      - src/stablegrasp/grasp.py
+      - src/stablegrasp/shapes.py
+      - models
+      - data/objects
+      - data/keypoints
+      - data/labels
+    params:
+      - base.seed
+      - simulate
+      - generate.density
+      - label.mu
+      - label.torsion_k
+      - label.torsion_alpha
+      - label.n_max
+      - label.f_ref
+      - label.torque_length
+      - label.gravity
+      - label.g
+      - label.n_directions
+      - train.cloud_source
+    outs:
+      - reports/metrics/simulate.json:
+          cache: false
+      - reports/figures/simulate:
+          cache: false
+
 metrics:
   - reports/metrics/generate.json
+  - reports/metrics/keypoints.json
   - reports/metrics/label.json
   - reports/metrics/train.json
   - reports/metrics/predictor.json
+  - reports/metrics/simulate.json
 
 plots:
   - reports/figures/train/history.json:

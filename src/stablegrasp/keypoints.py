@@ -12,7 +12,6 @@ Every method starts from, or draws with, the caller's generator, so it is determ
 
 from __future__ import annotations
 
-import logging
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -23,8 +22,6 @@ from tqdm import tqdm
 from stablegrasp.params import rng
 from stablegrasp.shapes import SOURCES
 from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
-
-log = logging.getLogger(__name__)
 
 METHODS = ("feature_fps", "fps", "random")
 #: ``keypoints.normal_weight`` when the caller gives none.

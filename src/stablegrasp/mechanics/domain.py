@@ -30,7 +30,7 @@ _NU = 6.0
 _MAX_NEWTON = 200
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
     """Newton's method on tau obj.z + barrier(f0 + F z) from a strictly feasible z (in place).
 
@@ -106,7 +106,7 @@ def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
     return _MAX_NEWTON
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def pair_setup(Gs, wg):
     """Factor one pair: (full_rank, P (8, 6), Z (8, 2), f0 (8,)) from Gs (6, 8) and w_g (6,)."""
     U, sv, Vt = np.linalg.svd(Gs)
@@ -124,7 +124,7 @@ def pair_setup(Gs, wg):
     return True, P, Z, f0
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def gate(f0, Z, mu):
     """Phase I: (holds, margin, w0 (2,)). holds: the origin is strictly inside D.
 
@@ -158,7 +158,7 @@ def gate(f0, Z, mu):
         tau *= BARRIER_GROWTH
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def radial_steps(P, Z, f0, w0, mu, u):
     """(rho(u), Newton steps): rho = max{t : t u in D}, u (6,) unit, the origin inside D.
 
@@ -195,13 +195,13 @@ def radial_steps(P, Z, f0, w0, mu, u):
         tau *= BARRIER_GROWTH
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def radial(P, Z, f0, w0, mu, u):
     """rho(u) of one unit direction u (6,); see radial_steps."""
     return radial_steps(P, Z, f0, w0, mu, u)[0]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def radial_weight(rho, a):
     """The ray integral of Eq. 1: a^-6 Gamma(7) P(7, a rho) (0 for rho <= 0)."""
     x = a * rho
@@ -228,7 +228,7 @@ def radial_weight(rho, a):
     return 720.0 * p / a ** 6
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def direction_weights(directions):
     """phi(u) = |u_F| + |u_M| of each unit direction: (K,) from (K, 6)."""
     out = np.empty(directions.shape[0])
@@ -239,7 +239,7 @@ def direction_weights(directions):
     return out
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def radial_sum(P, Z, f0, w0, mu, directions, phi, start, stop):
     """Sum of radial_weight over directions[start:stop], the smallest rho and its index."""
     total = 0.0
@@ -254,7 +254,7 @@ def radial_sum(P, Z, f0, w0, mu, directions, phi, start, stop):
     return total, rho_min, k_min
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def support(Gs, wg, mu, v):
     """h_D(v) = max over D of v . x: (6,) direction v, not necessarily unit."""
     total = 0.0
@@ -271,13 +271,13 @@ def support(Gs, wg, mu, v):
     return total
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _sphere_h(Gs, wg, mu, v):
     nv = math.sqrt(np.sum(v * v))
     return support(Gs, wg, mu, v / nv)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def inradius(Gs, wg, mu, u0, upper, steps):
     """Ferrari-Canny epsilon: min over unit v of h(v), by pattern search on the sphere from u0.
 

@@ -1,1 +1,93 @@
-"""placeholder"""
+"""Stability for a torsion exponent alpha other than 2 (slow, general path).
+
+The contact set of Eq. 2, a^2 + b^2 + k |M|^alpha <= mu^2 N^2 with 0 <= N <= n_max, is convex
+for alpha >= 2 but is not a cone, so the closed-form cone machinery of
+:mod:`stablegrasp.mechanics.domain` does not apply. What is computed:
+
+* alpha >= 2: the integral of Eq. 1 over D itself (D is convex and, past the gate, star-shaped
+  about the origin);
+* 1 <= alpha < 2: the contact set is not convex; the integral is taken over the convex hull of
+  D, which is D built from the convex hull of each contact set: the cone over its n_max
+  cross-section, a^2 + b^2 + k (N / n_max)^(2 - alpha) |M|^alpha <= mu^2 N^2 (each smaller
+  cross-section lies inside the scaled n_max one, so this cone is the hull).
+
+rho(u) is a 3-unknown smooth nonlinear programme (t and the 2-D null space of G), solved by
+SLSQP from the gate's most interior point; epsilon is the smallest rho over the direction set
+(an upper bound on the inradius, a few per cent high at 2000 directions).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import minimize
+
+from stablegrasp.mechanics.config import GATE_TOL, RANK_RTOL, StabilityConfig
+from stablegrasp.mechanics.domain import direction_weights, radial_weight
+
+_SLSQP_TOL = 1e-12
+_SPHERE_AREA = math.pi ** 3
+
+
+def _scaled(G: np.ndarray, config: StabilityConfig) -> np.ndarray:
+    """Columns scaled so that the set reads a^2 + b^2 + (h(N)) |M|^alpha <= mu^2 N^2, N <= 1."""
+    m_scale = (config.n_max ** 2 / config.torsion_k) ** (1.0 / config.torsion_alpha)
+    return G * np.tile([config.n_max, config.n_max, config.n_max, m_scale], 2)
+
+
+def _slacks(f: np.ndarray, mu: float, alpha: float) -> np.ndarray:
+    """Constraint values (>= 0 feasible) of both contacts, (6,) from f (8,).
+
+    The friction constraint is written mu N - sqrt(a^2 + b^2 + torsion), concave in f, so that
+    SLSQP sees a convex programme.
+    """
+    out = np.empty(6)
+    for i in range(2):
+        a, b, n, m = f[4 * i: 4 * i + 4]
+        n_pos = max(n, 0.0)
+        torsion = abs(m) ** alpha * (n_pos ** (2.0 - alpha) if alpha < 2.0 else 1.0)
+        out[3 * i] = mu * n - math.sqrt(a * a + b * b + torsion)
+        out[3 * i + 1] = n
+        out[3 * i + 2] = 1.0 - n
+    return out
+
+
+def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfig,
+                           directions: np.ndarray) -> tuple[float, float]:
+    """(S, epsilon) of one pair for any alpha >= 1.
+
+    G : (6, 8) normalised grasp matrix on physical (a, b, N, M); wg : (6,) normalised weight;
+    directions : (K, 6) unit vectors.
+    """
+    Gs = _scaled(G, config)
+    U, sv, Vt = np.linalg.svd(Gs)
+    if sv[5] < RANK_RTOL * sv[0]:
+        return 0.0, 0.0
+    P = np.linalg.pinv(Gs)
+    Z = Vt[6:].T
+    f0 = -P @ wg
+    mu, alpha = config.mu, config.torsion_alpha
+
+    def margin(x):
+        return _slacks(f0 + Z @ x[:2], mu, alpha) - x[2] * np.array([1.0, 0.0, 1.0] * 2)
+
+    start = minimize(lambda x: -x[2], np.zeros(3), method="SLSQP",
+                     constraints=[{"type": "ineq", "fun": margin}],
+                     options={"ftol": _SLSQP_TOL, "maxiter": 500})
+    if not (start.success and start.x[2] > GATE_TOL):
+        return 0.0, 0.0
+    w0 = start.x[:2]
+    phi = direction_weights(directions)
+    rho = np.empty(len(directions))
+    for k, u in enumerate(directions):
+        g = -P @ u
+        res = minimize(lambda x: -x[0], np.array([0.0, *w0]), method="SLSQP",
+                       jac=lambda x: np.array([-1.0, 0.0, 0.0]),
+                       constraints=[{"type": "ineq",
+                                     "fun": lambda x, g=g: _slacks(f0 + x[0] * g + Z @ x[1:],
+                                                                   mu, alpha)}],
+                       options={"ftol": _SLSQP_TOL, "maxiter": 500})
+        rho[k] = max(res.x[0], 0.0)
+    terms = np.array([radial_weight(r, a) for r, a in zip(rho, phi)])
+    return _SPHERE_AREA * float(np.mean(terms)), float(rho.min())

@@ -8,7 +8,9 @@
 * classification: binary cross-entropy of the classifier on ground-truth grasps.
 
 The rotation angle respects the hand's symmetry: a two-finger hand turned half a turn about its
-approach axis is the same grasp.
+approach axis is the same grasp. It reaches the network only through cos theta: through the
+contacts its gradient grows as 1 / width and pins a short predicted grasp (c2 starts next to c1),
+while the centre error alone places the contacts.
 """
 
 from __future__ import annotations
@@ -99,7 +101,8 @@ def prediction_loss(c1: torch.Tensor, c2: torch.Tensor, cos_theta: torch.Tensor,
 
     m1, m2, mc = pick(g1), pick(g2), pick(gc)
     centre = ((c1 + c2) / 2.0 - (m1 + m2) / 2.0).norm(dim=-1)
-    angle = rotation_angle(hand_frames(c1, c2, cos_theta), hand_frames(m1, m2, mc))
+    angle = rotation_angle(hand_frames(c1.detach(), c2.detach(), cos_theta),
+                           hand_frames(m1, m2, mc))
     per_object = centre.mean(1) + rotation_weight * angle.mean(1)
     return per_object[has].mean()
 

@@ -8,7 +8,8 @@ Choices, fixed before any result was seen (``../shared/design/evaluation.md``):
 * **Object.** Its mesh, as given in world coordinates, with the recorded mass, centre of mass and
   inertia (about the centre of mass, world axes; set through the principal axes). A convex mesh
   collides as its convex hull; a non-convex one (volume below ``CONVEX_VOLUME_RATIO`` of its hull)
-  as pybullet's V-HACD decomposition, made once per object and written as a multi-object OBJ.
+  as pybullet's V-HACD decomposition, made once per object and written as a multi-object OBJ
+  (pybullet loads each ``o`` of it as one convex piece of a compound).
 * **Friction.** pybullet multiplies the two bodies' lateral friction: the finger pads carry the
   model's mu and everything else 1, so pad-object friction is mu. Spinning friction combines as
   s_pad * mu_obj + s_obj * mu_pad: the pads carry mu / sqrt(k) and the object 0, so the torsion
@@ -38,7 +39,8 @@ from stablegrasp.shapes import mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
 CONVEX_VOLUME_RATIO = 0.995
-#: V-HACD voxel count: at 1e5 it merges the two hemispheres into one hull, at 4e5 it splits them.
+#: V-HACD voxel count: 4e5 splits the two-hemisphere object into its two domes with about 3.5 %
+#: excess volume (5 % at 1e5), in under 2 s.
 VHACD_RESOLUTION = 400_000
 PANDA_URDF = "franka_panda/panda.urdf"
 PLANE_URDF = "plane.urdf"
@@ -144,7 +146,11 @@ def box_mesh(size: np.ndarray, center: np.ndarray) -> trimesh.Trimesh:
 
 
 def convex_pieces(mesh: trimesh.Trimesh) -> tuple[np.ndarray, ...]:
-    """The convex pieces ``mesh`` collides as: its hull, or V-HACD's hulls, each (k, 3)."""
+    """The convex pieces ``mesh`` collides as: its hull, or V-HACD's hulls, each (k, 3).
+
+    When V-HACD finds one piece only (a nearly convex object) the exact hull is used instead:
+    V-HACD's single piece is voxelised and a little larger.
+    """
     hull = mesh.convex_hull
     if mesh.volume >= CONVEX_VOLUME_RATIO * hull.volume:
         return (np.asarray(hull.vertices, dtype=np.float64),)
@@ -158,9 +164,19 @@ def convex_pieces(mesh: trimesh.Trimesh) -> tuple[np.ndarray, ...]:
             p.vhacd(src, dst, log, resolution=VHACD_RESOLUTION, physicsClientId=client)
         finally:
             p.disconnect(client)
-        pieces = trimesh.load(dst, split_object=True, group_material=False, process=False)
-    geoms = list(pieces.geometry.values()) if isinstance(pieces, trimesh.Scene) else [pieces]
-    return tuple(np.asarray(g.vertices, dtype=np.float64) for g in geoms)
+        pieces = _read_pieces(dst)
+    return pieces if len(pieces) > 1 else (np.asarray(hull.vertices, dtype=np.float64),)
+
+
+def _read_pieces(path: str) -> tuple[np.ndarray, ...]:
+    """The vertices (k, 3) of each object (``o`` line) of an OBJ file, as V-HACD writes them."""
+    pieces: list[list[list[float]]] = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        if line.startswith("o "):
+            pieces.append([])
+        elif line.startswith("v ") and pieces:
+            pieces[-1].append([float(v) for v in line.split()[1:4]])
+    return tuple(np.asarray(piece, dtype=np.float64) for piece in pieces if len(piece) >= 4)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,254 @@
+"""The ``label`` stage: S, epsilon and force closure of every keypoint pair of every object.
+
+For each object of ``data/objects/index.json`` and each cloud source, the keypoints
+``data/keypoints/<id>/<source>.npy`` (6, n), the centre of mass and the mass of
+``data/objects/<id>/meta.json`` give ``data/labels/<id>/<source>.npz`` (docs/data.md). Work is
+spread with joblib (``label.backend``: loky, or dask on the cluster at ``label.scheduler``, a
+local one when empty). The stage resumes: a labels file whose fingerprint (the keypoint bytes,
+mass, centre of mass, the label parameters and the model's precision constants) matches is kept,
+a stale one is recomputed, and files of objects no longer listed are deleted. Every file is
+written atomically, so a killed run leaves none half-written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import joblib
+import numpy as np
+from tqdm import tqdm
+
+from stablegrasp.errors import InputError
+from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
+from stablegrasp.mechanics import config as mconfig
+from stablegrasp.shapes import KINDS, SOURCES
+from stablegrasp.storage import load_json, load_npy, load_npz, save_json, save_npz
+
+log = logging.getLogger(__name__)
+
+#: Directions of the large set that the direction-set error is measured against.
+REFERENCE_DIRECTIONS = 1 << 15
+#: The precision constants a labels file depends on besides its parameters.
+_MODEL_CONSTANTS = {name: getattr(mconfig, name) for name in (
+    "RANK_RTOL", "VERTICAL_TOL", "GATE_TOL", "RHO_RTOL", "RHO_ATOL", "COARSE_DIRECTIONS",
+    "REFINE_FRACTION", "REFINE_MIN_PAIRS", "EPSILON_SEARCH_STEPS", "DIRECTION_SEED")}
+_LABEL_KEYS = ("S", "epsilon", "force_closure", "best_pair", "seconds", "fingerprint")
+
+
+def config_from_params(group: Mapping[str, Any]) -> StabilityConfig:
+    """The stability config of the ``label`` params group; bad values are an InputError."""
+    try:
+        return StabilityConfig.from_params(group)
+    except (TypeError, ValueError) as exc:
+        raise InputError("params.yaml", f"label: {exc}") from None
+
+
+def read_keypoints(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(raw (6, n) array, points (n, 3) float64, outward normals (n, 3) float64) of one file."""
+    raw = load_npy(path)
+    if raw.ndim != 2 or raw.shape[0] != 6 or raw.shape[1] < 2 or not np.all(np.isfinite(raw)):
+        raise InputError(path, f"expected a finite (6, n) keypoint array, got {raw.shape}")
+    kp = raw.astype(np.float64)
+    return raw, kp[:3].T.copy(), kp[3:].T.copy()
+
+
+def read_meta(path: Path) -> tuple[np.ndarray, float, str]:
+    """(centre of mass (3,), mass, kind) from an object's meta.json."""
+    meta = load_json(path)
+    try:
+        com = np.asarray(meta["center_of_mass"], dtype=np.float64).reshape(3)
+        mass = float(meta["mass"])
+        kind = str(meta["kind"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(path, f"needs center_of_mass (3 numbers), mass and kind: {exc}") from None
+    if not (np.all(np.isfinite(com)) and np.isfinite(mass) and mass >= 0):
+        raise InputError(path, "center_of_mass and mass must be finite, mass non-negative")
+    return com, mass, kind
+
+
+def fingerprint(raw: np.ndarray, com: np.ndarray, mass: float, config: StabilityConfig) -> str:
+    """Hex digest of everything a labels file is computed from."""
+    h = hashlib.sha256()
+    h.update(f"{raw.dtype.str}{raw.shape}".encode())
+    h.update(np.ascontiguousarray(raw).tobytes())
+    h.update(json.dumps({"com": [float(x) for x in com], "mass": float(mass),
+                         "config": config.as_dict(), "model": _MODEL_CONSTANTS},
+                        sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def label_cloud(points: np.ndarray, normals: np.ndarray, com: np.ndarray, mass: float,
+                config: StabilityConfig) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The arrays of one labels file (without fingerprint) and the coarse errors (m,).
+
+    points, normals : (n, 3) float64 keypoints and outward normals; com : (3,); mass : kg.
+    """
+    start = time.perf_counter()
+    labels = object_labels(points, normals, center=com, mass=mass, config=config)
+    arrays = {"S": labels.S, "epsilon": labels.epsilon, "force_closure": labels.force_closure,
+              "best_pair": labels.best_pair,
+              "seconds": np.float64(time.perf_counter() - start)}
+    return arrays, labels.coarse_error
+
+
+def _summary(object_id: str, kind: str, source: str, arrays: Mapping[str, np.ndarray],
+             coarse_error: np.ndarray, skipped: bool) -> dict[str, Any]:
+    S = arrays["S"]
+    n = len(S)
+    iu = np.triu_indices(n, 1)
+    return {"id": object_id, "kind": kind, "source": source, "skipped": skipped,
+            "seconds": float(arrays["seconds"]), "holding": float(np.mean(S[iu] > 0)),
+            "best_S": float(S.max()), "coarse_error": [float(e) for e in coarse_error]}
+
+
+def label_one(object_id: str, source: str, objects_dir: str, keypoints_dir: str, out_dir: str,
+              config: StabilityConfig) -> dict[str, Any]:
+    """Label one cloud unless its file is current; returns its summary for the metrics."""
+    raw, points, normals = read_keypoints(Path(keypoints_dir) / object_id / f"{source}.npy")
+    com, mass, kind = read_meta(Path(objects_dir) / object_id / "meta.json")
+    digest = fingerprint(raw, com, mass, config)
+    path = Path(out_dir) / object_id / f"{source}.npz"
+    if path.exists():
+        try:
+            old = load_npz(path)
+            if set(_LABEL_KEYS) <= set(old) and str(old["fingerprint"]) == digest:
+                return _summary(object_id, kind, source, old, np.zeros(0), skipped=True)
+        except InputError:
+            log.warning("%s: unreadable, recomputing", path)
+    arrays, coarse_error = label_cloud(points, normals, com, mass, config)
+    save_npz(path, **arrays, fingerprint=np.array(digest))
+    return _summary(object_id, kind, source, arrays, coarse_error, skipped=False)
+
+
+def _prune(out_dir: Path, ids: set[str]) -> None:
+    """Delete labels of objects no longer listed and stray files (e.g. of a killed run)."""
+    if not out_dir.exists():
+        return
+    keep = {f"{s}.npz" for s in SOURCES}
+    for entry in out_dir.iterdir():
+        if entry.is_dir() and entry.name in ids:
+            for f in entry.iterdir():
+                if f.name not in keep:
+                    shutil.rmtree(f) if f.is_dir() else f.unlink()
+        else:
+            shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
+
+
+@contextlib.contextmanager
+def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
+    """joblib's parallel config for ``loky`` or ``dask`` (a Client on scheduler, or local)."""
+    if backend == "loky":
+        with joblib.parallel_config(backend="loky", n_jobs=n_jobs):
+            yield
+        return
+    if backend != "dask":
+        raise InputError("params.yaml", f"label.backend must be loky or dask, got {backend!r}")
+    from dask.distributed import Client, LocalCluster
+
+    with contextlib.ExitStack() as stack:
+        if scheduler:
+            client = stack.enter_context(Client(scheduler))
+        else:
+            cluster = stack.enter_context(LocalCluster(n_workers=n_jobs, threads_per_worker=1,
+                                                       dashboard_address=None))
+            client = stack.enter_context(Client(cluster))
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        with joblib.parallel_config(backend="dask", n_jobs=n_workers):
+            yield
+
+
+def direction_set_error(summaries: list[dict[str, Any]], objects_dir: Path, keypoints_dir: Path,
+                        config: StabilityConfig) -> dict[str, Any]:
+    """|S_n / S_large - 1| of each kind's first best pair: the estimator's error at n directions.
+
+    S_large uses REFERENCE_DIRECTIONS directions of the same quasi-random sequence.
+    """
+    large = direction_set(REFERENCE_DIRECTIONS)
+    errors = {}
+    for kind in KINDS:
+        row = next((r for r in summaries if r["kind"] == kind and r["best_S"] > 0), None)
+        if row is None:
+            continue
+        _, points, normals = read_keypoints(keypoints_dir / row["id"] / f"{row['source']}.npy")
+        com, mass, _ = read_meta(objects_dir / row["id"] / "meta.json")
+        i, j = load_npz(Path(row["path"]))["best_pair"]
+        radius = float(np.max(np.linalg.norm(points - com, axis=1)))
+        args = (points[i], normals[i], points[j], normals[j])
+        kw = dict(center=com, mass=mass, config=config, radius=radius)
+        s_n = pair_stability(*args, **kw, directions=direction_set(config.n_directions))
+        s_large = pair_stability(*args, **kw, directions=large)
+        errors[kind] = abs(s_n / s_large - 1.0)
+    values = list(errors.values())
+    return {"reference_directions": REFERENCE_DIRECTIONS, "by_shape": errors,
+            "median": float(np.median(values)) if values else None,
+            "max": float(np.max(values)) if values else None}
+
+
+def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConfig,
+             group: Mapping[str, Any], direction_error: dict[str, Any]) -> dict[str, Any]:
+    seconds = np.array([r["seconds"] for r in summaries])
+    coarse = np.array([e for r in summaries for e in r["coarse_error"]])
+    by_kind = {k: [r for r in summaries if r["kind"] == k] for k in KINDS}
+    return {
+        "clouds": len(summaries),
+        "computed": sum(not r["skipped"] for r in summaries),
+        "wall_seconds": wall,
+        "n_jobs": int(group.get("n_jobs", 1)), "backend": group.get("backend", "loky"),
+        "seconds_per_cloud": {"median": float(np.median(seconds)) if len(seconds) else None,
+                              "total": float(seconds.sum())},
+        "holding_fraction": {k: float(np.mean([r["holding"] for r in rows]))
+                             for k, rows in by_kind.items() if rows},
+        "mean_best_S": {k: float(np.mean([r["best_S"] for r in rows]))
+                        for k, rows in by_kind.items() if rows},
+        "coarse_error": {"pairs": int(len(coarse)),
+                         "median": float(np.median(coarse)) if len(coarse) else None,
+                         "p95": float(np.percentile(coarse, 95)) if len(coarse) else None,
+                         "note": f"|S on the first {mconfig.COARSE_DIRECTIONS} directions / S on "
+                                 f"{config.n_directions} - 1| of the refined pairs (this run)"},
+        "direction_set_error": direction_error,
+    }
+
+
+def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: str | Path,
+                  metrics_path: str | Path, figures_dir: str | Path | None,
+                  group: Mapping[str, Any]) -> dict[str, Any]:
+    """Run the stage: label every listed object and source, write metrics and figures.
+
+    group : the ``label`` params group. Returns the metrics dict.
+    """
+    objects_dir, keypoints_dir, out_dir = Path(objects_dir), Path(keypoints_dir), Path(out_dir)
+    config = config_from_params(group)
+    index = load_json(objects_dir / "index.json")
+    try:
+        objects = [(str(o["id"]), str(o["kind"])) for o in index["objects"]]
+    except (KeyError, TypeError) as exc:
+        raise InputError(objects_dir / "index.json", f"expected objects with id and kind: {exc}"
+                         ) from None
+    _prune(out_dir, {oid for oid, _ in objects})
+    tasks = [(oid, source) for oid, _ in objects for source in SOURCES]
+    n_jobs = int(group.get("n_jobs", 1))
+    start = time.perf_counter()
+    with _backend(str(group.get("backend", "loky")), str(group.get("scheduler") or ""), n_jobs):
+        results = joblib.Parallel(return_as="generator")(
+            joblib.delayed(label_one)(oid, source, str(objects_dir), str(keypoints_dir),
+                                      str(out_dir), config) for oid, source in tasks)
+        summaries = list(tqdm(results, total=len(tasks), desc="label", unit="cloud",
+                              disable=None))
+    wall = time.perf_counter() - start
+    for row in summaries:
+        row["path"] = str(out_dir / row["id"] / f"{row['source']}.npz")
+    direction_error = direction_set_error(summaries, objects_dir, keypoints_dir, config)
+    metrics = _metrics(summaries, wall, config, group, direction_error)
+    save_json(metrics_path, metrics)
+    if figures_dir is not None:
+        from stablegrasp.plots.labels import label_figures
+
+        label_figures(summaries, keypoints_dir, Path(figures_dir))
+    return metrics
