@@ -39,7 +39,14 @@ stages:
     deps:
       - stages/label.py
       - src/stablegrasp/labelling.py
-      - src/stablegrasp/mechanics
+      - src/stablegrasp/mechanics/__init__.py
+      - src/stablegrasp/mechanics/config.py
+      - src/stablegrasp/mechanics/contact.py
+      - src/stablegrasp/mechanics/directions.py
+      - src/stablegrasp/mechanics/domain.py
+      - src/stablegrasp/mechanics/stability.py
+      - src/stablegrasp/mechanics/torsion.py
+      - src/stablegrasp/plots/labels.py
       - data/objects
       - data/keypoints
     params:

@@ -81,3 +81,22 @@ def write_dataset(root: Path, per_kind: int = 2, points: int = 400, keypoints: i
             index.append({"id": oid, "kind": kind})
     save_json(paths.objects / "index.json", {"objects": index})
     return paths
+
+
+#: A narrow network with every part present, for fast tests.
+TINY_MODEL = dict(candidates=12, neighbours=6, global_dim=64, global_widths=[16, 16, 32, 32],
+                  local_widths=[8, 16, 24], local_rank=6, sampler_hidden=[64, 64], global_k=8)
+
+
+def tiny_params(root: Path) -> dict:
+    """The repository's params with a tiny network, one epoch, and MLflow under ``root``."""
+    from stablegrasp.params import load_params
+
+    params = load_params()
+    params["pretrain"].update(epochs=1, batch_size=4)
+    params["train"].update(
+        pretrained=False, max_epochs=1, batch_size=2, lr=1e-3, threads=1,
+        split={"train": 0.5, "val": 0.25, "test": 0.25},
+        model={**params["train"]["model"], **TINY_MODEL},
+        mlflow_uri=f"sqlite:///{root / 'mlflow.db'}", mlflow_artifacts=str(root / "mlartifacts"))
+    return params

@@ -38,7 +38,31 @@ def label(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Analytic stability S of every keypoint pair of CLOUD; print the best TOP pairs."""
-    raise NotImplementedError("label: see issue 3")
+    from stablegrasp.labelling import label_user_cloud
+    from stablegrasp.loader import load_cloud
+    from stablegrasp.params import load_params
+
+    params = load_params()
+    data = load_cloud(cloud)
+    normals = data.normals
+    if normals is None:
+        from stablegrasp.sensing import estimate_normals
+
+        typer.echo(f"stablegrasp: {cloud} has no normals; estimating them (open3d)", err=True)
+        normals = estimate_normals(data.points)
+    result = label_user_cloud(data.points, normals, params, cloud, top)
+    lines = [f"{cloud}: {result['points']} points, {result['keypoints']} keypoints, "
+             f"mass {result['mass']:.3f} kg, {result['pairs_holding']} pairs hold",
+             f"{'rank':>4} {'i':>3} {'j':>3} {'S':>9} {'epsilon':>8} {'fc':>3}  "
+             f"{'p1 (m)':<26} {'n1':<22} {'p2 (m)':<26} {'n2':<22}"]
+    fmt = "({:+.4f}, {:+.4f}, {:+.4f})".format
+    fmt_n = "({:+.2f}, {:+.2f}, {:+.2f})".format
+    for rank, pair in enumerate(result["pairs"], 1):
+        i, j = pair["keypoints"]
+        lines.append(f"{rank:>4} {i:>3} {j:>3} {pair['S']:>9.3f} {pair['epsilon']:>8.4f} "
+                     f"{'yes' if pair['force_closure'] else 'no':>3}  {fmt(*pair['p1']):<26} "
+                     f"{fmt_n(*pair['n1']):<22} {fmt(*pair['p2']):<26} {fmt_n(*pair['n2']):<22}")
+    _emit(result, as_json, "\n".join(lines))
 
 
 @app.command()

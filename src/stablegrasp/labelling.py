@@ -38,7 +38,8 @@ REFERENCE_DIRECTIONS = 1 << 15
 #: The precision constants a labels file depends on besides its parameters.
 _MODEL_CONSTANTS = {name: getattr(mconfig, name) for name in (
     "RANK_RTOL", "VERTICAL_TOL", "GATE_TOL", "RHO_RTOL", "RHO_ATOL", "COARSE_DIRECTIONS",
-    "REFINE_FRACTION", "REFINE_MIN_PAIRS", "EPSILON_SEARCH_STEPS", "DIRECTION_SEED")}
+    "REFINE_FRACTION", "REFINE_MIN_PAIRS", "EPSILON_SEARCH_STEPS", "EPSILON_STARTS",
+    "EPSILON_PATTERN_SEED", "BOUNDARY_SHIFT", "DIRECTION_SEED")}
 _LABEL_KEYS = ("S", "epsilon", "force_closure", "best_pair", "seconds", "fingerprint")
 
 
@@ -252,3 +253,57 @@ def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: s
 
         label_figures(summaries, keypoints_dir, Path(figures_dir))
     return metrics
+
+
+def hull_mass_properties(points: np.ndarray, density: float, source: str | Path
+                         ) -> tuple[np.ndarray, float]:
+    """(centre of mass (3,), mass) of a user's cloud: the convex hull's volume centroid, and
+    its volume x density. points : (n, 3). A flat or too small cloud is an InputError."""
+    import trimesh
+    from scipy.spatial import QhullError
+
+    try:
+        hull = trimesh.convex.convex_hull(points)
+    except (QhullError, ValueError) as exc:
+        raise InputError(source, f"the cloud has no 3-D convex hull: {exc}") from None
+    volume = float(hull.volume)
+    if not (np.isfinite(volume) and volume > 0):
+        raise InputError(source, "the cloud is flat: its convex hull has no volume")
+    return np.asarray(hull.center_mass, dtype=np.float64), volume * density
+
+
+def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[str, Any],
+                     source: str | Path, top: int) -> dict[str, Any]:
+    """Keypoints, centre of mass, mass and the best ``top`` pairs of a user's cloud.
+
+    points, normals : (n, 3) float64 (normals outward); params : the whole params.yaml (its
+    ``keypoints``, ``generate.density``, ``label`` and ``base.seed``). The keypoints are chosen
+    as the pipeline chooses them. Returns a JSON-ready dict.
+    """
+    from stablegrasp.keypoints import select_keypoints
+    from stablegrasp.params import rng
+
+    config = config_from_params(params["label"])
+    kp = params["keypoints"]
+    count = min(int(kp["count"]), len(points))
+    if count < 2:
+        raise InputError(source, "the cloud needs at least 2 points")
+    chosen = select_keypoints(points, normals, count, kp["method"],
+                              rng(params["base"]["seed"], "keypoints", "cli", str(source)),
+                              float(kp.get("normal_weight", 0.5)))
+    com, mass = hull_mass_properties(points, float(params["generate"]["density"]), source)
+    kpts, knrm = points[chosen], normals[chosen]
+    labels = object_labels(kpts, knrm, center=com, mass=mass, config=config)
+    iu, ju = np.triu_indices(len(kpts), 1)
+    order = np.argsort(-labels.S[iu, ju], kind="stable")[:top]
+    pairs = []
+    for k in order:
+        i, j = int(iu[k]), int(ju[k])
+        pairs.append({"keypoints": [i, j], "indices": [int(chosen[i]), int(chosen[j])],
+                      "S": float(labels.S[i, j]), "epsilon": float(labels.epsilon[i, j]),
+                      "force_closure": bool(labels.force_closure[i, j]),
+                      "p1": kpts[i].tolist(), "n1": knrm[i].tolist(),
+                      "p2": kpts[j].tolist(), "n2": knrm[j].tolist()})
+    return {"cloud": str(source), "points": int(len(points)), "keypoints": int(len(kpts)),
+            "center_of_mass": com.tolist(), "mass": mass,
+            "pairs_holding": int(np.count_nonzero(labels.S[iu, ju] > 0)), "pairs": pairs}

@@ -18,8 +18,11 @@ RANK_RTOL = 1e-9
 #: tangent frame.
 VERTICAL_TOL = 1e-9
 #: The origin is in D when the gate's phase-I programme finds a margin below minus this (in
-#: normalised normal force, N / n_max): boundary cases within it count as not holding.
+#: normalised normal force, N / n_max); within +-GATE_TOL the origin is on the boundary.
 GATE_TOL = 1e-9
+#: Where the origin is on the boundary of D (|sigma*| <= GATE_TOL), rays start from this
+#: fraction of the way to an interior point (moves rho by about as much; epsilon is 0 there).
+BOUNDARY_SHIFT = 1e-6
 #: Radial function: the barrier method stops when its duality bound nu / tau is below
 #: max(RHO_RTOL * t, RHO_ATOL) (normalised wrench units; rho is typically 0.1-10, and a ray of
 #: length 1e-6 adds about 1e-42 to S).
@@ -28,10 +31,10 @@ RHO_ATOL = 1e-6
 #: Newton iterations stop when the Newton decrement squared is below NEWTON_TOL (final
 #: centring, and the gate) or LOOSE_TOL (intermediate centrings of the long-step method).
 NEWTON_TOL = 1e-10
-LOOSE_TOL = 1.0
+LOOSE_TOL = 4.0
 #: The barrier parameter starts at TAU_START and grows by BARRIER_GROWTH between centrings.
 TAU_START = 1.0
-BARRIER_GROWTH = 30.0
+BARRIER_GROWTH = 100
 #: Coarse pass of object_stability: this many directions (a prefix of the direction set) for
 #: every pair that holds ...
 COARSE_DIRECTIONS = 128
@@ -40,8 +43,12 @@ COARSE_DIRECTIONS = 128
 #: the coarse estimate's error (see metrics) is well inside the margin this leaves.
 REFINE_FRACTION = 0.5
 REFINE_MIN_PAIRS = 10
-#: Local refinement of Ferrari-Canny epsilon: pattern-search steps on the unit sphere.
-EPSILON_SEARCH_STEPS = 60
+#: Local refinement of Ferrari-Canny epsilon: pattern-search steps on the unit sphere, from the
+#: direction of the smallest rho and the EPSILON_STARTS directions of smallest support value;
+#: the oblique moves are seeded by EPSILON_PATTERN_SEED.
+EPSILON_SEARCH_STEPS = 200
+EPSILON_STARTS = 3
+EPSILON_PATTERN_SEED = 5
 #: Seed of the fixed (scrambled Sobol) direction set: part of the estimator's definition.
 DIRECTION_SEED = 20240611
 #: The paper's literal method: sampled feasible force combinations per pair, and its seed.
@@ -49,6 +56,20 @@ LITERAL_SAMPLES = 2000
 LITERAL_SEED = 7
 
 TORQUE_LENGTH_NAMES = ("object_radius", "grasp_span")
+
+
+def _number(value: Any) -> Any:
+    """A float from an int or a numeric string (YAML 1.1 reads ``1.0e4`` as a string)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,11 +118,10 @@ class StabilityConfig:
         """The config from the ``label`` params group (keys that are not fields are ignored)."""
         names = {f.name for f in dataclasses.fields(cls)}
         values = {k: v for k, v in group.items() if k in names}
-        if isinstance(values.get("torque_length"), (int, float)):
-            values["torque_length"] = float(values["torque_length"])
-        for name in ("mu", "torsion_k", "torsion_alpha", "n_max", "f_ref", "g"):
-            if isinstance(values.get(name), int):
-                values[name] = float(values[name])
+        for name in ("mu", "torsion_k", "torsion_alpha", "n_max", "f_ref", "g", "torque_length"):
+            values[name] = _number(values[name]) if name in values else None
+            if values[name] is None:
+                del values[name]
         return cls(**values)
 
     def as_dict(self) -> dict[str, Any]:

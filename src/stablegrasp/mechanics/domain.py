@@ -10,7 +10,10 @@ self-concordant barrier ``-log(s^2 - |q|^2) - log(1 - N)`` of each contact: exac
 tolerances of :mod:`stablegrasp.mechanics.config` in about 30 Newton steps of a 3 x 3 system.
 
 * gate: origin in D  <=>  the phase-I programme ``min sigma : |q_i| <= mu N_i + sigma,
-  N_i <= 1 + sigma`` over w ends below zero; its solution is the start of every radial solve.
+  N_i <= 1 + sigma`` over w ends at or below zero; its solution is the start of every radial
+  solve. Where the origin is on the boundary of D (sigma* = 0: gravity off, no force closure)
+  the radial solves start from the origin moved towards an interior point by BOUNDARY_SHIFT
+  (see :func:`stablegrasp.mechanics.stability`), which moves rho by about that much.
 * radial function: rho(u) = max{t : t u + w_g + Gs f = 0, f feasible}.
 * support function: h(v) = sum_i max(0, c_N + mu |(c_a, c_b, c_M)|) - v . w_g with c = -Gs_i^T v.
 """
@@ -31,13 +34,77 @@ _MAX_NEWTON = 200
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
+def _value(f0, F, gamma, obj, mu, z0, z1, z2, tau):
+    """tau obj.z + barrier(f0 + F z) at z = (z0, z1, z2); inf outside the domain."""
+    val = tau * (obj[0] * z0 + obj[1] * z1 + obj[2] * z2)
+    gz = gamma[0] * z0 + gamma[1] * z1 + gamma[2] * z2
+    for i in range(2):
+        r = 4 * i
+        a = f0[r] + F[r, 0] * z0 + F[r, 1] * z1 + F[r, 2] * z2
+        b = f0[r + 1] + F[r + 1, 0] * z0 + F[r + 1, 1] * z1 + F[r + 1, 2] * z2
+        n = f0[r + 2] + F[r + 2, 0] * z0 + F[r + 2, 1] * z1 + F[r + 2, 2] * z2
+        m = f0[r + 3] + F[r + 3, 0] * z0 + F[r + 3, 1] * z1 + F[r + 3, 2] * z2
+        s = mu * n + gz
+        d = s * s - a * a - b * b - m * m
+        lin = 1.0 - n + gz
+        if s <= 0.0 or d <= 0.0 or lin <= 0.0:
+            return np.inf
+        val -= math.log(d) + math.log(lin)
+    return val
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _max_step(f0, F, gamma, mu, z, dz0, dz1, dz2):
+    """The largest alpha with z + alpha dz still in the closed domain (inf when unbounded)."""
+    alpha = np.inf
+    gz = gamma[0] * z[0] + gamma[1] * z[1] + gamma[2] * z[2]
+    gd = gamma[0] * dz0 + gamma[1] * dz1 + gamma[2] * dz2
+    for i in range(2):
+        r = 4 * i
+        a = f0[r] + F[r, 0] * z[0] + F[r, 1] * z[1] + F[r, 2] * z[2]
+        b = f0[r + 1] + F[r + 1, 0] * z[0] + F[r + 1, 1] * z[1] + F[r + 1, 2] * z[2]
+        n = f0[r + 2] + F[r + 2, 0] * z[0] + F[r + 2, 1] * z[1] + F[r + 2, 2] * z[2]
+        m = f0[r + 3] + F[r + 3, 0] * z[0] + F[r + 3, 1] * z[1] + F[r + 3, 2] * z[2]
+        da = F[r, 0] * dz0 + F[r, 1] * dz1 + F[r, 2] * dz2
+        db = F[r + 1, 0] * dz0 + F[r + 1, 1] * dz1 + F[r + 1, 2] * dz2
+        dn = F[r + 2, 0] * dz0 + F[r + 2, 1] * dz1 + F[r + 2, 2] * dz2
+        dm = F[r + 3, 0] * dz0 + F[r + 3, 1] * dz1 + F[r + 3, 2] * dz2
+        s = mu * n + gz
+        ds = mu * dn + gd
+        if ds < 0.0:
+            alpha = min(alpha, -s / ds)
+        dl = gd - dn
+        if dl < 0.0:
+            alpha = min(alpha, -(1.0 - n + gz) / dl)
+        # s(alpha)^2 - |q(alpha)|^2 = qa alpha^2 + qb alpha + qc, qc > 0: its first positive root
+        qa = ds * ds - da * da - db * db - dm * dm
+        qb = 2.0 * (s * ds - a * da - b * db - m * dm)
+        qc = s * s - a * a - b * b - m * m
+        if qa == 0.0:
+            if qb < 0.0:
+                alpha = min(alpha, -qc / qb)
+        else:
+            disc = qb * qb - 4.0 * qa * qc
+            if disc >= 0.0:
+                root = math.sqrt(disc)
+                # the two roots, computed without cancellation
+                q = -0.5 * (qb + math.copysign(root, qb))
+                for t in (q / qa, qc / q if q != 0.0 else np.inf):
+                    if t > 0.0:
+                        alpha = min(alpha, t)
+    return alpha
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
     """Newton's method on tau obj.z + barrier(f0 + F z) from a strictly feasible z (in place).
 
     f0 : (8,), F : (8, 3), gamma : (3,) the shift added to mu N and to 1 - N (phase I),
-    obj : (3,), work : (4, 3) scratch. Damped steps 1 / (1 + lambda) keep z strictly feasible
-    (self-concordance); stops when the Newton decrement squared is below tol. Returns the
-    number of steps, or -1 when the Hessian stops being positive definite.
+    obj : (3,), work : (4, 3) scratch. Far from the centre, steps go up to 0.99 of the way to
+    the domain's boundary with Armijo backtracking; near it (Newton decrement below 1/4) full
+    Newton steps, which self-concordance keeps strictly feasible. Stops when the decrement
+    squared is below tol; returns the number of steps, or -1 when the Hessian stops being
+    positive definite.
     """
     grad = work[0]
     ds = work[1]
@@ -97,7 +164,17 @@ def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
         dz0 = (y0 - l10 * dz1 - l20 * dz2) / l00
         if not lam2 < 1e300:
             return -1
-        step = 1.0 if lam2 < 0.0625 else 1.0 / (1.0 + math.sqrt(lam2))
+        if lam2 < 0.0625:  # inside the Dikin ellipsoid: the full step is safe and quadratic
+            step = 1.0
+        else:  # a long step: up to 0.99 of the way to the boundary, then Armijo backtracking
+            step = min(1.0, 0.99 * _max_step(f0, F, gamma, mu, z, dz0, dz1, dz2))
+            here = _value(f0, F, gamma, obj, mu, z[0], z[1], z[2], tau)
+            for _ in range(40):
+                there = _value(f0, F, gamma, obj, mu, z[0] + step * dz0, z[1] + step * dz1,
+                               z[2] + step * dz2, tau)
+                if there <= here - 0.01 * step * lam2:
+                    break
+                step *= 0.5
         z[0] += step * dz0
         z[1] += step * dz1
         z[2] += step * dz2
@@ -126,9 +203,9 @@ def pair_setup(Gs, wg):
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def gate(f0, Z, mu):
-    """Phase I: (holds, margin, w0 (2,)). holds: the origin is strictly inside D.
-
-    margin is the phase-I optimum sigma* (negative when holding), w0 the start of radial solves.
+    """Phase I: (status, margin, w (2,)). status 1: the origin is strictly inside D, w the
+    start of every radial solve; 0: on its boundary (within GATE_TOL; gravity off without force
+    closure is the usual case); -1: outside D. margin is the phase-I optimum sigma*.
     """
     F = np.zeros((8, 3))
     F[:, 0] = Z[:, 0]
@@ -141,21 +218,25 @@ def gate(f0, Z, mu):
         q = math.sqrt(f0[r] ** 2 + f0[r + 1] ** 2 + f0[r + 3] ** 2)
         sigma0 = max(sigma0, q - mu * f0[r + 2], f0[r + 2] - 1.0, -mu * f0[r + 2])
     z = np.array([0.0, 0.0, sigma0 + 1.0])
-    tau = 1.0
-    w0 = np.zeros(2)
+    last = z.copy()
     work = np.empty((4, 3))
+    tau = 1.0
     while True:
         if _centre(f0, F, gamma, obj, mu, z, tau, NEWTON_TOL, work) < 0:
-            return False, 0.0, w0
+            z[:] = last
+            break
         gap = _NU / tau
-        if z[2] - gap > -GATE_TOL:
-            if gap < GATE_TOL:
-                return False, z[2], w0
-        elif z[2] < 0.0 and gap < 0.01 * -z[2]:
-            w0[0] = z[0]
-            w0[1] = z[1]
-            return True, z[2], w0
+        if z[2] < 0.0 and gap < 0.01 * -z[2]:
+            return 1, z[2], z[:2].copy()
+        if z[2] - gap > GATE_TOL or gap < GATE_TOL:
+            break
+        last[:] = z
         tau *= BARRIER_GROWTH
+    if z[2] < -GATE_TOL:
+        return 1, z[2], z[:2].copy()
+    if z[2] - _NU / tau <= GATE_TOL:
+        return 0, z[2], z[:2].copy()
+    return -1, z[2], z[:2].copy()
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -278,29 +359,48 @@ def _sphere_h(Gs, wg, mu, v):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def inradius(Gs, wg, mu, u0, upper, steps):
-    """Ferrari-Canny epsilon: min over unit v of h(v), by pattern search on the sphere from u0.
-
-    upper is a known upper bound (the smallest rho over the direction set); returns the smaller.
-    """
-    v = u0.copy()
-    best = _sphere_h(Gs, wg, mu, v)
+def _pattern_search(Gs, wg, mu, v, best, pattern, steps):
+    """Minimise h(v / |v|) from v (6,, unit, in place) with the moves of pattern (m, 6)."""
     delta = 0.1
     trial = np.empty(6)
     for _ in range(steps):
         improved = False
-        for axis in range(6):
-            for sign in (-1.0, 1.0):
+        for p in range(pattern.shape[0]):
+            for k in range(6):
+                trial[k] = v[k] + delta * pattern[p, k]
+            h = _sphere_h(Gs, wg, mu, trial)
+            if h < best:
+                best = h
+                nv = math.sqrt(np.sum(trial * trial))
                 for k in range(6):
-                    trial[k] = v[k]
-                trial[axis] += sign * delta
-                h = _sphere_h(Gs, wg, mu, trial)
-                if h < best:
-                    best = h
-                    nv = math.sqrt(np.sum(trial * trial))
-                    for k in range(6):
-                        v[k] = trial[k] / nv
-                    improved = True
+                    v[k] = trial[k] / nv
+                improved = True
         if not improved:
             delta *= 0.5
-    return min(best, upper)
+            if delta < 1e-9:
+                break
+    return best
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def inradius(Gs, wg, mu, directions, u_rho, upper, pattern, steps, starts):
+    """Ferrari-Canny epsilon: min over unit v of h(v), by pattern search on the sphere.
+
+    Starts from u_rho (the direction of the smallest rho) and the ``starts`` directions of
+    the set with the smallest h; upper (the smallest rho) bounds the answer.
+    """
+    K = directions.shape[0]
+    hs = np.empty(K)
+    for k in range(K):
+        hs[k] = support(Gs, wg, mu, directions[k])
+    order = np.argsort(hs)
+    best = upper
+    v = np.empty(6)
+    for s in range(min(starts, K) + 1):
+        if s == 0:
+            v[:] = u_rho
+        else:
+            v[:] = directions[order[s - 1]]
+        h = _pattern_search(Gs, wg, mu, v, _sphere_h(Gs, wg, mu, v), pattern, steps)
+        best = min(best, h)
+    return best

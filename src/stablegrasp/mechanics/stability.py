@@ -23,7 +23,9 @@ import math
 import numpy as np
 
 from stablegrasp.mechanics import domain, torsion
-from stablegrasp.mechanics.config import (COARSE_DIRECTIONS, EPSILON_SEARCH_STEPS,
+from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, COARSE_DIRECTIONS,
+                                          EPSILON_PATTERN_SEED, EPSILON_SEARCH_STEPS,
+                                          EPSILON_STARTS,
                                           REFINE_FRACTION, REFINE_MIN_PAIRS, StabilityConfig)
 from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closure,
                                            gravity_wrench, normalise_wrenches,
@@ -31,6 +33,10 @@ from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closur
 from stablegrasp.mechanics.directions import check_directions, direction_set
 
 SPHERE_AREA = math.pi ** 3  # |S^5|
+#: Moves of the epsilon pattern search: the 12 signed axes and 12 fixed oblique directions.
+_PATTERN = np.concatenate([np.eye(6), -np.eye(6),
+                           np.random.default_rng(EPSILON_PATTERN_SEED).normal(size=(12, 6))])
+_PATTERN[12:] /= np.linalg.norm(_PATTERN[12:], axis=1, keepdims=True)
 
 
 @dataclasses.dataclass
@@ -57,6 +63,7 @@ class _Pair:
     Gs: np.ndarray
     wg: np.ndarray
     holds: bool
+    interior: bool = False
     P: np.ndarray | None = None
     Z: np.ndarray | None = None
     f0: np.ndarray | None = None
@@ -83,13 +90,26 @@ def _scaled_columns(config: StabilityConfig) -> np.ndarray:
 
 
 def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
+    """Rank test, gate, and the factors of the radial solves of one pair.
+
+    With the origin on the boundary of D, the radial solves measure rays from
+    BOUNDARY_SHIFT * x_c instead, x_c the image of the interior force f_c (every N = 1/2):
+    f0 and w0 become BOUNDARY_SHIFT f_c + (1 - BOUNDARY_SHIFT) (f0, w0), strictly feasible.
+    """
     full, P, Z, f0 = domain.pair_setup(Gs, wg)
     pair = _Pair(Gs=Gs, wg=wg, holds=False)
     if not full:
         return pair
-    holds, _, w0 = domain.gate(f0, Z, mu)
-    if holds:
-        pair.holds, pair.P, pair.Z, pair.f0, pair.w0 = True, P, Z, f0, w0
+    status, _, w0 = domain.gate(f0, Z, mu)
+    if status < 0:
+        return pair
+    pair.holds, pair.interior, pair.P, pair.Z = True, status > 0, P, Z
+    if status > 0:
+        pair.f0, pair.w0 = f0, w0
+    else:
+        f_c = np.tile([0.0, 0.0, 0.5, 0.0], 2)
+        pair.f0 = BOUNDARY_SHIFT * f_c + (1.0 - BOUNDARY_SHIFT) * f0
+        pair.w0 = (1.0 - BOUNDARY_SHIFT) * w0
     return pair
 
 
@@ -101,9 +121,12 @@ def _pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
     return G, gravity_wrench(mass, config, length)
 
 
-def _epsilon(pair: _Pair, mu: float, rho_min: float, u_min: np.ndarray) -> float:
-    return float(domain.inradius(pair.Gs, pair.wg, mu, np.ascontiguousarray(u_min), rho_min,
-                                 EPSILON_SEARCH_STEPS))
+def _epsilon(pair: _Pair, mu: float, directions: np.ndarray, rho_min: float,
+             u_min: np.ndarray) -> float:
+    if not pair.interior:
+        return 0.0
+    return float(domain.inradius(pair.Gs, pair.wg, mu, directions, np.ascontiguousarray(u_min),
+                                 rho_min, _PATTERN, EPSILON_SEARCH_STEPS, EPSILON_STARTS))
 
 
 def _pair_terms(pair: _Pair, directions: np.ndarray, phi: np.ndarray, start: int, stop: int,
@@ -147,7 +170,7 @@ def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
     phi = domain.direction_weights(dirs)
     total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)
     S = SPHERE_AREA * total / len(dirs)
-    return S, _epsilon(pair, config.mu, rho_min, dirs[k_min]), fc
+    return S, _epsilon(pair, config.mu, dirs, rho_min, dirs[k_min]), fc
 
 
 def pair_stability(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
@@ -239,7 +262,7 @@ def _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined) 
         else:
             S[i, j] = coarse[idx]
             refined[i, j] = n_coarse == n_dirs
-        eps[i, j] = _epsilon(pair, mu, rho_min, dirs[k_min])
+        eps[i, j] = _epsilon(pair, mu, dirs, rho_min, dirs[k_min])
     return np.array(errors)
 
 

@@ -28,6 +28,7 @@ from stablegrasp.mechanics.domain import direction_weights, radial_weight
 
 _SLSQP_TOL = 1e-12
 _SPHERE_AREA = math.pi ** 3
+_GATE_STARTS = ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
 
 
 def _scaled(G: np.ndarray, config: StabilityConfig) -> np.ndarray:
@@ -72,12 +73,20 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     def margin(x):
         return _slacks(f0 + Z @ x[:2], mu, alpha) - x[2] * np.array([1.0, 0.0, 1.0] * 2)
 
-    start = minimize(lambda x: -x[2], np.zeros(3), method="SLSQP",
-                     constraints=[{"type": "ineq", "fun": margin}],
-                     options={"ftol": _SLSQP_TOL, "maxiter": 500})
-    if not (start.success and start.x[2] > GATE_TOL):
+    best = None
+    for w_start in _GATE_STARTS:  # the square roots make SLSQP start-sensitive
+        x0 = np.array([*w_start, min(0.0, float(np.min(margin(np.array([*w_start, 0.0])))))])
+        res = minimize(lambda x: -x[2], x0, method="SLSQP",
+                       jac=lambda x: np.array([0.0, 0.0, -1.0]),
+                       bounds=[(None, None), (None, None), (-1.0, 1.0)],
+                       constraints=[{"type": "ineq", "fun": margin}],
+                       options={"ftol": _SLSQP_TOL, "maxiter": 500})
+        if res.success and np.all(margin(res.x) > -GATE_TOL) and (best is None
+                                                                  or res.x[2] > best[2]):
+            best = res.x
+    if best is None or best[2] <= GATE_TOL:
         return 0.0, 0.0
-    w0 = start.x[:2]
+    w0 = best[:2]
     phi = direction_weights(directions)
     rho = np.empty(len(directions))
     for k, u in enumerate(directions):

@@ -109,7 +109,7 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
             optimiser.zero_grad()
             (denoising + contrastive).backward()
             optimiser.step()
-            sums += [float(denoising), float(contrastive)]
+            sums += [denoising.item(), contrastive.item()]
         last = {"denoising": float(sums[0]) / len(steps), "contrast": float(sums[1]) / len(steps)}
         log.info("pretrain epoch %d: denoising %.5f, contrast %.4f", epoch, *last.values())
     save_state(encoder_branches(net), out)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stablegrasp.grasp import approach_angles, grasp_rotation
+from stablegrasp.grasp import approach_angles, approach_basis, grasp_axis
 
 #: Panda finger: thickness along X (beyond the contact), half-width along Y, reach along Z
 #: (from below the contact towards the palm). Palm: half-extents along X and Y, depth along Z.
@@ -25,7 +25,7 @@ PALM_HALF_Y = 0.031
 PALM_Z = (0.045, 0.110)
 #: Gap between a contact and its finger box, so that the cloud's points at the contact itself
 #: (and its depth noise) do not count as a collision.
-CONTACT_CLEARANCE = 0.002
+CONTACT_CLEARANCE = 0.003
 #: Number of approach angles tried in [0, pi].
 FAN = 13
 
@@ -73,15 +73,27 @@ def approach_angle(c1: np.ndarray, c2: np.ndarray, cloud: np.ndarray,
     centre = (c1 + c2) / 2.0
     boxes = hand_boxes(float(np.linalg.norm(c1 - c2)))
     corners = _corners(boxes).reshape(-1, 3)
-    local_cloud = cloud - centre
-    for theta in approach_angles(fan):
-        rot = grasp_rotation(c1, c2, theta)
-        if (centre[2] + corners @ rot[2]).min() < 0.0:
-            continue
-        local = local_cloud @ rot
-        inside = ((local[None] >= boxes[:, None, 0]) & (local[None] <= boxes[:, None, 1])).all(-1)
-        if not inside.any():
-            return float(theta), True
+    # The frame of grasp_rotation for every angle at once: X is fixed, and Y, Z turn in the
+    # plane of tY, tZ: Z = cos tY + sin tZ, Y = Z x X = cos (tY x X) + sin (tZ x X).
+    x = grasp_axis(c1, c2)
+    ty, tz = approach_basis(x)
+    thetas = approach_angles(fan)
+    cos, sin = np.cos(thetas)[:, None], np.sin(thetas)[:, None]
+    yx, zx = np.cross(ty, x), np.cross(tz, x)
+    rel = cloud - centre
+    px = rel @ x
+    inside = np.zeros(len(thetas), dtype=bool)
+    for lo, hi in boxes:
+        # X does not turn with theta: only the points in a box's X slab can be inside it
+        near = rel[(px >= lo[0]) & (px <= hi[0])]
+        py = cos * (near @ yx) + sin * (near @ zx)
+        pz = cos * (near @ ty) + sin * (near @ tz)
+        inside |= ((py >= lo[1]) & (py <= hi[1]) & (pz >= lo[2]) & (pz <= hi[2])).any(axis=1)
+    lowest = (centre[2] + corners[:, 0] * x[2] + corners[:, 1] * (cos * yx[2] + sin * zx[2])
+              + corners[:, 2] * (cos * ty[2] + sin * tz[2]))
+    free = ~inside & (lowest.min(axis=1) >= 0.0)
+    if free.any():
+        return float(thetas[np.argmax(free)]), True
     return float(np.pi / 2), False
 
 

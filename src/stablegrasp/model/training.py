@@ -152,7 +152,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     net = L2G(**config)
     if tp["pretrained"]:
         load_pretrained_encoder(net, paths.pretrained)
-    module = L2GModule(net, lr=tp["lr"], weight_decay=tp["weight_decay"],
+    module = L2GModule(net, lr=float(tp["lr"]), weight_decay=float(tp["weight_decay"]),
                        lr_step_epochs=tp["lr_step_epochs"], lr_gamma=tp["lr_gamma"],
                        loss_weights=tp["loss_weights"], rotation_weight=tp["rotation_weight"])
     tracking_uri = resolve_tracking_uri(tp["mlflow_uri"])

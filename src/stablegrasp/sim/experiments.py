@@ -19,11 +19,13 @@ and Fig. 10 of the paper.
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "spearman", "spearman_epsilon", "validity_grasps", "infeasible", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
-``reports/figures/simulate/``.
+``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S and critical mass).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +44,7 @@ from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
 from stablegrasp.sim.trial import choose_approach, run_trial
-from stablegrasp.storage import load_json, load_npy, load_npz, save_json
+from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
 
 log = logging.getLogger(__name__)
 
@@ -266,6 +268,25 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
     return table
 
 
+GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "angle", "feasible", "held",
+                 "impacted", "critical_mass", "trials", "p1", "p2")
+
+
+def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]]) -> None:
+    """Every simulated grasp, one row each (``GRASP_COLUMNS``; contacts as ``x y z``), atomically."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(GRASP_COLUMNS)
+    for j, r in zip(jobs, results):
+        angle = "" if r["angle"] is None else f"{r['angle']:.6g}"
+        writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}", angle,
+                         r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
+                         r["trials"], " ".join(f"{v:.6g}" for v in j.p1),
+                         " ".join(f"{v:.6g}" for v in j.p2)])
+    with atomic_path(path, ".csv") as tmp:
+        tmp.write_text(buffer.getvalue(), encoding="utf-8")
+
+
 def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]],
                 config: SimConfig, path: Path) -> None:
     from stablegrasp.plots.sim import FilmStrip, film_strip
@@ -312,6 +333,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     metrics["fig10"] = _fig10_table(builder.jobs, results)
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
+    write_grasps_csv(paths.figures / "grasps.csv", builder.jobs, results)
     critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS},
                        paths.figures / "critical_mass.png")
     scatter = {}

@@ -1,0 +1,9 @@
+"""Stage ``label``: S, epsilon and force closure of every keypoint pair of every object."""
+
+from stablegrasp.labelling import label_dataset
+from stablegrasp.params import REPO_ROOT, load_params
+
+if __name__ == "__main__":
+    label_dataset(REPO_ROOT / "data/objects", REPO_ROOT / "data/keypoints",
+                  REPO_ROOT / "data/labels", REPO_ROOT / "reports/metrics/label.json",
+                  REPO_ROOT / "reports/figures/labels", load_params()["label"])

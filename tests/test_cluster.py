@@ -1,0 +1,79 @@
+"""Scale-out on this machine: labelling through a Dask ``LocalCluster`` equals loky's, and a
+two-process DDP run (gloo, on the CPU) trains a step of the real LightningModule."""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers_cluster import DDP_DEVICES, write_label_inputs
+from stablegrasp.labelling import label_dataset
+from stablegrasp.params import load_params
+from stablegrasp.storage import load_npz
+
+HELPER = Path(__file__).with_name("helpers_cluster.py")
+#: Label arrays that must agree bit for bit (``seconds`` is a wall time and may not).
+EXACT = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
+
+
+def label_group(**changes) -> dict:
+    """The repository's ``label`` group, small enough for a test, with ``changes``."""
+    group = copy.deepcopy(load_params()["label"])
+    group.update(n_directions=64, n_jobs=2, **changes)
+    return group
+
+
+def labels_of(folder: Path) -> dict[str, dict[str, np.ndarray]]:
+    return {str(p.relative_to(folder)): load_npz(p) for p in sorted(folder.rglob("*.npz"))}
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_labels_equal_loky(tmp_path):
+    objects, keypoints = write_label_inputs(tmp_path / "data")
+    runs = {}
+    for backend in ("loky", "dask"):
+        out = tmp_path / backend
+        metrics = label_dataset(objects, keypoints, out / "labels", out / "label.json", None,
+                                label_group(backend=backend, scheduler=""))
+        assert metrics["backend"] == backend and metrics["computed"] == metrics["clouds"] == 8
+        runs[backend] = labels_of(out / "labels")
+    loky, dask = runs["loky"], runs["dask"]
+    assert sorted(loky) == sorted(dask) and len(loky) == 8
+    assert any(arrays["S"].max() > 0 for arrays in loky.values()), "nothing can hold: vacuous"
+    for name in loky:
+        for key in EXACT:
+            np.testing.assert_array_equal(loky[name][key], dask[name][key], err_msg=f"{name} {key}")
+
+
+def test_unknown_backend_is_an_input_error(tmp_path):
+    from stablegrasp.errors import InputError
+
+    objects, keypoints = write_label_inputs(tmp_path / "data", per_kind=1)
+    with pytest.raises(InputError, match="backend"):
+        label_dataset(objects, keypoints, tmp_path / "labels", tmp_path / "label.json", None,
+                      label_group(backend="spark"))
+
+
+@pytest.mark.slow
+def test_two_process_ddp_on_gloo_trains_a_step(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [
+        str(HELPER.parent), os.environ.get("PYTHONPATH")])), "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, str(HELPER), str(tmp_path)], env=env,
+                          capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr[-3000:]
+    ranks = [load_npz(tmp_path / f"rank{r}.npz") for r in range(DDP_DEVICES)]
+    for rank in ranks:
+        assert int(rank["world_size"]) == DDP_DEVICES and str(rank["backend"]) == "gloo"
+        assert np.all(np.isfinite(rank["after"]))
+    first, second = ranks
+    # Each rank saw its own object (different losses) ...
+    assert float(first["loss"]) != float(second["loss"])
+    # ... yet the all-reduced gradients leave both with the same weights, moved by the step.
+    np.testing.assert_array_equal(first["after"], second["after"])
+    assert np.abs(first["after"] - first["before"]).max() > 0

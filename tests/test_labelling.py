@@ -1,0 +1,136 @@
+"""The label stage: files and metrics, resuming, pruning, the dask backend, and the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers_mechanics import shape_cloud
+
+from stablegrasp import cli
+from stablegrasp.errors import InputError
+from stablegrasp.labelling import label_dataset
+from stablegrasp.storage import load_npz, save_json, save_npy
+
+GROUP = {"mu": 0.5, "torsion_k": "1.0e4", "torsion_alpha": 2.0, "n_max": 20.0, "f_ref": 5.0,
+         "torque_length": "object_radius", "gravity": True, "g": 9.81, "n_directions": 64,
+         "n_jobs": 1, "backend": "loky", "scheduler": ""}
+KINDS = ("cylinder", "rectangular_prism")
+
+
+def _dataset(root: Path, count: int = 10) -> tuple[Path, Path]:
+    objects, keypoints = root / "objects", root / "keypoints"
+    rows = []
+    for index, kind in enumerate(KINDS):
+        oid = f"{kind}_{index:03d}"
+        rows.append({"id": oid, "kind": kind})
+        rng = np.random.default_rng(index)
+        p, n, c, m = shape_cloud(kind, rng, count)
+        save_json(objects / oid / "meta.json", {"id": oid, "kind": kind, "mass": m,
+                                                "center_of_mass": c.tolist()})
+        for source in ("sampled", "stitched"):
+            save_npy(keypoints / oid / f"{source}.npy",
+                     np.hstack([p, n]).T.astype(np.float32))
+    save_json(objects / "index.json", {"objects": rows})
+    return objects, keypoints
+
+
+def _run(root: Path, group=GROUP, figures=False):
+    objects, keypoints = root / "objects", root / "keypoints"
+    return label_dataset(objects, keypoints, root / "labels", root / "metrics.json",
+                         root / "figures" if figures else None, group)
+
+
+def test_labels_files_metrics_and_figures(tmp_path):
+    _dataset(tmp_path)
+    metrics = _run(tmp_path, figures=True)
+    assert metrics["clouds"] == 4 and metrics["computed"] == 4
+    for kind in KINDS:
+        assert 0 < metrics["holding_fraction"][kind] < 1
+        assert metrics["mean_best_S"][kind] > 0
+        assert (tmp_path / "figures" / f"{kind}.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "metrics.json").read_text())["clouds"] == 4
+    assert metrics["direction_set_error"]["max"] < 0.5
+    data = load_npz(tmp_path / "labels" / "cylinder_000" / "sampled.npz")
+    assert set(data) == {"S", "epsilon", "force_closure", "best_pair", "seconds", "fingerprint"}
+    S = data["S"]
+    assert S.shape == (10, 10) and S.dtype == np.float64
+    np.testing.assert_array_equal(S, S.T)
+    assert data["force_closure"].dtype == bool and data["best_pair"].dtype == np.int64
+    i, j = data["best_pair"]
+    assert S[i, j] == S.max() > 0 and data["seconds"].shape == ()
+    assert len(str(data["fingerprint"])) == 64
+
+
+def test_resume_recompute_and_prune(tmp_path):
+    objects, _ = _dataset(tmp_path)
+    _run(tmp_path)
+    path = tmp_path / "labels" / "cylinder_000" / "sampled.npz"
+    before = path.read_bytes()
+    assert _run(tmp_path)["computed"] == 0
+    assert path.read_bytes() == before
+    meta = json.loads((objects / "cylinder_000" / "meta.json").read_text())
+    meta["mass"] *= 1.5
+    save_json(objects / "cylinder_000" / "meta.json", meta)
+    (tmp_path / "labels" / "rectangular_prism_001" / ".stitched.npz.tmp").write_bytes(b"half")
+    assert _run(tmp_path)["computed"] == 2
+    assert path.read_bytes() != before
+    assert not (tmp_path / "labels" / "rectangular_prism_001" / ".stitched.npz.tmp").exists()
+    save_json(objects / "index.json", {"objects": [{"id": "cylinder_000", "kind": "cylinder"}]})
+    assert _run(tmp_path)["clouds"] == 2
+    assert not (tmp_path / "labels" / "rectangular_prism_001").exists()
+
+
+@pytest.mark.slow
+def test_dask_backend_gives_the_loky_labels(tmp_path):
+    from dask.distributed import LocalCluster
+
+    _dataset(tmp_path / "a", count=8)
+    _dataset(tmp_path / "b", count=8)
+    _run(tmp_path / "a", {**GROUP, "n_jobs": 2})
+    with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
+        metrics = _run(tmp_path / "b", {**GROUP, "backend": "dask",
+                                        "scheduler": cluster.scheduler_address})
+    assert metrics["backend"] == "dask" and metrics["computed"] == 4
+    for f in sorted((tmp_path / "a" / "labels").rglob("*.npz")):
+        a, b = load_npz(f), load_npz(tmp_path / "b" / f.relative_to(tmp_path / "a"))
+        np.testing.assert_array_equal(a["S"], b["S"])
+        np.testing.assert_array_equal(a["epsilon"], b["epsilon"])
+        assert str(a["fingerprint"]) == str(b["fingerprint"])
+
+
+def test_bad_input_is_one_line(tmp_path):
+    objects, keypoints = _dataset(tmp_path)
+    save_npy(keypoints / "cylinder_000" / "sampled.npy", np.zeros((5, 4), np.float32))
+    with pytest.raises(InputError, match="sampled.npy.*6, n"):
+        _run(tmp_path)
+    with pytest.raises(InputError, match="backend"):
+        _run(tmp_path, {**GROUP, "backend": "spark"})
+    with pytest.raises(InputError, match="mu"):
+        _run(tmp_path, {**GROUP, "mu": -1})
+
+
+def test_cli_label_prints_top_pairs(tmp_path, capsys):
+    rng = np.random.default_rng(4)
+    p, n, _, _ = shape_cloud("rectangular_prism", rng, 300)
+    cloud = tmp_path / "box.npy"
+    np.save(cloud, np.hstack([p, n]))
+    assert cli.main(["label", str(cloud), "--top", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["keypoints"] == 50 and len(out["pairs"]) == 3
+    scores = [pair["S"] for pair in out["pairs"]]
+    assert scores == sorted(scores, reverse=True) and scores[0] > 0
+    assert out["mass"] == pytest.approx(700 * 0.05 * 0.04 * 0.07, rel=0.1)
+    assert cli.main(["label", str(cloud), "--top", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "rank" in text and len(text.strip().splitlines()) == 4
+
+
+def test_cli_label_bad_file_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.npy"
+    np.save(bad, np.zeros((4, 7)))
+    assert cli.main(["label", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("stablegrasp: error:") and len(err.splitlines()) == 1

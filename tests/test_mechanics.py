@@ -1,0 +1,269 @@
+"""The stability model against a slow, independent conic-programming reference, and its laws."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from helpers_mechanics import (reference_grasp_matrix, reference_pair, reference_rho,
+                               shape_cloud)
+
+from stablegrasp.mechanics import (StabilityConfig, direction_set, force_closure,
+                                   literal_pair_stability, object_labels, object_stability,
+                                   pair_labels, pair_stability)
+from stablegrasp.shapes import KINDS
+
+CFG = StabilityConfig()
+DIRS = direction_set(2000)[:64]
+REL_TOL = 5e-3  # the issue's 0.5 %
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(abs(b), 1e-12)
+
+
+def _pairs_of(kind: str, rng: np.random.Generator, holding: int, failing: int, cfg=CFG):
+    """Random pairs of one shape: `holding` with S > 0 and `failing` with S = 0."""
+    p, n, c, m = shape_cloud(kind, rng, 40)
+    radius = float(np.max(np.linalg.norm(p - c, axis=1)))
+    found = {True: [], False: []}
+    for _ in range(2000):
+        i, j = rng.choice(len(p), 2, replace=False)
+        S = pair_stability(p[i], n[i], p[j], n[j], center=c, mass=m, config=cfg,
+                           directions=DIRS[:4], radius=radius)
+        bucket = found[S > 0]
+        if len(bucket) < (holding if S > 0 else failing):
+            bucket.append((p[i], n[i], p[j], n[j]))
+        if len(found[True]) >= holding and len(found[False]) >= failing:
+            break
+    return found[True] + found[False], c, m, radius
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", KINDS)
+def test_fast_path_matches_reference_on_every_shape(kind):
+    rng = np.random.default_rng(abs(hash(kind)) % 2 ** 32)
+    pairs, c, m, radius = _pairs_of(kind, rng, holding=3, failing=1)
+    assert len(pairs) == 4
+    for pair in pairs:
+        fast = pair_stability(*pair, center=c, mass=m, config=CFG, directions=DIRS, radius=radius)
+        ref = reference_pair(*pair, center=c, mass=m, cfg=CFG, directions=DIRS, radius=radius)
+        assert (fast == 0.0) == (ref == 0.0)
+        assert _rel(fast, ref) < REL_TOL if ref > 0 else fast == 0.0
+
+
+@pytest.mark.slow
+def test_gravity_off_matches_reference():
+    cfg = dataclasses.replace(CFG, gravity=False, torque_length=0.04)
+    rng = np.random.default_rng(3)
+    for kind in ("cylinder", "two_hemispheres"):
+        pairs, c, m, _ = _pairs_of(kind, rng, holding=2, failing=0, cfg=cfg)
+        for pair in pairs:
+            fast = pair_stability(*pair, center=c, mass=m, config=cfg, directions=DIRS)
+            ref = reference_pair(*pair, center=c, mass=m, cfg=cfg, directions=DIRS)
+            assert fast > 0 and _rel(fast, ref) < REL_TOL
+
+
+def _antipodal(width: float, tilt: float = 0.0, offset: float = 0.0, z: float = 0.05):
+    """Two contacts on opposite faces x = +-width/2 of a box centred at (0, 0, z)."""
+    p1 = np.array([width / 2, offset, z])
+    p2 = np.array([-width / 2, 0.0, z])
+    o1 = np.array([math.cos(tilt), math.sin(tilt), 0.0])
+    return p1, o1, p2, np.array([-1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("case", ["cone_edge", "tilted", "near_flat_gravity_off", "heavy_edge"])
+def test_near_degenerate_pairs_match_reference(case):
+    c = np.array([0.0, 0.0, 0.05])
+    cfg, mass = CFG, 0.2
+    if case == "cone_edge":  # contact line just inside both friction cones
+        pair = _antipodal(0.04, offset=0.04 * 0.495)
+    elif case == "tilted":
+        pair = _antipodal(0.04, tilt=1e-3)
+    elif case == "near_flat_gravity_off":  # two fingers on one face, one normal tilted by 1e-3
+        cfg = dataclasses.replace(CFG, gravity=False)
+        pair = (np.array([0.02, 0.01, 0.05]), np.array([1.0, 1e-3, 0.0]),
+                np.array([0.02, -0.01, 0.05]), np.array([1.0, 0.0, 0.0]))
+    else:  # close to the heaviest object the pinch can hold
+        pair, mass = _antipodal(0.04), 1.9
+    fast = pair_stability(*pair, center=c, mass=mass, config=cfg, directions=DIRS)
+    ref = reference_pair(*pair, center=c, mass=mass, cfg=cfg, directions=DIRS)
+    assert fast > 0
+    assert _rel(fast, ref) < REL_TOL
+
+
+def test_radial_function_matches_reference_direction_by_direction():
+    from stablegrasp.mechanics import domain
+    from stablegrasp.mechanics.stability import _factor, _scaled_columns
+
+    p1, o1, p2, o2 = _antipodal(0.05, tilt=0.1)
+    c = np.array([0.01, 0.0, 0.045])
+    G = reference_grasp_matrix([p1, p2], [o1, o2], c, CFG.f_ref, 0.05)
+    wg = np.array([0, 0, -0.3 * CFG.g / CFG.f_ref, 0, 0, 0])
+    pair = _factor(G * np.tile(_scaled_columns(CFG), 2), wg, CFG.mu)
+    for u in DIRS[:20]:
+        fast = domain.radial(pair.P, pair.Z, pair.f0, pair.w0, CFG.mu, u)
+        assert fast == pytest.approx(reference_rho(G, wg, CFG, u), rel=1e-5, abs=1e-7)
+
+
+def test_cannot_hold_is_zero():
+    c = np.array([0.0, 0.0, 0.05])
+    # side faces meeting at an edge
+    S = pair_stability([0.02, 0.0, 0.05], [1, 0, 0], [0.0, 0.02, 0.05], [0, 1, 0],
+                       center=c, mass=0.1, config=CFG)
+    assert S == 0.0
+    # a pinch misaligned beyond the friction cones
+    assert pair_stability(*_antipodal(0.04, offset=0.04), center=c, mass=0.1, config=CFG) == 0.0
+    # too heavy for the fingers
+    assert pair_stability(*_antipodal(0.04), center=c, mass=5.0, config=CFG) == 0.0
+
+
+def test_rank_deficient_is_exactly_zero():
+    cfg = dataclasses.replace(CFG, gravity=False)
+    c = np.array([0.0, 0.0, 0.05])
+    one_face = ([0.02, 0.01, 0.05], [1, 0, 0], [0.02, -0.01, 0.05], [1, 0, 0])
+    assert pair_stability(*one_face, center=c, mass=0.1, config=cfg) == 0.0
+    same_point = ([0.02, 0.0, 0.05], [1, 0, 0], [0.02, 0.0, 0.05], [-1, 0, 0])
+    assert pair_stability(*same_point, center=c, mass=0.1, config=cfg) == 0.0
+    assert reference_pair(*one_face, center=c, mass=0.1, cfg=cfg, directions=DIRS) == 0.0
+
+
+def test_symmetry_of_pair_and_object():
+    rng = np.random.default_rng(5)
+    p, n, c, m = shape_cloud("rectangular_prism", rng, 14)
+    S = object_stability(p, n, center=c, mass=m, config=CFG)
+    assert S.shape == (14, 14)
+    np.testing.assert_array_equal(S, S.T)
+    assert np.all(np.diag(S) == 0) and S.max() > 0
+    p1, o1, p2, o2 = _antipodal(0.05, tilt=0.05, offset=0.003)
+    kw = dict(center=[0.0, 0.0, 0.05], mass=0.2, config=CFG, directions=DIRS)
+    assert pair_stability(p1, o1, p2, o2, **kw) == pytest.approx(
+        pair_stability(p2, o2, p1, o1, **kw), rel=1e-9)
+
+
+def test_object_top_pairs_are_exact_on_the_full_set():
+    rng = np.random.default_rng(8)
+    p, n, c, m = shape_cloud("cylinder", rng, 24)
+    cfg = dataclasses.replace(CFG, n_directions=512)
+    labels = object_labels(p, n, center=c, mass=m, config=cfg)
+    i, j = labels.best_pair
+    assert labels.refined[i, j]
+    radius = float(np.max(np.linalg.norm(p - c, axis=1)))
+    top = np.argsort(-labels.S[np.triu_indices(24, 1)])[:5]
+    iu, ju = np.triu_indices(24, 1)
+    for k in top:
+        a, b = iu[k], ju[k]
+        assert labels.refined[a, b]
+        exact = pair_stability(p[a], n[a], p[b], n[b], center=c, mass=m, config=cfg,
+                               radius=radius)
+        assert labels.S[a, b] == pytest.approx(exact, rel=1e-9)
+    holding = labels.S > 0
+    assert np.all(labels.epsilon[holding] > 0) and np.all(labels.epsilon[~holding] == 0)
+
+
+def test_force_closure_flag():
+    mu = CFG.mu
+    p1, o1, p2, o2 = _antipodal(0.04)
+    assert force_closure(p1, o1, p2, o2, mu)
+    assert not force_closure(*_antipodal(0.04, offset=0.03), mu)  # 37 degrees off the normals
+    assert force_closure(*_antipodal(0.04, offset=0.015), mu)  # 20.6 degrees, inside the cone
+    assert not force_closure(p1, -o1, p2, -o2, mu)  # inward normals given as outward
+    cfg = dataclasses.replace(CFG, gravity=False)
+    _, _, fc = pair_labels(p1, o1, p2, o2, center=[0, 0, 0.05], mass=0.1, config=cfg)
+    assert fc
+
+
+def _support(G, wg, cfg, v):
+    """The support function of D at unit rows v (m, 6), from the physical grasp matrix."""
+    total = -v @ wg
+    for i in range(2):
+        c = -v @ G[:, 4 * i: 4 * i + 4]
+        tang = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2 + c[:, 3] ** 2 / cfg.torsion_k)
+        total += cfg.n_max * np.maximum(0.0, c[:, 2] + cfg.mu * tang)
+    return total
+
+
+def _support_brute(G, wg, cfg, count, rng):
+    """min over unit v of the support function of D: random search, then Nelder-Mead from the
+    four best (an upper bound on epsilon that is close to it)."""
+    from scipy.optimize import minimize
+
+    v = rng.normal(size=(count, 6))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    h = _support(G, wg, cfg, v)
+    best = h.min()
+    for start in v[np.argsort(h)[:4]]:
+        res = minimize(lambda x: _support(G, wg, cfg, (x / np.linalg.norm(x))[None])[0], start,
+                       method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12,
+                                                      "maxiter": 6000, "maxfev": 6000})
+        best = min(best, res.fun)
+    return best
+
+
+def test_epsilon_against_brute_force():
+    rng = np.random.default_rng(11)
+    c = np.array([0.0, 0.0, 0.05])
+    for pair in (_antipodal(0.04), _antipodal(0.05, tilt=0.2, offset=0.004)):
+        _, eps, _ = pair_labels(*pair, center=c, mass=0.2, config=CFG, radius=0.05)
+        G = reference_grasp_matrix([pair[0], pair[2]], [pair[1], pair[3]], c, CFG.f_ref, 0.05)
+        wg = np.array([0, 0, -0.2 * CFG.g / CFG.f_ref, 0, 0, 0])
+        brute = _support_brute(G, wg, CFG, 100_000, rng)
+        assert 0 < eps <= brute * (1 + 1e-4)
+        # the ball of radius epsilon lies inside D
+        for u in DIRS[:10]:
+            assert reference_rho(G, wg, CFG, u) >= eps * (1 - 1e-6)
+
+
+def test_S_grows_with_span_under_fixed_torque_length():
+    cfg = dataclasses.replace(CFG, torque_length=0.05)
+    values = [pair_stability(*_antipodal(w), center=[0.0, 0.0, 0.05], mass=0.2, config=cfg)
+              for w in (0.02, 0.035, 0.05, 0.065, 0.08)]
+    assert all(b > a for a, b in zip(values, values[1:]))
+
+
+def test_explicit_directions_give_pi_cubed_times_the_mean():
+    pair = _antipodal(0.04)
+    kw = dict(center=[0.0, 0.0, 0.05], mass=0.1, config=CFG)
+    whole = pair_stability(*pair, **kw, directions=DIRS[:8])
+    parts = [pair_stability(*pair, **kw, directions=DIRS[k: k + 1]) for k in range(8)]
+    assert whole == pytest.approx(np.mean(parts), rel=1e-12)
+    assert 0 < max(parts) <= math.pi ** 3 * 720
+
+
+@pytest.mark.slow
+def test_other_torsion_exponents():
+    pair = _antipodal(0.05, tilt=0.05, offset=0.002)
+    kw = dict(center=[0.0, 0.0, 0.05], mass=0.2, directions=DIRS[:32])
+    base = pair_stability(*pair, config=CFG, **kw)
+    near = pair_stability(*pair, config=dataclasses.replace(CFG, torsion_alpha=2.0 + 1e-6), **kw)
+    assert near == pytest.approx(base, rel=REL_TOL)
+    for alpha in (1.5, 3.0):
+        S = pair_stability(*pair, config=dataclasses.replace(CFG, torsion_alpha=alpha), **kw)
+        assert S > 0
+
+
+def test_literal_method_baseline():
+    c = [0.0, 0.0, 0.05]
+    good = literal_pair_stability(*_antipodal(0.04), center=c, mass=0.1, config=CFG)
+    assert good > 0
+    assert good == literal_pair_stability(*_antipodal(0.04), center=c, mass=0.1, config=CFG)
+    cfg = dataclasses.replace(CFG, gravity=False)
+    one_face = ([0.02, 0.01, 0.05], [1, 0, 0], [0.02, -0.01, 0.05], [1, 0, 0])
+    assert literal_pair_stability(*one_face, center=c, mass=0.1, config=cfg) == 0.0
+
+
+def test_config_validation_and_params():
+    with pytest.raises(ValueError):
+        StabilityConfig(mu=-1.0)
+    with pytest.raises(ValueError):
+        StabilityConfig(torque_length="span")
+    with pytest.raises(ValueError):
+        StabilityConfig(torsion_alpha=0.5)
+    cfg = StabilityConfig.from_params({"torsion_k": "1.0e4", "n_max": 20, "n_jobs": 2,
+                                       "torque_length": 0.05})
+    assert cfg.torsion_k == 1.0e4 and cfg.n_max == 20.0 and cfg.torque_length == 0.05
+    with pytest.raises(ValueError):
+        pair_stability([0, 0, 0], [1, 0, 0], [0, 0, np.nan], [-1, 0, 0], center=[0, 0, 0],
+                       mass=0.1, config=CFG)

@@ -1,0 +1,189 @@
+"""The network's parts, its losses, the ground truth, the split, and the weights' round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from helpers_model import box_cloud, write_dataset
+from stablegrasp.errors import InputError
+from stablegrasp.grasp import grasp_rotation
+from stablegrasp.model import L2G, denormalise, normalise, resample, split_objects
+from stablegrasp.model.deco import DeCoEncoder, gather, knn
+from stablegrasp.model.losses import (hand_frames, prediction_loss, rotation_angle,
+                                      simplification_loss)
+from stablegrasp.model.targets import approach_angle, grasp_targets
+from stablegrasp.model.weights import load_l2g, load_pretrained_encoder, load_state, save_state
+
+#: A small network for fast tests (every part present, narrow).
+TINY = dict(candidates=12, neighbours=6, global_dim=64, global_widths=[16, 16, 32, 32],
+            local_widths=[8, 16, 24], local_rank=6, sampler_hidden=[64, 64], global_k=8)
+
+
+def unit_cloud(b: int, n: int, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(b, n, 3, generator=g)
+    return x / x.norm(dim=-1).amax(dim=1, keepdim=True)[..., None]
+
+
+def test_knn_sorted_and_excludes_self_even_with_repeats():
+    x = unit_cloud(2, 50)
+    x[:, 1] = x[:, 0]
+    idx = knn(x, 5, exclude_self=True)
+    assert idx.shape == (2, 50, 5)
+    assert not (idx == torch.arange(50)[None, :, None]).any()
+    assert (idx[:, 0, 0] == 1).all()
+    d = (gather(x, idx) - x[:, :, None]).norm(dim=-1)
+    assert (d[..., 1:] >= d[..., :-1] - 1e-6).all()
+    brute = torch.cdist(x, x) + torch.eye(50) * 1e9
+    assert torch.allclose(d[..., 0], brute.min(-1).values, atol=1e-5)
+
+
+@pytest.mark.parametrize("graph", ["static", "dynamic"])
+def test_encoder_shapes(graph):
+    enc = DeCoEncoder(feature_dim=32, local_widths=(8, 16, 24), local_rank=6,
+                      global_widths=(16, 16, 32, 32), global_k=8, global_dim=64, graph=graph)
+    f, g = enc(unit_cloud(2, 200))
+    assert f.shape == (2, 200, 32) and g.shape == (2, 64)
+    assert enc.local(unit_cloud(2, 200)).shape == (2, 200, 24)
+
+
+def test_parts_and_forward_shapes():
+    net = L2G(**TINY)
+    points = unit_cloud(3, 300)
+    f, g, generated = net.encode(points)
+    assert f.shape == (3, 300, 128) and g.shape == (3, 64) and generated.shape == (3, 12, 3)
+    projected = net.sampler.project(generated, points)
+    assert projected.shape == (3, 12, 3)
+    nbr = net.neighbourhood(projected, points, f)
+    assert nbr.shape == (3, 12, 6, 128)
+    c2, cos = net.regressor(nbr, projected)
+    assert c2.shape == (3, 12, 3) and cos.shape == (3, 12) and cos.abs().max() <= 1
+    assert net.score(projected, c2, cos, points, f).shape == (3, 12)
+    out = net.train()(points)
+    assert {k: tuple(v.shape) for k, v in out.items()} == {
+        "generated": (3, 12, 3), "c1": (3, 12, 3), "c2": (3, 12, 3), "cos_theta": (3, 12),
+        "score": (3, 12)}
+    with torch.no_grad():
+        out = net.eval()(points)
+    assert ((out["score"] >= 0) & (out["score"] <= 1)).all()
+    snapped = torch.gather(points, 1, out["c1_index"][..., None].expand(-1, -1, 3))
+    assert torch.equal(out["c1"], snapped)
+
+
+def test_hand_frames_match_grasp_module():
+    rng = np.random.default_rng(3)
+    c1, c2 = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    theta = rng.uniform(0, np.pi, 20)
+    frames = hand_frames(torch.tensor(c1), torch.tensor(c2), torch.tensor(np.cos(theta)))
+    expected = np.stack([grasp_rotation(a, b, t) for a, b, t in zip(c1, c2, theta)])
+    assert np.allclose(frames.numpy(), expected, atol=1e-5)
+
+
+def test_rotation_angle_respects_the_half_turn():
+    r = torch.tensor(grasp_rotation(np.array([0.0, 0, 1]), np.array([1.0, 0, 0]), 0.7))
+    half = r * torch.tensor([-1.0, -1.0, 1.0])
+    assert float(rotation_angle(r, half)) < 1e-2
+    quarter = r @ torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=r.dtype)
+    assert abs(float(rotation_angle(r, quarter)) - np.pi / 2) < 1e-2
+
+
+def test_losses_vanish_at_the_target_and_not_elsewhere():
+    points = unit_cloud(1, 100)
+    region = torch.zeros(1, 100, dtype=torch.bool)
+    region[0, :5] = True
+    assert float(simplification_loss(points[:, :5], points, region)) < 1e-9
+    assert float(simplification_loss(points[:, 50:55], points, region)) > 1e-3
+    g1, g2 = points[:, :2], points[:, 2:4]
+    cos = torch.tensor([[0.3, -0.2]])
+    mask = torch.ones(1, 2, dtype=torch.bool)
+    # predictions in either contact order match their positive exactly
+    c1, c2 = torch.cat([g1, g2[:, :1]], 1), torch.cat([g2, g1[:, :1]], 1)
+    exact = prediction_loss(c1, c2, torch.tensor([[0.3, -0.2, 0.3]]), g1, g2, cos, mask, 0.1)
+    assert float(exact) < 1e-2
+    assert float(prediction_loss(c1, c1 * 0, cos[:, [0, 1, 0]], g1, g2, cos, mask, 0.1)) > 0.1
+
+
+def test_approach_angle_straight_down_unless_blocked():
+    rng = np.random.default_rng(0)
+    pts, _ = box_cloud(np.array([0.04, 0.04, 0.06]), 2000, rng)
+    c1, c2 = np.array([0.02, 0.0, 0.03]), np.array([-0.02, 0.0, 0.03])
+    theta, free = approach_angle(c1, c2, pts)
+    assert free and theta == pytest.approx(np.pi / 2)
+    # contacts at mid-height of a tall box: from above, the palm would hit its top
+    tall, _ = box_cloud(np.array([0.04, 0.04, 0.2]), 2000, rng)
+    theta, free = approach_angle(np.array([0.02, 0, 0.1]), np.array([-0.02, 0, 0.1]), tall)
+    assert free and abs(theta - np.pi / 2) > 0.5
+
+
+def test_grasp_targets_thresholds():
+    S = np.array([[0, 10, 9.5, 1], [10, 0, 4, 0], [9.5, 4, 0, 6], [1, 0, 6, 0]], dtype=float)
+    kp = np.array([[0.02, 0, 0.03], [-0.02, 0, 0.03], [0, 0.02, 0.03], [0, -0.02, 0.03]])
+    t = grasp_targets(S, kp, kp, 0.9, 0.5, 10, np.random.default_rng(0))
+    assert t.s_max == 10
+    assert t.positives.tolist() == [[0, 1], [0, 2]]
+    assert t.negatives.tolist() == [[0, 3], [1, 2], [1, 3]]
+    assert t.positive_theta.shape == (2,) and t.negative_theta.shape == (3,)
+
+
+def test_split_is_stratified_seeded_and_disjoint():
+    index = {"objects": [{"id": f"{k}_{i:03d}", "kind": k} for k in ("a", "b") for i in range(10)]}
+    s = split_objects(index, {"train": 0.7, "val": 0.1, "test": 0.2}, seed=5)
+    assert [len(s[n]) for n in ("train", "val", "test")] == [14, 2, 4]
+    for name in s:
+        assert sum(i.startswith("a_") for i in s[name]) == len(s[name]) // 2
+    assert sorted(sum(s.values(), [])) == sorted(o["id"] for o in index["objects"])
+    assert s == split_objects(index, {"train": 0.7, "val": 0.1, "test": 0.2}, seed=5)
+    assert s != split_objects(index, {"train": 0.7, "val": 0.1, "test": 0.2}, seed=6)
+    only_a = {"objects": index["objects"][:10]}
+    assert split_objects(only_a, {"train": 0.7, "val": 0.1, "test": 0.2}, 5)["test"] == [
+        i for i in s["test"] if i.startswith("a_")]
+
+
+def test_normalise_resample_round_trip():
+    rng = np.random.default_rng(1)
+    pts = rng.normal(size=(500, 3)) * 0.02 + [0.3, -0.1, 0.05]
+    norm, centre, scale = normalise(pts)
+    assert norm.dtype == np.float32 and np.isclose(np.linalg.norm(norm, axis=1).max(), 1, atol=1e-6)
+    assert np.allclose(denormalise(norm, centre, scale), pts, atol=1e-6)
+    assert resample(pts, 2000, rng).shape == (2000, 3)
+    few = resample(pts, 100, rng)
+    assert len(np.unique(few, axis=0)) == 100
+
+
+def test_weights_round_trip(tmp_path):
+    net = L2G(**TINY).eval()
+    save_state(net.state_dict(), tmp_path / "l2g.pt")
+    (tmp_path / "l2g.json").write_text('{"config": %s, "points": 300}' % str(TINY).replace("'", '"'))
+    loaded, info = load_l2g(tmp_path / "l2g.pt", tmp_path / "l2g.json")
+    points = unit_cloud(2, 300)
+    with torch.no_grad():
+        a, b = net(points), loaded(points)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert info["points"] == 300
+    save_state(net.state_dict(), tmp_path / "again.pt")
+    assert (tmp_path / "again.pt").read_bytes() == (tmp_path / "l2g.pt").read_bytes()
+
+
+def test_weights_refuse_pickles_and_mismatches(tmp_path):
+    import pickle
+    (tmp_path / "evil.pt").write_bytes(pickle.dumps({"a": object()}))
+    with pytest.raises(InputError, match="evil.pt"):
+        load_state(tmp_path / "evil.pt")
+    other = L2G(**{**TINY, "global_dim": 32})
+    save_state({k: v for k, v in other.encoder.state_dict().items()
+                if not k.startswith("fuse_")}, tmp_path / "deco.pt")
+    with pytest.raises(InputError, match="deco.pt"):
+        load_pretrained_encoder(L2G(**TINY), tmp_path / "deco.pt")
+
+
+def test_synthetic_dataset_follows_the_contract(tmp_path):
+    paths = write_dataset(tmp_path, per_kind=1, points=200, keypoints=10)
+    cloud = np.load(paths.objects / "sphere_000" / "stitched.npy")
+    kp = np.load(paths.keypoints / "sphere_000" / "stitched.npy")
+    idx = np.load(paths.keypoints / "sphere_000" / "stitched_index.npy")
+    assert cloud.shape == (3, 200) and kp.shape == (6, 10) and np.allclose(cloud[:, idx], kp[:3])
+    with np.load(paths.labels / "sphere_000" / "stitched.npz") as f:
+        S = f["S"]
+    assert S.shape == (10, 10) and np.allclose(S, S.T) and S.max() > 0

@@ -1,0 +1,124 @@
+"""Training end to end on tiny synthetic data: Lightning, MLflow, export, pretraining, overfitting."""
+
+from __future__ import annotations
+
+import json
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from helpers_model import TINY_MODEL, tiny_params, write_dataset
+from stablegrasp.model import L2G
+from stablegrasp.model.data import GraspDataModule, GraspDataset, collate, load_object
+from stablegrasp.model.module import L2GModule, top_grasp_quality
+from stablegrasp.model.pretraining import pretrain
+from stablegrasp.model.training import TrainPaths, train
+from stablegrasp.model.weights import load_l2g, load_pretrained_encoder
+
+
+def module_for(params: dict) -> L2GModule:
+    tp = params["train"]
+    return L2GModule(L2G(**tp["model"]), tp["lr"], tp["weight_decay"], tp["lr_step_epochs"],
+                     tp["lr_gamma"], tp["loss_weights"], tp["rotation_weight"])
+
+
+def test_fast_dev_run(tmp_path):
+    paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
+    params = tiny_params(tmp_path)
+    torch.set_num_threads(1)
+    trainer = L.Trainer(fast_dev_run=True, accelerator="cpu", deterministic=True,
+                        enable_progress_bar=False, enable_model_summary=False)
+    trainer.fit(module_for(params), datamodule=GraspDataModule(params, paths))
+    assert np.isfinite(float(trainer.callback_metrics["train/loss"]))
+    assert "val/stability_ratio" in trainer.callback_metrics
+
+
+def test_batches_hold_the_ground_truth(tmp_path):
+    paths = write_dataset(tmp_path, per_kind=1, points=200, keypoints=12)
+    tp = tiny_params(tmp_path)["train"]
+    obj = load_object(paths, "sphere_000", "sphere", "stitched", tp, 0)
+    item = GraspDataset([obj], 8, tp["augment"])[0]
+    batch = collate([item, item])
+    assert batch["points"].shape == (2, 200, 3) and batch["cls_label"].shape == (2, 8)
+    assert batch["gt_mask"].sum() == 2 * len(obj.targets.positives)
+    assert float(batch["cls_label"].mean()) == 0.5
+    # the positives' contacts are keypoints of the (augmented) cloud
+    kp = batch["keypoints"][0]
+    assert torch.cdist(batch["gt_c1"][0], kp).min(1).values.max() < 1e-6
+    assert obj.region.any() and obj.targets.s_max > 0
+
+
+@pytest.mark.slow
+def test_train_tracks_exports_and_is_deterministic(tmp_path):
+    import mlflow
+
+    paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
+    params = tiny_params(tmp_path)
+    outs = []
+    for run in ("a", "b"):
+        tp = TrainPaths(data=paths, models=tmp_path / run / "models",
+                        metrics=tmp_path / run / "train.json", figures=tmp_path / run / "fig")
+        figures = train(params, tp)
+        outs.append(tp)
+    a, b = outs
+    assert (a.models / "l2g.pt").read_bytes() == (b.models / "l2g.pt").read_bytes()
+    net, info = load_l2g(a.models / "l2g.pt", a.models / "l2g.json")
+    assert info["config"] == params["train"]["model"] and info["points"] == 200
+    split = json.loads((a.models / "split.json").read_text())
+    assert sorted(split) == ["test", "train", "val"] and len(split["train"]) == 2
+    assert (a.figures / "curves.png").stat().st_size > 0
+    assert figures["epochs"] == 1 and set(figures["val_by_kind"]) == {"sphere", "rectangular_prism"}
+
+    mlflow.set_tracking_uri(params["train"]["mlflow_uri"])
+    client = mlflow.MlflowClient()
+    runs = client.search_runs([client.get_experiment_by_name("stablegrasp").experiment_id])
+    assert len(runs) == 2
+    run = runs[0]
+    assert run.data.params["train.lr"] == "0.001" and run.data.params["base.seed"]
+    assert {"train/loss", "val/loss", "val/stability_ratio"} <= set(run.data.metrics)
+    versions = client.search_model_versions("name = 'stablegrasp-l2g'")
+    assert len(versions) == 2
+    served = mlflow.pytorch.load_model(f"models:/stablegrasp-l2g/{versions[0].version}")
+    cloud = torch.rand(1, 200, 3) - 0.5
+    with torch.no_grad():
+        packed, direct = served(cloud), net(cloud)
+    assert packed.shape == (1, TINY_MODEL["candidates"], 8)
+    assert torch.allclose(packed[..., 7], direct["score"], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_pretrain_writes_loadable_branches(tmp_path):
+    paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
+    params = tiny_params(tmp_path)
+    losses = pretrain(params, paths.objects, tmp_path / "deco.pt")
+    assert np.isfinite(losses["denoising"]) and np.isfinite(losses["contrast"])
+    net = L2G(**params["train"]["model"])
+    before = net.encoder.fuse_local.weight.clone()
+    load_pretrained_encoder(net, tmp_path / "deco.pt")
+    assert torch.equal(net.encoder.fuse_local.weight, before)
+
+
+@pytest.mark.slow
+def test_overfitting_one_object_recovers_its_best_grasp(tmp_path):
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    paths = write_dataset(tmp_path, per_kind=1, points=300, keypoints=20, seed=2)
+    tp = tiny_params(tmp_path)["train"]
+    obj = load_object(paths, "rectangular_prism_000", "rectangular_prism", "stitched", tp, 0)
+    batch = collate([GraspDataset([obj], 16)[0]])
+    module = L2GModule(L2G(**{**tp["model"], **TINY_MODEL}), 3e-3, 0.0, 100, 0.5,
+                       tp["loss_weights"], tp["rotation_weight"])
+    optimiser = torch.optim.Adam(module.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(200):
+        loss = module.losses(batch)["loss"]
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss))
+    assert np.mean(losses[-10:]) < 0.2 * np.mean(losses[:10])
+    with torch.no_grad():
+        ratio, distance = top_grasp_quality(module.net.eval()(batch["points"]), batch)
+    assert float(ratio) >= 0.9 and float(distance) < 5.0
