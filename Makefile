@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup repro test bench clean-venv
+.PHONY: setup repro test bench clean-venv ablations
 
 setup: $(STAMP)
 
@@ -29,3 +29,7 @@ bench: setup
 
 clean-venv:
 	rm -rf $(VENV)
+
+# The ablation queue (docs/ablations.md): queue, run and collect into reports/ablations.json.
+ablations: setup
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(PY) ablations/run.py

@@ -34,21 +34,30 @@ def labels_of(folder: Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_labels_equal_loky(tmp_path):
+def test_dask_labels_equal_loky(tmp_path):
+    """Through the stage's own local cluster (empty ``label.scheduler``) and through a running
+    scheduler's address, as on a real cluster."""
+    from dask.distributed import LocalCluster
+
     objects, keypoints = write_label_inputs(tmp_path / "data")
     runs = {}
-    for backend in ("loky", "dask"):
-        out = tmp_path / backend
-        metrics = label_dataset(objects, keypoints, out / "labels", out / "label.json", None,
-                                label_group(backend=backend, scheduler=""))
-        assert metrics["backend"] == backend and metrics["computed"] == metrics["clouds"] == 8
-        runs[backend] = labels_of(out / "labels")
-    loky, dask = runs["loky"], runs["dask"]
-    assert sorted(loky) == sorted(dask) and len(loky) == 8
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        for run, backend, scheduler in (("loky", "loky", ""), ("dask-local", "dask", ""),
+                                        ("dask-address", "dask", cluster.scheduler_address)):
+            out = tmp_path / run
+            metrics = label_dataset(objects, keypoints, out / "labels", out / "label.json", None,
+                                    label_group(backend=backend, scheduler=scheduler))
+            assert metrics["backend"] == backend and metrics["computed"] == metrics["clouds"] == 8
+            runs[run] = labels_of(out / "labels")
+    loky = runs.pop("loky")
+    assert len(loky) == 8
     assert any(arrays["S"].max() > 0 for arrays in loky.values()), "nothing can hold: vacuous"
-    for name in loky:
-        for key in EXACT:
-            np.testing.assert_array_equal(loky[name][key], dask[name][key], err_msg=f"{name} {key}")
+    for run, labels in runs.items():
+        assert sorted(labels) == sorted(loky), run
+        for name in loky:
+            for key in EXACT:
+                np.testing.assert_array_equal(loky[name][key], labels[name][key],
+                                              err_msg=f"{run}: {name} {key}")
 
 
 def test_unknown_backend_is_an_input_error(tmp_path):

@@ -12,7 +12,6 @@ import trimesh
 from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_grasp
 from stablegrasp.cli import main
 from stablegrasp.errors import InputError
-from stablegrasp.grasp import Grasp
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim import robot
 from stablegrasp.sim.critical_mass import critical_mass
@@ -66,6 +65,18 @@ def test_same_inputs_same_trial_and_critical_mass():
     assert run_trial(box(), grasp, 0.3, SimConfig()) == first
     config = coarse()
     assert critical_mass(box(), grasp, config) == critical_mass(box(), grasp, config)
+
+
+def test_film_strip_renders_the_same_trial(tmp_path):
+    from stablegrasp.plots.sim import PHASES, FilmStrip, film_strip
+
+    grasp = centre_grasp()
+    strip = FilmStrip()
+    filmed = run_trial(box(), grasp, 0.3, SimConfig(), snapshot=strip)
+    assert filmed == run_trial(box(), grasp, 0.3, SimConfig())
+    assert set(strip.frames) == set(PHASES)
+    assert strip.frames["before"].shape == (240, 320, 3) and strip.frames["before"].std() > 0
+    assert film_strip(strip.frames, "box", tmp_path / "strip.png").stat().st_size > 0
 
 
 def test_heavier_ball_fails_where_lighter_survives():
@@ -187,7 +198,13 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     from stablegrasp.params import load_params
     from stablegrasp.sim import experiments
 
+    class StubPredictor:
+        def predict(self, points, top):
+            assert points.shape[1] == 3 and top == 1
+            return [centre_grasp(theta=1.4)]
+
     monkeypatch.setattr(experiments, "FIG10", experiments.FIG10[1:2])
+    monkeypatch.setattr(experiments, "_load_predictor", lambda paths, seed: StubPredictor())
     params = load_params()
     params["simulate"].update(objects_per_shape=1, validity_grasps=3, mass_bounds=[0.0, 1.0],
                               tolerance=0.25, approach_angles=3)
@@ -199,9 +216,10 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
         texts.append(paths.metrics.read_text())
         assert (paths.figures / "film_strip.png").is_file()
         assert (paths.figures / "critical_mass.png").is_file()
+        assert len((paths.figures / "grasps.csv").read_text().splitlines()) == 1 + 4 + 3 + 2
     assert texts[0] == texts[1]
     entry = metrics["rectangular_prism"]
-    assert entry["network"] is None and entry["analytic_best"] is not None
+    assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}

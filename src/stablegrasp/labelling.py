@@ -5,7 +5,7 @@ For each object of ``data/objects/index.json`` and each cloud source, the keypoi
 ``data/objects/<id>/meta.json`` give ``data/labels/<id>/<source>.npz`` (docs/data.md). Work is
 spread with joblib (``label.backend``: loky, or dask on the cluster at ``label.scheduler``, a
 local one when empty). The stage resumes: a labels file whose fingerprint (the keypoint bytes,
-mass, centre of mass, the label parameters and the model's precision constants) matches is kept,
+mass, centre of mass, the label parameters and the model's source code) matches is kept,
 a stale one is recomputed, and files of objects no longer listed are deleted. Every file is
 written atomically, so a killed run leaves none half-written.
 """
@@ -13,6 +13,7 @@ written atomically, so a killed run leaves none half-written.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import logging
@@ -35,11 +36,8 @@ log = logging.getLogger(__name__)
 
 #: Directions of the large set that the direction-set error is measured against.
 REFERENCE_DIRECTIONS = 1 << 15
-#: The precision constants a labels file depends on besides its parameters.
-_MODEL_CONSTANTS = {name: getattr(mconfig, name) for name in (
-    "RANK_RTOL", "VERTICAL_TOL", "GATE_TOL", "RHO_RTOL", "RHO_ATOL", "COARSE_DIRECTIONS",
-    "REFINE_FRACTION", "REFINE_MIN_PAIRS", "EPSILON_SEARCH_STEPS", "EPSILON_STARTS",
-    "EPSILON_PATTERN_SEED", "BOUNDARY_SHIFT", "DIRECTION_SEED")}
+#: The code a labels file depends on besides its inputs and parameters: the model's sources.
+MECHANICS_DIR = Path(mconfig.__file__).parent
 _LABEL_KEYS = ("S", "epsilon", "force_closure", "best_pair", "seconds", "fingerprint")
 
 
@@ -74,13 +72,24 @@ def read_meta(path: Path) -> tuple[np.ndarray, float, str]:
     return com, mass, kind
 
 
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """Hex digest of the sources of ``stablegrasp.mechanics`` (its constants included)."""
+    h = hashlib.sha256()
+    for path in sorted(MECHANICS_DIR.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
 def fingerprint(raw: np.ndarray, com: np.ndarray, mass: float, config: StabilityConfig) -> str:
-    """Hex digest of everything a labels file is computed from."""
+    """Hex digest of everything a labels file is computed from: the keypoint array's bytes,
+    mass, centre of mass, the label parameters and the model's code."""
     h = hashlib.sha256()
     h.update(f"{raw.dtype.str}{raw.shape}".encode())
     h.update(np.ascontiguousarray(raw).tobytes())
     h.update(json.dumps({"com": [float(x) for x in com], "mass": float(mass),
-                         "config": config.as_dict(), "model": _MODEL_CONSTANTS},
+                         "config": config.as_dict(), "code": code_digest()},
                         sort_keys=True).encode())
     return h.hexdigest()
 
@@ -106,7 +115,7 @@ def _summary(object_id: str, kind: str, source: str, arrays: Mapping[str, np.nda
     iu = np.triu_indices(n, 1)
     return {"id": object_id, "kind": kind, "source": source, "skipped": skipped,
             "seconds": float(arrays["seconds"]), "holding": float(np.mean(S[iu] > 0)),
-            "best_S": float(S.max()), "coarse_error": [float(e) for e in coarse_error]}
+            "best_S": float(S.max()), "coarse_error": np.asarray(coarse_error, dtype=float).tolist()}
 
 
 def label_one(object_id: str, source: str, objects_dir: str, keypoints_dir: str, out_dir: str,
@@ -120,7 +129,7 @@ def label_one(object_id: str, source: str, objects_dir: str, keypoints_dir: str,
         try:
             old = load_npz(path)
             if set(_LABEL_KEYS) <= set(old) and str(old["fingerprint"]) == digest:
-                return _summary(object_id, kind, source, old, np.zeros(0), skipped=True)
+                return _summary(object_id, kind, source, old, [], skipped=True)
         except InputError:
             log.warning("%s: unreadable, recomputing", path)
     arrays, coarse_error = label_cloud(points, normals, com, mass, config)
@@ -192,10 +201,22 @@ def direction_set_error(summaries: list[dict[str, Any]], objects_dir: Path, keyp
             "max": float(np.max(values)) if values else None}
 
 
+def _coarse_summary(summaries: list[dict[str, Any]], config: StabilityConfig) -> dict[str, Any]:
+    """Median and 95th percentile of the prefix estimates' errors, per refinement level."""
+    rows = [e for r in summaries for e in r["coarse_error"]]
+    out: dict[str, Any] = {"pairs": len(rows), "full_directions": config.n_directions}
+    errors = np.array(rows, dtype=float).reshape(len(rows), len(mconfig.REFINE_LEVELS) - 1)
+    for level, (count, _) in enumerate(mconfig.REFINE_LEVELS[:-1]):
+        column = errors[:, level]
+        out[f"directions_{count}"] = {
+            "median": float(np.median(column)) if len(column) else None,
+            "p95": float(np.percentile(column, 95)) if len(column) else None}
+    return out
+
+
 def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConfig,
              group: Mapping[str, Any], direction_error: dict[str, Any]) -> dict[str, Any]:
     seconds = np.array([r["seconds"] for r in summaries])
-    coarse = np.array([e for r in summaries for e in r["coarse_error"]])
     by_kind = {k: [r for r in summaries if r["kind"] == k] for k in KINDS}
     return {
         "clouds": len(summaries),
@@ -208,11 +229,7 @@ def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConf
                              for k, rows in by_kind.items() if rows},
         "mean_best_S": {k: float(np.mean([r["best_S"] for r in rows]))
                         for k, rows in by_kind.items() if rows},
-        "coarse_error": {"pairs": int(len(coarse)),
-                         "median": float(np.median(coarse)) if len(coarse) else None,
-                         "p95": float(np.percentile(coarse, 95)) if len(coarse) else None,
-                         "note": f"|S on the first {mconfig.COARSE_DIRECTIONS} directions / S on "
-                                 f"{config.n_directions} - 1| of the refined pairs (this run)"},
+        "coarse_error": _coarse_summary(summaries, config),
         "direction_set_error": direction_error,
     }
 

@@ -31,17 +31,17 @@ RHO_ATOL = 1e-6
 #: Newton iterations stop when the Newton decrement squared is below NEWTON_TOL (final
 #: centring, and the gate) or LOOSE_TOL (intermediate centrings of the long-step method).
 NEWTON_TOL = 1e-10
-LOOSE_TOL = 4.0
+LOOSE_TOL = 2.0
 #: The barrier parameter starts at TAU_START and grows by BARRIER_GROWTH between centrings.
 TAU_START = 1.0
-BARRIER_GROWTH = 100
-#: Coarse pass of object_stability: this many directions (a prefix of the direction set) for
-#: every pair that holds ...
-COARSE_DIRECTIONS = 128
-#: ... then the full set for every pair whose coarse S is at least this fraction of the object's
-#: best coarse S (and at least REFINE_MIN_PAIRS pairs). Labels threshold S / S_max at 0.9 and 0.5;
-#: the coarse estimate's error (see metrics) is well inside the margin this leaves.
-REFINE_FRACTION = 0.5
+BARRIER_GROWTH = 60.0
+#: Coarse-to-fine traversal of object_stability: (directions, fraction). Every holding pair gets
+#: the first directions of the set; at each next level, the pairs whose S so far is at least
+#: `fraction` of the object's best get the directions up to the level's count (a prefix of the
+#: set, so earlier work is reused). The last level is the whole set (config.n_directions) and
+#: also takes the REFINE_MIN_PAIRS best pairs. Labels threshold S / S_max at 0.9 and 0.5; the
+#: estimates' errors (measured and reported by the label stage) are far inside the margins.
+REFINE_LEVELS = ((128, 0.0), (512, 0.4), (None, 0.7))
 REFINE_MIN_PAIRS = 10
 #: Local refinement of Ferrari-Canny epsilon: pattern-search steps on the unit sphere, from the
 #: direction of the smallest rho and the EPSILON_STARTS directions of smallest support value;
@@ -51,8 +51,7 @@ EPSILON_STARTS = 3
 EPSILON_PATTERN_SEED = 5
 #: Seed of the fixed (scrambled Sobol) direction set: part of the estimator's definition.
 DIRECTION_SEED = 20240611
-#: The paper's literal method: sampled feasible force combinations per pair, and its seed.
-LITERAL_SAMPLES = 2000
+#: The paper's literal method: the seed of its sampled force combinations.
 LITERAL_SEED = 7
 
 TORQUE_LENGTH_NAMES = ("object_radius", "grasp_span")

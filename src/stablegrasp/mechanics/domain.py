@@ -34,77 +34,13 @@ _MAX_NEWTON = 200
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _value(f0, F, gamma, obj, mu, z0, z1, z2, tau):
-    """tau obj.z + barrier(f0 + F z) at z = (z0, z1, z2); inf outside the domain."""
-    val = tau * (obj[0] * z0 + obj[1] * z1 + obj[2] * z2)
-    gz = gamma[0] * z0 + gamma[1] * z1 + gamma[2] * z2
-    for i in range(2):
-        r = 4 * i
-        a = f0[r] + F[r, 0] * z0 + F[r, 1] * z1 + F[r, 2] * z2
-        b = f0[r + 1] + F[r + 1, 0] * z0 + F[r + 1, 1] * z1 + F[r + 1, 2] * z2
-        n = f0[r + 2] + F[r + 2, 0] * z0 + F[r + 2, 1] * z1 + F[r + 2, 2] * z2
-        m = f0[r + 3] + F[r + 3, 0] * z0 + F[r + 3, 1] * z1 + F[r + 3, 2] * z2
-        s = mu * n + gz
-        d = s * s - a * a - b * b - m * m
-        lin = 1.0 - n + gz
-        if s <= 0.0 or d <= 0.0 or lin <= 0.0:
-            return np.inf
-        val -= math.log(d) + math.log(lin)
-    return val
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def _max_step(f0, F, gamma, mu, z, dz0, dz1, dz2):
-    """The largest alpha with z + alpha dz still in the closed domain (inf when unbounded)."""
-    alpha = np.inf
-    gz = gamma[0] * z[0] + gamma[1] * z[1] + gamma[2] * z[2]
-    gd = gamma[0] * dz0 + gamma[1] * dz1 + gamma[2] * dz2
-    for i in range(2):
-        r = 4 * i
-        a = f0[r] + F[r, 0] * z[0] + F[r, 1] * z[1] + F[r, 2] * z[2]
-        b = f0[r + 1] + F[r + 1, 0] * z[0] + F[r + 1, 1] * z[1] + F[r + 1, 2] * z[2]
-        n = f0[r + 2] + F[r + 2, 0] * z[0] + F[r + 2, 1] * z[1] + F[r + 2, 2] * z[2]
-        m = f0[r + 3] + F[r + 3, 0] * z[0] + F[r + 3, 1] * z[1] + F[r + 3, 2] * z[2]
-        da = F[r, 0] * dz0 + F[r, 1] * dz1 + F[r, 2] * dz2
-        db = F[r + 1, 0] * dz0 + F[r + 1, 1] * dz1 + F[r + 1, 2] * dz2
-        dn = F[r + 2, 0] * dz0 + F[r + 2, 1] * dz1 + F[r + 2, 2] * dz2
-        dm = F[r + 3, 0] * dz0 + F[r + 3, 1] * dz1 + F[r + 3, 2] * dz2
-        s = mu * n + gz
-        ds = mu * dn + gd
-        if ds < 0.0:
-            alpha = min(alpha, -s / ds)
-        dl = gd - dn
-        if dl < 0.0:
-            alpha = min(alpha, -(1.0 - n + gz) / dl)
-        # s(alpha)^2 - |q(alpha)|^2 = qa alpha^2 + qb alpha + qc, qc > 0: its first positive root
-        qa = ds * ds - da * da - db * db - dm * dm
-        qb = 2.0 * (s * ds - a * da - b * db - m * dm)
-        qc = s * s - a * a - b * b - m * m
-        if qa == 0.0:
-            if qb < 0.0:
-                alpha = min(alpha, -qc / qb)
-        else:
-            disc = qb * qb - 4.0 * qa * qc
-            if disc >= 0.0:
-                root = math.sqrt(disc)
-                # the two roots, computed without cancellation
-                q = -0.5 * (qb + math.copysign(root, qb))
-                for t in (q / qa, qc / q if q != 0.0 else np.inf):
-                    if t > 0.0:
-                        alpha = min(alpha, t)
-    return alpha
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
 def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
     """Newton's method on tau obj.z + barrier(f0 + F z) from a strictly feasible z (in place).
 
     f0 : (8,), F : (8, 3), gamma : (3,) the shift added to mu N and to 1 - N (phase I),
-    obj : (3,), work : (4, 3) scratch. Far from the centre, steps go up to 0.99 of the way to
-    the domain's boundary with Armijo backtracking; near it (Newton decrement below 1/4) full
-    Newton steps, which self-concordance keeps strictly feasible. Stops when the decrement
-    squared is below tol; returns the number of steps, or -1 when the Hessian stops being
-    positive definite.
+    obj : (3,), work : (4, 3) scratch. Damped steps 1 / (1 + lambda) keep z strictly feasible
+    (self-concordance); stops when the Newton decrement squared is below tol. Returns the
+    number of steps, or -1 when the Hessian stops being positive definite.
     """
     grad = work[0]
     ds = work[1]
@@ -164,17 +100,7 @@ def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
         dz0 = (y0 - l10 * dz1 - l20 * dz2) / l00
         if not lam2 < 1e300:
             return -1
-        if lam2 < 0.0625:  # inside the Dikin ellipsoid: the full step is safe and quadratic
-            step = 1.0
-        else:  # a long step: up to 0.99 of the way to the boundary, then Armijo backtracking
-            step = min(1.0, 0.99 * _max_step(f0, F, gamma, mu, z, dz0, dz1, dz2))
-            here = _value(f0, F, gamma, obj, mu, z[0], z[1], z[2], tau)
-            for _ in range(40):
-                there = _value(f0, F, gamma, obj, mu, z[0] + step * dz0, z[1] + step * dz1,
-                               z[2] + step * dz2, tau)
-                if there <= here - 0.01 * step * lam2:
-                    break
-                step *= 0.5
+        step = 1.0 if lam2 < 0.0625 else 1.0 / (1.0 + math.sqrt(lam2))
         z[0] += step * dz0
         z[1] += step * dz1
         z[2] += step * dz2

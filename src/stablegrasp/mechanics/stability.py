@@ -7,12 +7,12 @@ rho comes from :mod:`stablegrasp.mechanics.domain` (alpha = 2) or
 
 The traversal (:func:`object_labels`) is coarse-to-fine, and its answer is that of the full set
 wherever it matters: every pair is first gated (rank, then phase I: most pairs stop here); each
-holding pair's S is estimated on the first COARSE_DIRECTIONS directions of the set; every pair
-whose coarse S is at least REFINE_FRACTION of the object's best coarse S (at least
-REFINE_MIN_PAIRS pairs) is then computed on the whole set, reusing the coarse directions. Pairs
-below that keep the coarse estimate, whose relative error against the full set (measured on the
-refined pairs, returned in ``ObjectLabels.coarse_error``) is typically 5-10 %: far from the
-labels' thresholds at S / S_max = 0.9 and 0.5.
+holding pair's S is estimated on the first 128 directions of the set, the pairs above 0.4 of
+the object's best on the first 512, and the pairs above 0.7 of the best (and the 10 best) on the
+whole set (``REFINE_LEVELS``). The top pairs are therefore exact on the full set; the others
+keep a prefix estimate, whose relative error against the full set (measured on the refined
+pairs, returned in ``ObjectLabels.coarse_error``; on the project's objects about 10 % median at
+128 directions and 3-4 % at 512) is far from the labels' thresholds at S / S_max = 0.9 and 0.5.
 """
 
 from __future__ import annotations
@@ -23,10 +23,9 @@ import math
 import numpy as np
 
 from stablegrasp.mechanics import domain, torsion
-from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, COARSE_DIRECTIONS,
-                                          EPSILON_PATTERN_SEED, EPSILON_SEARCH_STEPS,
-                                          EPSILON_STARTS,
-                                          REFINE_FRACTION, REFINE_MIN_PAIRS, StabilityConfig)
+from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, EPSILON_PATTERN_SEED,
+                                          EPSILON_SEARCH_STEPS, EPSILON_STARTS, REFINE_LEVELS,
+                                          REFINE_MIN_PAIRS, StabilityConfig)
 from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closure,
                                            gravity_wrench, normalise_wrenches,
                                            resolve_torque_length)
@@ -44,8 +43,9 @@ class ObjectLabels:
     """Labels of every keypoint pair of one object.
 
     S, epsilon : (K, K) float64 symmetric, zero diagonal; force_closure : (K, K) bool;
-    refined : (K, K) bool, pairs computed on the full direction set (the others: coarse);
-    best_pair : (2,) int64; coarse_error : (m,) float64, |S_coarse / S - 1| of the refined pairs.
+    refined : (K, K) bool, pairs computed on the full direction set (the others: a prefix);
+    best_pair : (2,) int64; coarse_error : (m, levels - 1) float64, |S_level / S - 1| of the
+    refined pairs at each earlier level of REFINE_LEVELS (empty for alpha != 2).
     """
 
     S: np.ndarray
@@ -219,7 +219,7 @@ def object_labels(points, normals, *, center, mass: float, config: StabilityConf
             G, wg = _pair_domain(wrench[[i, j]], span, radius, mass, config)
             S[i, j], eps[i, j] = torsion.pair_stability_general(G, wg, config, dirs)
         refined[I, J] = True
-        coarse_error = np.zeros(0)
+        coarse_error = np.zeros((0, len(REFINE_LEVELS) - 1))
     else:
         coarse_error = _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined)
     S, eps, fc, refined = (m | m.T if m.dtype == bool else m + m.T for m in (S, eps, fc, refined))
@@ -229,41 +229,51 @@ def object_labels(points, normals, *, center, mass: float, config: StabilityConf
 
 
 def _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined) -> np.ndarray:
-    """The alpha = 2 coarse-to-fine pass; fills the upper triangles of S, eps and refined."""
+    """The alpha = 2 coarse-to-fine pass; fills the upper triangles of S, eps and refined.
+
+    Returns (m, levels - 1): |S_level / S - 1| of each fully refined pair at the earlier levels.
+    """
     mu = config.mu
     scale = np.tile(_scaled_columns(config), 2)
     phi = domain.direction_weights(dirs)
     n_dirs = len(dirs)
-    n_coarse = min(COARSE_DIRECTIONS, n_dirs)
+    counts = [min(n if n is not None else n_dirs, n_dirs) for n, _ in REFINE_LEVELS]
     held = []
     for i, j, span in zip(I, J, spans):
         G, wg = _pair_domain(wrench[[i, j]], span, radius, mass, config)
         pair = _factor(G * scale, wg, mu)
         if pair.holds:
-            total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, n_coarse, mu)
-            held.append((i, j, pair, total, rho_min, k_min))
+            held.append([i, j, pair, 0.0, np.inf, 0, 0, []])  # total, rho_min, k_min, done, history
     if not held:
-        return np.zeros(0)
-    coarse = np.array([h[3] for h in held]) * SPHERE_AREA / n_coarse
-    order = np.argsort(-coarse, kind="stable")
-    cut = REFINE_FRACTION * coarse[order[0]]
-    errors = []
-    for rank, idx in enumerate(order):
-        i, j, pair, total, rho_min, k_min = held[idx]
-        if n_coarse < n_dirs and (rank < REFINE_MIN_PAIRS or coarse[idx] >= cut):
-            more, rho_more, k_more = _pair_terms(pair, dirs, phi, n_coarse, n_dirs, mu)
-            total += more
-            if rho_more < rho_min:
-                rho_min, k_min = rho_more, k_more
-            S[i, j] = SPHERE_AREA * total / n_dirs
-            refined[i, j] = True
-            if S[i, j] > 0:
-                errors.append(abs(coarse[idx] / S[i, j] - 1.0))
+        return np.zeros((0, len(counts) - 1))
+    for level, (count, (_, fraction)) in enumerate(zip(counts, REFINE_LEVELS)):
+        if level == 0:
+            chosen = held
         else:
-            S[i, j] = coarse[idx]
-            refined[i, j] = n_coarse == n_dirs
+            estimates = np.array([h[3] / h[6] for h in held])
+            order = np.argsort(-estimates, kind="stable")
+            cut = fraction * estimates[order[0]]
+            chosen = [held[k] for rank, k in enumerate(order)
+                      if estimates[k] >= cut or (level == len(counts) - 1
+                                                 and rank < REFINE_MIN_PAIRS)]
+        for h in chosen:
+            if h[6] >= count:
+                continue
+            if h[6] > 0:
+                h[7].append(h[3] / h[6])
+            total, rho_min, k_min = _pair_terms(h[2], dirs, phi, h[6], count, mu)
+            h[3] += total
+            if rho_min < h[4]:
+                h[4], h[5] = rho_min, k_min
+            h[6] = count
+    errors = []
+    for i, j, pair, total, rho_min, k_min, done, history in held:
+        S[i, j] = SPHERE_AREA * total / done
+        refined[i, j] = done == n_dirs
+        if refined[i, j] and len(history) == len(counts) - 1 and total > 0:
+            errors.append([abs(e / (total / done) - 1.0) for e in history])
         eps[i, j] = _epsilon(pair, mu, dirs, rho_min, dirs[k_min])
-    return np.array(errors)
+    return np.array(errors).reshape(-1, len(counts) - 1)
 
 
 def object_stability(points, normals, *, center, mass: float, config: StabilityConfig

@@ -82,10 +82,13 @@ def approach_angle(c1: np.ndarray, c2: np.ndarray, cloud: np.ndarray,
     yx, zx = np.cross(ty, x), np.cross(tz, x)
     rel = cloud - centre
     px = rel @ x
+    r2 = (rel * rel).sum(1)
     inside = np.zeros(len(thetas), dtype=bool)
     for lo, hi in boxes:
-        # X does not turn with theta: only the points in a box's X slab can be inside it
-        near = rel[(px >= lo[0]) & (px <= hi[0])]
+        # Only points in a box's X slab (X does not turn with theta) and no nearer to the
+        # centre than the box itself (the distance does not turn either) can be inside it.
+        reach = float((np.clip(0.0, lo, hi) ** 2).sum())
+        near = rel[(px >= lo[0]) & (px <= hi[0]) & (r2 >= reach)]
         py = cos * (near @ yx) + sin * (near @ zx)
         pz = cos * (near @ ty) + sin * (near @ tz)
         inside |= ((py >= lo[1]) & (py <= hi[1]) & (pz >= lo[2]) & (pz <= hi[2])).any(axis=1)

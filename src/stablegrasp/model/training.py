@@ -77,10 +77,14 @@ class History(Callback):
 
     def __init__(self) -> None:
         self.epochs: list[dict[str, float]] = []
+        self.started = time.perf_counter()
 
     def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
         self.epochs.append({"epoch": trainer.current_epoch, **metrics})
+        log.info("epoch %d (%.0f s): %s", trainer.current_epoch,
+                 time.perf_counter() - self.started,
+                 ", ".join(f"{k} {v:.4g}" for k, v in sorted(metrics.items())))
 
 
 def quality_by_kind(net: L2G, objects: list[ObjectData], batch_size: int) -> dict[str, dict]:

@@ -2,7 +2,8 @@
 and S against the critical mass.
 
 The film strip is rendered by pybullet's software renderer (``ER_TINY_RENDERER``, no display
-needed) from a fixed camera beside P: before the ball rolls, at the impact, after the observation.
+needed) from a fixed camera beside the ball's path: before the ball rolls, at the impact, after
+the observation.
 """
 
 from __future__ import annotations
@@ -14,28 +15,43 @@ import numpy as np
 from stablegrasp.plots.common import SHAPE_COLOURS, plt, save_figure
 from stablegrasp.shapes import KINDS
 
-#: The camera, relative to the object: looking from the robot's side and above.
-CAMERA_OFFSET = np.array([-0.15, -0.45, 0.2])
+CAMERA_DISTANCE = 0.35
+CAMERA_RISE = 0.12
 FRAME_SIZE = (320, 240)
 PHASES = ("before", "impact", "after")
 GRASP_NAMES = ("network", "analytic_best", "intuitive", "random")
 
 
 class FilmStrip:
-    """A ``trial.Snapshot`` that renders one RGB frame (H, W, 3) uint8 per phase."""
+    """A ``trial.Snapshot`` that renders one RGB frame (H, W, 3) uint8 per phase.
+
+    The camera is fixed at the first frame: beside the ball's path (perpendicular to it, from the
+    robot's side), looking at the middle between the ball and the object, ``CAMERA_DISTANCE`` away
+    and ``CAMERA_RISE`` above.
+    """
 
     def __init__(self) -> None:
         self.frames: dict[str, np.ndarray] = {}
+        self.view: list[float] | None = None
 
-    def __call__(self, world, phase: str) -> None:
+    def __call__(self, world, phase: str, ball: int) -> None:
         import pybullet as p
 
-        target = np.asarray(p.getBasePositionAndOrientation(world.obj, physicsClientId=world.client)[0])
-        view = p.computeViewMatrix((target + CAMERA_OFFSET).tolist(), target.tolist(), [0, 0, 1])
+        c = world.client
+        if self.view is None:
+            obj = np.asarray(p.getBasePositionAndOrientation(world.obj, physicsClientId=c)[0])
+            start = np.asarray(p.getBasePositionAndOrientation(ball, physicsClientId=c)[0])
+            target = (obj + start) / 2
+            path = (start - obj) * np.array([1.0, 1.0, 0.0])
+            side = np.cross([0.0, 0.0, 1.0], path / max(np.linalg.norm(path), 1e-9))
+            if np.dot(side, world.base - obj) < 0:
+                side = -side
+            eye = target + CAMERA_DISTANCE * side + np.array([0.0, 0.0, CAMERA_RISE])
+            self.view = p.computeViewMatrix(eye.tolist(), target.tolist(), [0, 0, 1])
         width, height = FRAME_SIZE
         proj = p.computeProjectionMatrixFOV(45.0, width / height, 0.02, 3.0)
-        image = p.getCameraImage(width, height, view, proj, renderer=p.ER_TINY_RENDERER,
-                                 physicsClientId=world.client)[2]
+        image = p.getCameraImage(width, height, self.view, proj, renderer=p.ER_TINY_RENDERER,
+                                 physicsClientId=c)[2]
         self.frames[phase] = np.reshape(np.asarray(image, dtype=np.uint8), (height, width, 4))[..., :3]
 
 

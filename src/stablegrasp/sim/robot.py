@@ -7,10 +7,12 @@ Choices (``../shared/design/evaluation.md``):
   points along minus the approach Z). A grasp wider than the open hand less ``WIDTH_MARGIN`` is
   infeasible.
 * **IK** with the null space (joint limits, ranges, the rest pose) for the posture, then refined
-  by plain IK from that solution; a pose outside the joint limits or not reached within ``IK_POSITION_TOL`` / ``IK_ANGLE_TOL`` is
-  unreachable.
-* **Only the pads touch.** With the fingers open at the grasp pose, no robot link may come within
-  ``CLEARANCE`` of the object or the table. Otherwise the hand retreats along the approach axis in
+  by plain IK from that solution; a pose outside the joint limits or not reached within
+  ``IK_POSITION_TOL`` / ``IK_ANGLE_TOL`` is unreachable. When the hand frame is unreachable, the
+  hand turned half a turn about the approach (``HALF_TURN``: fingers swapped, the same grasp) is
+  tried.
+* **Only the pads touch.** With the fingers open, at the pre-grasp and at the grasp pose, no robot
+  link may come within ``CLEARANCE`` of the object or the table (the base stands on it). Otherwise the hand retreats along the approach axis in
   ``retreat_step`` steps up to ``max_retreat`` (the contacts then sit higher on the fingers' inner
   faces, which run 54 mm from the tips, flat over the last 18 mm and within 2.5 mm of flat over
   the rest), and past that the grasp is infeasible: never executed.

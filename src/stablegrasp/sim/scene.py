@@ -24,12 +24,14 @@ loading run inside :func:`quiet_stdout`.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
+from xml.etree import ElementTree
 
 import numpy as np
 import trimesh
@@ -213,8 +215,30 @@ class World:
         self.tmpdir.cleanup()
 
 
-def build_world(obj: SimObject, config: SimConfig) -> World:
-    """A fresh DIRECT world with the table, the Panda (fingers open, geared) and ``obj`` at rest."""
+@functools.lru_cache(maxsize=1)
+def _panda_without_visuals() -> tuple[tempfile.TemporaryDirectory, str]:
+    """The Panda's URDF without its visual meshes (its collision meshes by absolute path), in a
+    directory that lives as long as the process. Loading it takes a tenth of the full URDF's time
+    and simulates identically: visuals take no part in the physics."""
+    import pybullet_data
+
+    source = Path(pybullet_data.getDataPath()) / PANDA_URDF
+    tree = ElementTree.parse(source)
+    for link in tree.getroot().iter("link"):
+        for visual in link.findall("visual"):
+            link.remove(visual)
+    text = ElementTree.tostring(tree.getroot(), encoding="unicode")
+    directory = tempfile.TemporaryDirectory(prefix="stablegrasp-panda-")
+    path = os.path.join(directory.name, "panda_collision.urdf")
+    Path(path).write_text(text.replace("package://meshes/", f"{source.parent}/meshes/"), encoding="utf-8")
+    return directory, path
+
+
+def build_world(obj: SimObject, config: SimConfig, visual: bool = False) -> World:
+    """A fresh DIRECT world with the table, the Panda (fingers open, geared) and ``obj`` at rest.
+
+    ``visual``: load the robot's and the object's visual meshes too (for pictures only).
+    """
     import pybullet as p
     import pybullet_data
 
@@ -227,9 +251,10 @@ def build_world(obj: SimObject, config: SimConfig) -> World:
         plane = p.loadURDF(PLANE_URDF, physicsClientId=client)
         base = np.array([obj.center_of_mass[0] + config.robot_offset[0],
                          obj.center_of_mass[1] + config.robot_offset[1], 0.0])
-        robot = p.loadURDF(PANDA_URDF, base.tolist(), useFixedBase=True,
+        urdf = PANDA_URDF if visual else _panda_without_visuals()[1]
+        robot = p.loadURDF(urdf, base.tolist(), useFixedBase=True,
                            flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
-        body = _object_body(obj, config, tmpdir.name, client)
+        body = _object_body(obj, tmpdir.name, client, visual)
     for joint, q in zip(ARM_JOINTS, REST_POSE):
         p.resetJointState(robot, joint, q, physicsClientId=client)
     for joint in FINGER_JOINTS:
@@ -242,7 +267,7 @@ def build_world(obj: SimObject, config: SimConfig) -> World:
     return World(client, robot, plane, body, base, tmpdir)
 
 
-def _object_body(obj: SimObject, config: SimConfig, tmp: str, client: int) -> int:
+def _object_body(obj: SimObject, tmp: str, client: int, visual: bool) -> int:
     import pybullet as p
 
     com = obj.center_of_mass
@@ -253,9 +278,11 @@ def _object_body(obj: SimObject, config: SimConfig, tmp: str, client: int) -> in
         path = os.path.join(tmp, "pieces.obj")
         _write_pieces(path, [h - com for h in obj.hulls])
         col = p.createCollisionShape(p.GEOM_MESH, fileName=path, physicsClientId=client)
-    vis = p.createVisualShape(p.GEOM_MESH, vertices=(obj.vertices - com).tolist(),
-                              indices=obj.faces.reshape(-1).tolist(), rgbaColor=[0.85, 0.45, 0.2, 1],
-                              physicsClientId=client)
+    vis = -1
+    if visual:
+        vis = p.createVisualShape(p.GEOM_MESH, vertices=(obj.vertices - com).tolist(),
+                                  indices=obj.faces.reshape(-1).tolist(),
+                                  rgbaColor=[0.85, 0.45, 0.2, 1], physicsClientId=client)
     moments, axes = np.linalg.eigh(obj.inertia)
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1

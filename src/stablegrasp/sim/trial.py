@@ -32,12 +32,15 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.grasp import DEGENERATE, Grasp
 from stablegrasp.sim import robot
-from stablegrasp.sim.scene import FINGER_JOINTS, FINGER_OPEN, SimConfig, SimObject, World, build_world, ramp_and_ball
+from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, SimConfig, SimObject, World,
+                                   build_world, ramp_and_ball)
 
 _UP = np.array([0.0, 0.0, 1.0])
+#: Below this |u . Z| the approach counts as vertical for choosing the ball's side.
+KNOCK_SIDE_TIE = 1e-3
 
-#: A hook that sees the live world at the phases "before", "impact" and "after".
-Snapshot = Callable[[World, str], None]
+#: A hook that sees the live world and the ball's id at the phases "before", "impact", "after".
+Snapshot = Callable[[World, str, int], None]
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,7 @@ class TrialResult:
 def run_trial(obj: SimObject, grasp: Grasp, ball_mass: float | None, config: SimConfig,
               snapshot: Snapshot | None = None) -> TrialResult:
     """Grasp ``obj``, carry it to P and, unless ``ball_mass`` is None, knock it with the ball."""
-    world = build_world(obj, config)
+    world = build_world(obj, config, visual=snapshot is not None)
     try:
         return _trial(world, obj, grasp, ball_mass, config, snapshot)
     finally:
@@ -116,7 +119,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     aim, direction, end = knock_path(world, obj, grasp, plan, config)
     ball = ramp_and_ball(world, aim, direction, end, ball_mass, config)
     if snapshot:
-        snapshot(world, "before")
+        snapshot(world, "before", ball)
     steps = int(round(config.roll_timeout / config.time_step))
     impacted = False
     for _ in range(steps):
@@ -127,7 +130,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     slip = turn = 0.0
     if impacted:
         if snapshot:
-            snapshot(world, "impact")
+            snapshot(world, "impact", ball)
         tol_turn = np.radians(config.turn_tolerance_deg)
         for _ in range(int(round(config.observe_time / config.time_step))):
             p.stepSimulation(physicsClientId=c)
@@ -136,7 +139,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
             if slip > config.slip_tolerance or turn > tol_turn:
                 break
     if snapshot:
-        snapshot(world, "after")
+        snapshot(world, "after", ball)
     survived = slip <= config.slip_tolerance and turn <= np.radians(config.turn_tolerance_deg)
     return TrialResult(ball_mass, True, True, impacted, bool(survived), float(slip),
                        float(np.degrees(turn)), plan.retreat)
@@ -144,7 +147,8 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
 
 def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPlan",
                config: SimConfig) -> tuple[np.ndarray, np.ndarray, float]:
-    """The ball's path at P: aim point (3,), travel-reversed unit direction ``u`` (3,), run end (m).
+    """The ball's path at P: the aim point (3,), the unit vector ``u`` (3,) towards the ball's
+    start (it travels along -u) and where the ramp's run ends, m along ``u`` from the aim.
 
     The grasp frame at P is the planned one turned with the hand, so the fingers' half-turn
     alternative of ``robot.plan_grasp`` does not change the knock.
@@ -172,10 +176,6 @@ def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPla
     verts = (obj.vertices - obj.center_of_mass) @ rot.T + com
     end = float(np.max((verts - aim) @ u)) + config.ramp_gap
     return aim, u, end
-
-
-#: Below this |u . Z| the approach counts as vertical for choosing the ball's side.
-KNOCK_SIDE_TIE = 1e-3
 
 
 def _object_in_hand(world: World) -> np.ndarray:
