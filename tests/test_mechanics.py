@@ -96,7 +96,7 @@ def test_near_degenerate_pairs_match_reference(case):
 
 def test_radial_function_matches_reference_direction_by_direction():
     from stablegrasp.mechanics import domain
-    from stablegrasp.mechanics.stability import _factor, _scaled_columns
+    from stablegrasp.mechanics.stability import SETTINGS, _factor, _scaled_columns
 
     p1, o1, p2, o2 = _antipodal(0.05, tilt=0.1)
     c = np.array([0.01, 0.0, 0.045])
@@ -104,7 +104,7 @@ def test_radial_function_matches_reference_direction_by_direction():
     wg = np.array([0, 0, -0.3 * CFG.g / CFG.f_ref, 0, 0, 0])
     pair = _factor(G * np.tile(_scaled_columns(CFG), 2), wg, CFG.mu)
     for u in DIRS[:20]:
-        fast = domain.radial(pair.P, pair.Z, pair.f0, pair.w0, CFG.mu, u)
+        fast = domain.radial(pair.P, pair.Z, pair.f0, pair.w0, CFG.mu, u, SETTINGS)
         assert fast == pytest.approx(reference_rho(G, wg, CFG, u), rel=1e-5, abs=1e-7)
 
 

@@ -38,7 +38,9 @@ def files_of(folder: Path) -> dict[str, bytes]:
 
 
 def labels_of(folder: Path) -> dict[str, dict[str, np.ndarray]]:
-    return {str(p.relative_to(folder)): load_npz(p) for p in sorted(folder.rglob("*.npz"))}
+    """The labels files under ``folder`` (not a writer's hidden temporary files), loaded."""
+    return {str(p.relative_to(folder)): load_npz(p) for p in sorted(folder.rglob("*.npz"))
+            if p.name in LABEL_FILES}
 
 
 def assert_same_labels(a: Path, b: Path) -> None:
@@ -104,7 +106,7 @@ def test_killed_label_stage_leaves_no_corrupt_file_and_resumes(reference, tmp_pa
                             start_new_session=True)
     try:
         deadline = time.monotonic() + KILL_TIMEOUT_S
-        while len(list(labels.rglob("*.npz"))) < KILL_AFTER and proc.poll() is None:
+        while len(labels_of(labels)) < KILL_AFTER and proc.poll() is None:
             assert time.monotonic() < deadline, "the label stage wrote nothing in time"
             time.sleep(0.05)
     finally:

@@ -79,6 +79,27 @@ def test_film_strip_renders_the_same_trial(tmp_path):
     assert film_strip(strip.frames, "box", tmp_path / "strip.png").stat().st_size > 0
 
 
+@pytest.mark.parametrize("size, axis", [((0.05, 0.07, 0.06), 0), ((0.05, 0.07, 0.06), 1),
+                                        ((0.05, 0.01, 0.06), 1)])
+def test_ramp_and_ball_touch_nothing_but_each_other_before_the_roll(size, axis):
+    touching = {}
+
+    def hook(world, phase, ball):
+        if phase == "before":
+            p.performCollisionDetection(physicsClientId=world.client)
+            touching["object"] = {c[2] for c in p.getContactPoints(bodyA=world.obj,
+                                                                   physicsClientId=world.client)}
+            touching["ramp"] = {c[2] for c in p.getContactPoints(bodyA=ball - 1,
+                                                                 physicsClientId=world.client)}
+            touching["ids"] = world.robot, ball
+
+    result = run_trial(box(size, 0.1), centre_grasp(size, axis), 0.05, SimConfig(), snapshot=hook)
+    robot_id, ball = touching["ids"]
+    assert result.impacted
+    assert touching["object"] == {robot_id}
+    assert touching["ramp"] == {ball}
+
+
 def test_heavier_ball_fails_where_lighter_survives():
     grasp = centre_grasp()
     assert run_trial(box(), grasp, 0.02, SimConfig()).survived

@@ -14,6 +14,10 @@ from typing import Any, Mapping
 #: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
 #: or less: the domain D is flat and S = 0 exactly.
 RANK_RTOL = 1e-9
+#: A normal shorter than this is no direction (bad input).
+MIN_NORMAL_NORM = 1e-12
+#: SLSQP's tolerance on the general-alpha path (torsion.py).
+SLSQP_TOL = 1e-12
 #: A contact normal closer than this to vertical (|n x z| below it) takes x in place of z for its
 #: tangent frame.
 VERTICAL_TOL = 1e-9
@@ -32,6 +36,8 @@ RHO_ATOL = 1e-6
 #: centring, and the gate) or LOOSE_TOL (intermediate centrings of the long-step method).
 NEWTON_TOL = 1e-10
 LOOSE_TOL = 2.0
+#: At most MAX_NEWTON Newton steps per centring.
+MAX_NEWTON = 200
 #: The barrier parameter starts at TAU_START and grows by BARRIER_GROWTH between centrings.
 TAU_START = 1.0
 BARRIER_GROWTH = 60.0
@@ -44,10 +50,14 @@ BARRIER_GROWTH = 60.0
 REFINE_LEVELS = ((128, 0.0), (512, 0.4), (None, 0.7))
 REFINE_MIN_PAIRS = 10
 #: Local refinement of Ferrari-Canny epsilon: pattern-search steps on the unit sphere, from the
-#: direction of the smallest rho and the EPSILON_STARTS directions of smallest support value;
-#: the oblique moves are seeded by EPSILON_PATTERN_SEED.
+#: direction of the smallest rho and the EPSILON_STARTS directions of smallest support value
+#: among the first EPSILON_SCAN_DIRECTIONS of the set;
+#: the oblique moves are seeded by EPSILON_PATTERN_SEED; the step stops halving at
+#: EPSILON_MIN_STEP (radians, about).
 EPSILON_SEARCH_STEPS = 200
-EPSILON_STARTS = 3
+EPSILON_STARTS = 1
+EPSILON_SCAN_DIRECTIONS = 256
+EPSILON_MIN_STEP = 1e-7
 EPSILON_PATTERN_SEED = 5
 #: Seed of the fixed (scrambled Sobol) direction set: part of the estimator's definition.
 DIRECTION_SEED = 20240611

@@ -61,7 +61,7 @@ def normalise_wrenches(wrench: np.ndarray, f_ref: float, torque_length: float) -
     return wrench * scale[:, None]
 
 
-def gravity_wrench(mass: float, config: StabilityConfig, torque_length: float) -> np.ndarray:
+def gravity_wrench(mass: float, config: StabilityConfig) -> np.ndarray:
     """w_g of the design page in normalised coordinates: (6,) float64 (zero with gravity off)."""
     w = np.zeros(6)
     if config.gravity:

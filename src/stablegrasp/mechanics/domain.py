@@ -7,13 +7,13 @@ with f = (a1, b1, N1, M1, a2, b2, N2, M2) feasible. Writing ``f = f0 + P s + Z w
 pseudo-inverse of ``Gs``, ``Z`` its 2-D null space and ``f0 = -P w_g`` leaves 2 (gate) or 3
 (radial function) unknowns, solved by a log-barrier path-following Newton method on the
 self-concordant barrier ``-log(s^2 - |q|^2) - log(1 - N)`` of each contact: exact to the
-tolerances of :mod:`stablegrasp.mechanics.config` in about 30 Newton steps of a 3 x 3 system.
+tolerances of :mod:`stablegrasp.mechanics.config` in about 27 Newton steps of a 3 x 3 system.
 
 * gate: origin in D  <=>  the phase-I programme ``min sigma : |q_i| <= mu N_i + sigma,
   N_i <= 1 + sigma`` over w ends at or below zero; its solution is the start of every radial
   solve. Where the origin is on the boundary of D (sigma* = 0: gravity off, no force closure)
   the radial solves start from the origin moved towards an interior point by BOUNDARY_SHIFT
-  (see :func:`stablegrasp.mechanics.stability`), which moves rho by about that much.
+  (see ``stability._factor``), which moves rho by about that much.
 * radial function: rho(u) = max{t : t u + w_g + Gs f = 0, f feasible}.
 * support function: h(v) = sum_i max(0, c_N + mu |(c_a, c_b, c_M)|) - v . w_g with c = -Gs_i^T v.
 """
@@ -25,16 +25,24 @@ import math
 import numpy as np
 from numba import njit
 
-from stablegrasp.mechanics.config import (BARRIER_GROWTH, GATE_TOL, LOOSE_TOL, NEWTON_TOL,
-                                          RANK_RTOL, RHO_ATOL, RHO_RTOL, TAU_START)
+from stablegrasp.mechanics import config
 
 #: Barrier degree: two second-order cones (2 each) and two linear bounds.
 _NU = 6.0
-_MAX_NEWTON = 200
+# Positions in the settings array: numba freezes module globals into its cached machine code and
+# does not notice when config.py changes, so the kernels take the tolerances as an argument.
+_RANK, _GATE, _NEWTON, _LOOSE, _RTOL, _ATOL, _TAU0, _GROWTH, _MAXIT = range(9)
+
+
+def solver_settings() -> np.ndarray:
+    """The tolerances of :mod:`stablegrasp.mechanics.config` as the kernels' (9,) argument."""
+    return np.array([config.RANK_RTOL, config.GATE_TOL, config.NEWTON_TOL, config.LOOSE_TOL,
+                     config.RHO_RTOL, config.RHO_ATOL, config.TAU_START, config.BARRIER_GROWTH,
+                     config.MAX_NEWTON], dtype=np.float64)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
+def _centre(f0, F, gamma, obj, mu, z, tau, tol, work, max_it):
     """Newton's method on tau obj.z + barrier(f0 + F z) from a strictly feasible z (in place).
 
     f0 : (8,), F : (8, 3), gamma : (3,) the shift added to mu N and to 1 - N (phase I),
@@ -46,7 +54,7 @@ def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
     ds = work[1]
     sg = work[2]
     dl = work[3]
-    for it in range(_MAX_NEWTON):
+    for it in range(max_it):
         h00 = h10 = h11 = h20 = h21 = h22 = 0.0
         for k in range(3):
             grad[k] = tau * obj[k]
@@ -106,16 +114,16 @@ def _centre(f0, F, gamma, obj, mu, z, tau, tol, work):
         z[2] += step * dz2
         if lam2 < tol:
             return it + 1
-    return _MAX_NEWTON
+    return max_it
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def pair_setup(Gs, wg):
-    """Factor one pair: (full_rank, P (8, 6), Z (8, 2), f0 (8,)) from Gs (6, 8) and w_g (6,)."""
+def pair_setup(Gs, wg, settings):
+    """Factor one pair: (full_rank, P (8, 6), Z (8, 2), f0 (8,)) from Gs (6, 8), w_g (6,)."""
     U, sv, Vt = np.linalg.svd(Gs)
     P = np.zeros((8, 6))
     Z = np.ascontiguousarray(Vt[6:8, :].T)
-    if sv[5] < RANK_RTOL * sv[0]:
+    if sv[5] < settings[_RANK] * sv[0]:
         return False, P, Z, np.zeros(8)
     for i in range(8):
         for j in range(6):
@@ -128,7 +136,7 @@ def pair_setup(Gs, wg):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def gate(f0, Z, mu):
+def gate(f0, Z, mu, settings):
     """Phase I: (status, margin, w (2,)). status 1: the origin is strictly inside D, w the
     start of every radial solve; 0: on its boundary (within GATE_TOL; gravity off without force
     closure is the usual case); -1: outside D. margin is the phase-I optimum sigma*.
@@ -146,32 +154,34 @@ def gate(f0, Z, mu):
     z = np.array([0.0, 0.0, sigma0 + 1.0])
     last = z.copy()
     work = np.empty((4, 3))
+    gate_tol = settings[_GATE]
+    max_it = int(settings[_MAXIT])
     tau = 1.0
     while True:
-        if _centre(f0, F, gamma, obj, mu, z, tau, NEWTON_TOL, work) < 0:
+        if _centre(f0, F, gamma, obj, mu, z, tau, settings[_NEWTON], work, max_it) < 0:
             z[:] = last
             break
         gap = _NU / tau
         if z[2] < 0.0 and gap < 0.01 * -z[2]:
             return 1, z[2], z[:2].copy()
-        if z[2] - gap > GATE_TOL or gap < GATE_TOL:
+        if z[2] - gap > gate_tol or gap < gate_tol:
             break
         last[:] = z
-        tau *= BARRIER_GROWTH
-    if z[2] < -GATE_TOL:
+        tau *= settings[_GROWTH]
+    if z[2] < -gate_tol:
         return 1, z[2], z[:2].copy()
-    if z[2] - _NU / tau <= GATE_TOL:
+    if z[2] - _NU / tau <= gate_tol:
         return 0, z[2], z[:2].copy()
     return -1, z[2], z[:2].copy()
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def radial_steps(P, Z, f0, w0, mu, u):
+def radial_steps(P, Z, f0, w0, mu, u, settings):
     """(rho(u), Newton steps): rho = max{t : t u in D}, u (6,) unit, the origin inside D.
 
     Long-step path following: loose centring while the bound nu / tau is above the tolerance
-    max(RHO_RTOL t, RHO_ATOL), one tight centring at the end; rho is the midpoint of the
-    final bracket [t, t + nu / tau].
+    max(RHO_RTOL t, RHO_ATOL), one tight centring at the end (settings: solver_settings());
+    rho is the midpoint of the final bracket [t, t + nu / tau].
     """
     F = np.empty((8, 3))
     for i in range(8):
@@ -186,26 +196,27 @@ def radial_steps(P, Z, f0, w0, mu, u):
     z = np.array([0.0, w0[0], w0[1]])
     last = z.copy()
     work = np.empty((4, 3))
-    tau = TAU_START
+    max_it = int(settings[_MAXIT])
+    tau = settings[_TAU0]
     steps = 0
     while True:
-        n = _centre(f0, F, gamma, obj, mu, z, tau, LOOSE_TOL, work)
+        n = _centre(f0, F, gamma, obj, mu, z, tau, settings[_LOOSE], work, max_it)
         if n < 0:
             return max(last[0], 0.0), steps
         steps += n
-        if _NU / tau < max(RHO_RTOL * z[0], RHO_ATOL):
-            n = _centre(f0, F, gamma, obj, mu, z, tau, NEWTON_TOL, work)
+        if _NU / tau < max(settings[_RTOL] * z[0], settings[_ATOL]):
+            n = _centre(f0, F, gamma, obj, mu, z, tau, settings[_NEWTON], work, max_it)
             if n < 0:
                 return max(last[0], 0.0), steps
             return max(z[0] + 0.5 * _NU / tau, 0.0), steps + n
         last[:] = z
-        tau *= BARRIER_GROWTH
+        tau *= settings[_GROWTH]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def radial(P, Z, f0, w0, mu, u):
+def radial(P, Z, f0, w0, mu, u, settings):
     """rho(u) of one unit direction u (6,); see radial_steps."""
-    return radial_steps(P, Z, f0, w0, mu, u)[0]
+    return radial_steps(P, Z, f0, w0, mu, u, settings)[0]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -247,13 +258,13 @@ def direction_weights(directions):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def radial_sum(P, Z, f0, w0, mu, directions, phi, start, stop):
+def radial_sum(P, Z, f0, w0, mu, directions, phi, start, stop, settings):
     """Sum of radial_weight over directions[start:stop], the smallest rho and its index."""
     total = 0.0
     rho_min = np.inf
     k_min = start
     for k in range(start, stop):
-        rho = radial(P, Z, f0, w0, mu, directions[k])
+        rho = radial(P, Z, f0, w0, mu, directions[k], settings)
         total += radial_weight(rho, phi[k])
         if rho < rho_min:
             rho_min = rho
@@ -265,28 +276,29 @@ def radial_sum(P, Z, f0, w0, mu, directions, phi, start, stop):
 def support(Gs, wg, mu, v):
     """h_D(v) = max over D of v . x: (6,) direction v, not necessarily unit."""
     total = 0.0
-    for i in range(2):
-        c = np.zeros(4)
-        for col in range(4):
-            acc = 0.0
-            for row in range(6):
-                acc -= Gs[row, 4 * i + col] * v[row]
-            c[col] = acc
-        total += max(0.0, c[2] + mu * math.sqrt(c[0] ** 2 + c[1] ** 2 + c[3] ** 2))
     for row in range(6):
         total -= v[row] * wg[row]
+    for i in range(2):
+        ca = cb = cn = cm = 0.0
+        for row in range(6):
+            ca -= Gs[row, 4 * i] * v[row]
+            cb -= Gs[row, 4 * i + 1] * v[row]
+            cn -= Gs[row, 4 * i + 2] * v[row]
+            cm -= Gs[row, 4 * i + 3] * v[row]
+        total += max(0.0, cn + mu * math.sqrt(ca * ca + cb * cb + cm * cm))
     return total
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def _sphere_h(Gs, wg, mu, v):
-    nv = math.sqrt(np.sum(v * v))
-    return support(Gs, wg, mu, v / nv)
+    """h(v / |v|) = h(v) / |v| (h is positively homogeneous)."""
+    return support(Gs, wg, mu, v) / math.sqrt(np.sum(v * v))
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def _pattern_search(Gs, wg, mu, v, best, pattern, steps):
-    """Minimise h(v / |v|) from v (6,, unit, in place) with the moves of pattern (m, 6)."""
+def _pattern_search(Gs, wg, mu, v, best, pattern, steps, min_step):
+    """Minimise h(v / |v|) from v (6,, unit, in place) with the moves of pattern (m, 6),
+    halving the step (from 0.1) after each round without progress, down to min_step."""
     delta = 0.1
     trial = np.empty(6)
     for _ in range(steps):
@@ -303,13 +315,13 @@ def _pattern_search(Gs, wg, mu, v, best, pattern, steps):
                 improved = True
         if not improved:
             delta *= 0.5
-            if delta < 1e-9:
+            if delta < min_step:
                 break
     return best
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def inradius(Gs, wg, mu, directions, u_rho, upper, pattern, steps, starts):
+def inradius(Gs, wg, mu, directions, u_rho, upper, pattern, steps, starts, min_step):
     """Ferrari-Canny epsilon: min over unit v of h(v), by pattern search on the sphere.
 
     Starts from u_rho (the direction of the smallest rho) and the ``starts`` directions of
@@ -319,7 +331,7 @@ def inradius(Gs, wg, mu, directions, u_rho, upper, pattern, steps, starts):
     hs = np.empty(K)
     for k in range(K):
         hs[k] = support(Gs, wg, mu, directions[k])
-    order = np.argsort(hs)
+    order = np.argsort(hs) if starts > 1 else np.array([np.argmin(hs)])
     best = upper
     v = np.empty(6)
     for s in range(min(starts, K) + 1):
@@ -327,6 +339,6 @@ def inradius(Gs, wg, mu, directions, u_rho, upper, pattern, steps, starts):
             v[:] = u_rho
         else:
             v[:] = directions[order[s - 1]]
-        h = _pattern_search(Gs, wg, mu, v, _sphere_h(Gs, wg, mu, v), pattern, steps)
+        h = _pattern_search(Gs, wg, mu, v, _sphere_h(Gs, wg, mu, v), pattern, steps, min_step)
         best = min(best, h)
     return best

@@ -11,8 +11,8 @@ holding pair's S is estimated on the first 128 directions of the set, the pairs 
 the object's best on the first 512, and the pairs above 0.7 of the best (and the 10 best) on the
 whole set (``REFINE_LEVELS``). The top pairs are therefore exact on the full set; the others
 keep a prefix estimate, whose relative error against the full set (measured on the refined
-pairs, returned in ``ObjectLabels.coarse_error``; on the project's objects about 10 % median at
-128 directions and 3-4 % at 512) is far from the labels' thresholds at S / S_max = 0.9 and 0.5.
+pairs, returned in ``ObjectLabels.coarse_error``; on the project's objects 4-10 % median at
+128 directions and 1-4 % at 512) is far from the labels' thresholds at S / S_max = 0.9 and 0.5.
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ import math
 import numpy as np
 
 from stablegrasp.mechanics import domain, torsion
-from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, EPSILON_PATTERN_SEED,
-                                          EPSILON_SEARCH_STEPS, EPSILON_STARTS, REFINE_LEVELS,
+from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, EPSILON_MIN_STEP, EPSILON_PATTERN_SEED,
+                                          EPSILON_SCAN_DIRECTIONS, EPSILON_SEARCH_STEPS,
+                                          EPSILON_STARTS, MIN_NORMAL_NORM, REFINE_LEVELS,
                                           REFINE_MIN_PAIRS, StabilityConfig)
 from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closure,
                                            gravity_wrench, normalise_wrenches,
@@ -32,6 +33,7 @@ from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closur
 from stablegrasp.mechanics.directions import check_directions, direction_set
 
 SPHERE_AREA = math.pi ** 3  # |S^5|
+SETTINGS = domain.solver_settings()
 #: Moves of the epsilon pattern search: the 12 signed axes and 12 fixed oblique directions.
 _PATTERN = np.concatenate([np.eye(6), -np.eye(6),
                            np.random.default_rng(EPSILON_PATTERN_SEED).normal(size=(12, 6))])
@@ -79,7 +81,7 @@ def _as_vec(x, name: str) -> np.ndarray:
 
 def _unit_rows(normals: np.ndarray) -> np.ndarray:
     norms = np.linalg.norm(normals, axis=1, keepdims=True)
-    if np.any(norms < 1e-12):
+    if np.any(norms < MIN_NORMAL_NORM):
         raise ValueError("normals must be non-zero")
     return normals / norms
 
@@ -96,11 +98,11 @@ def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
     BOUNDARY_SHIFT * x_c instead, x_c the image of the interior force f_c (every N = 1/2):
     f0 and w0 become BOUNDARY_SHIFT f_c + (1 - BOUNDARY_SHIFT) (f0, w0), strictly feasible.
     """
-    full, P, Z, f0 = domain.pair_setup(Gs, wg)
+    full, P, Z, f0 = domain.pair_setup(Gs, wg, SETTINGS)
     pair = _Pair(Gs=Gs, wg=wg, holds=False)
     if not full:
         return pair
-    status, _, w0 = domain.gate(f0, Z, mu)
+    status, _, w0 = domain.gate(f0, Z, mu, SETTINGS)
     if status < 0:
         return pair
     pair.holds, pair.interior, pair.P, pair.Z = True, status > 0, P, Z
@@ -113,28 +115,32 @@ def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
     return pair
 
 
-def _pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
-                 config: StabilityConfig) -> tuple[np.ndarray, np.ndarray]:
+def pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
+                config: StabilityConfig) -> tuple[np.ndarray, np.ndarray]:
     """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair."""
     length = resolve_torque_length(config, span, radius)
     G = normalise_wrenches(np.concatenate([wrench[0], wrench[1]], axis=1), config.f_ref, length)
-    return G, gravity_wrench(mass, config, length)
+    return G, gravity_wrench(mass, config)
 
 
 def _epsilon(pair: _Pair, mu: float, directions: np.ndarray, rho_min: float,
              u_min: np.ndarray) -> float:
     if not pair.interior:
         return 0.0
-    return float(domain.inradius(pair.Gs, pair.wg, mu, directions, np.ascontiguousarray(u_min),
-                                 rho_min, _PATTERN, EPSILON_SEARCH_STEPS, EPSILON_STARTS))
+    scan = directions[:EPSILON_SCAN_DIRECTIONS]
+    return float(domain.inradius(pair.Gs, pair.wg, mu, scan, np.ascontiguousarray(u_min),
+                                 rho_min, _PATTERN, EPSILON_SEARCH_STEPS, EPSILON_STARTS,
+                                 EPSILON_MIN_STEP))
 
 
 def _pair_terms(pair: _Pair, directions: np.ndarray, phi: np.ndarray, start: int, stop: int,
                 mu: float) -> tuple[float, float, int]:
-    return domain.radial_sum(pair.P, pair.Z, pair.f0, pair.w0, mu, directions, phi, start, stop)
+    return domain.radial_sum(pair.P, pair.Z, pair.f0, pair.w0, mu, directions, phi, start, stop,
+                             SETTINGS)
 
 
-def _validate_pair(p1, o1, p2, o2, center, mass):
+def validate_pair(p1, o1, p2, o2, center, mass):
+    """Checked inputs of one pair: points (2, 3), unit outward normals (2, 3), centre (3,)."""
     p1, p2 = _as_vec(p1, "p1"), _as_vec(p2, "p2")
     o = _unit_rows(np.stack([_as_vec(o1, "o1"), _as_vec(o2, "o2")]))
     c = _as_vec(center, "center")
@@ -153,14 +159,14 @@ def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
     radius : the object radius for ``torque_length="object_radius"`` (default: the larger
     distance of the two contacts from the centre).
     """
-    points, outward, c = _validate_pair(p1, o1, p2, o2, center, mass)
+    points, outward, c = validate_pair(p1, o1, p2, o2, center, mass)
     dirs = direction_set(config.n_directions) if directions is None else check_directions(directions)
     span = float(np.linalg.norm(points[1] - points[0]))
     if radius is None:
         radius = float(np.max(np.linalg.norm(points - c, axis=1)))
     fc = bool(force_closure(points[0], outward[0], points[1], outward[1], config.mu))
     wrench = contact_wrench_matrices(points, outward, c)
-    G, wg = _pair_domain(wrench, span, radius, mass, config)
+    G, wg = pair_domain(wrench, span, radius, mass, config)
     if config.torsion_alpha != 2.0:
         S, eps = torsion.pair_stability_general(G, wg, config, dirs)
         return S, eps, fc
@@ -216,7 +222,7 @@ def object_labels(points, normals, *, center, mass: float, config: StabilityConf
     spans = np.linalg.norm(pts[J] - pts[I], axis=1)
     if config.torsion_alpha != 2.0:
         for i, j, span in zip(I, J, spans):
-            G, wg = _pair_domain(wrench[[i, j]], span, radius, mass, config)
+            G, wg = pair_domain(wrench[[i, j]], span, radius, mass, config)
             S[i, j], eps[i, j] = torsion.pair_stability_general(G, wg, config, dirs)
         refined[I, J] = True
         coarse_error = np.zeros((0, len(REFINE_LEVELS) - 1))
@@ -240,7 +246,7 @@ def _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined) 
     counts = [min(n if n is not None else n_dirs, n_dirs) for n, _ in REFINE_LEVELS]
     held = []
     for i, j, span in zip(I, J, spans):
-        G, wg = _pair_domain(wrench[[i, j]], span, radius, mass, config)
+        G, wg = pair_domain(wrench[[i, j]], span, radius, mass, config)
         pair = _factor(G * scale, wg, mu)
         if pair.holds:
             held.append([i, j, pair, 0.0, np.inf, 0, 0, []])  # total, rho_min, k_min, done, history

@@ -13,7 +13,9 @@ for alpha >= 2 but is not a cone, so the closed-form cone machinery of
 
 rho(u) is a 3-unknown smooth nonlinear programme (t and the 2-D null space of G), solved by
 SLSQP from the gate's most interior point; epsilon is the smallest rho over the direction set
-(an upper bound on the inradius, a few per cent high at 2000 directions).
+(an upper bound on the inradius, a few per cent high at 2000 directions). The gate here asks
+for the origin strictly inside D, so a pair whose origin lies on the boundary of D (gravity off
+without force closure) scores 0 on this path, where the alpha = 2 path integrates it.
 """
 
 from __future__ import annotations
@@ -23,10 +25,9 @@ import math
 import numpy as np
 from scipy.optimize import minimize
 
-from stablegrasp.mechanics.config import GATE_TOL, RANK_RTOL, StabilityConfig
+from stablegrasp.mechanics.config import GATE_TOL, RANK_RTOL, SLSQP_TOL, StabilityConfig
 from stablegrasp.mechanics.domain import direction_weights, radial_weight
 
-_SLSQP_TOL = 1e-12
 _SPHERE_AREA = math.pi ** 3
 _GATE_STARTS = ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
 
@@ -80,7 +81,7 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
                        jac=lambda x: np.array([0.0, 0.0, -1.0]),
                        bounds=[(None, None), (None, None), (-1.0, 1.0)],
                        constraints=[{"type": "ineq", "fun": margin}],
-                       options={"ftol": _SLSQP_TOL, "maxiter": 500})
+                       options={"ftol": SLSQP_TOL, "maxiter": 500})
         if res.success and np.all(margin(res.x) > -GATE_TOL) and (best is None
                                                                   or res.x[2] > best[2]):
             best = res.x
@@ -96,7 +97,7 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
                        constraints=[{"type": "ineq",
                                      "fun": lambda x, g=g: _slacks(f0 + x[0] * g + Z @ x[1:],
                                                                    mu, alpha)}],
-                       options={"ftol": _SLSQP_TOL, "maxiter": 500})
+                       options={"ftol": SLSQP_TOL, "maxiter": 500})
         rho[k] = max(res.x[0], 0.0)
     terms = np.array([radial_weight(r, a) for r, a in zip(rho, phi)])
     return _SPHERE_AREA * float(np.mean(terms)), float(rho.min())

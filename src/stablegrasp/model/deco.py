@@ -24,6 +24,9 @@ from torch import nn
 LEAKY_SLOPE = 0.2
 #: Width of the exponential damping of graph-conv messages, exp(-|e|^2 / EDGE_DAMPING).
 EDGE_DAMPING = 10.0
+#: Messages damped below exp(-DAMPING_FLOOR) are dropped: exp of large arguments gives
+#: subnormal floats, which are many times slower on a CPU (and change nothing).
+DAMPING_FLOOR = 40.0
 #: How the encoder's neighbour graphs are built (see the module docstring).
 GRAPHS = ("static", "dynamic")
 
@@ -75,7 +78,9 @@ class GraphConv(nn.Module):
         c, r = h.shape[-1], ph.shape[-1]
         e2 = ((near[..., :c] - h[:, :, None, :]) ** 2).sum(-1, keepdim=True)
         pe = near[..., c:c + r] - ph[:, :, None, :]
-        messages = (torch.exp(-e2 / EDGE_DAMPING) * pe * near[..., c + r:]).sum(2)
+        damping = torch.exp(-(e2 / EDGE_DAMPING).clamp_max(DAMPING_FLOOR))
+        damping = damping.masked_fill(e2 >= DAMPING_FLOOR * EDGE_DAMPING, 0.0)
+        messages = (damping * pe * near[..., c + r:]).sum(2)
         return self.act((self.u(messages) + self.self_loop(h)) / (k + 1) + self.bias)
 
 

@@ -15,7 +15,12 @@ Choices, fixed before any result was seen (``../shared/design/evaluation.md``):
   s_pad * mu_obj + s_obj * mu_pad: the pads carry mu / sqrt(k) and the object 0, so the torsion
   limit is the model's mu / sqrt(k) metres per newton (alpha = 2). ``frictionAnchor`` is on for
   the pads and the object. The pads keep the URDF's contact stiffness and damping.
+* **Robot.** pybullet_data's ``franka_panda/panda.urdf`` (its inertias, efforts and finger contact
+  stiffness); for trials without pictures its visual meshes are stripped (same physics, a tenth
+  of the loading time).
 * **Ball and ramp** are built after the carry (``ramp_and_ball``): see ``trial`` for the path.
+  The ball is a sphere of ``ball_radius`` with the trial's mass; ball, ramp and table have
+  lateral friction 1, no rolling or spinning friction.
 
 Every world is a fresh ``DIRECT`` client; pybullet's C code prints to fd 1, so connecting and
 loading run inside :func:`quiet_stdout`.
@@ -213,6 +218,20 @@ class World:
 
         p.disconnect(self.client)
         self.tmpdir.cleanup()
+
+    def object_pose(self) -> np.ndarray:
+        """The object's pose (4, 4): origin at its centre of mass, axes the world's at the start.
+
+        pybullet reports the base's inertial (principal-axes) frame; this undoes that rotation.
+        """
+        import pybullet as p
+
+        pos, quat = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.client)
+        local = p.getDynamicsInfo(self.obj, -1, physicsClientId=self.client)[4]
+        pose = np.eye(4)
+        pose[:3, :3] = (Rotation.from_quat(quat) * Rotation.from_quat(local).inv()).as_matrix()
+        pose[:3, 3] = pos
+        return pose
 
 
 @functools.lru_cache(maxsize=1)

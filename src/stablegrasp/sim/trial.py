@@ -108,7 +108,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     robot.drive(world, plan.carry, config.carry_time, config)
     robot.hold(world, plan.carry[-1], config.settle_time, config)
 
-    lifted = p.getBasePositionAndOrientation(world.obj, physicsClientId=c)[0][2] - obj.center_of_mass[2]
+    lifted = world.object_pose()[2, 3] - obj.center_of_mass[2]
     pads = all(p.getContactPoints(world.robot, world.obj, linkIndexA=j, physicsClientId=c)
                for j in FINGER_JOINTS)
     held = bool(pads and lifted > 0.5 * (config.carry_height - grasp.center[2]))
@@ -153,14 +153,12 @@ def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPla
     The grasp frame at P is the planned one turned with the hand, so the fingers' half-turn
     alternative of ``robot.plan_grasp`` does not change the knock.
     """
-    import pybullet as p
-
     position, hand_now = robot.grasp_frame(world)
     frame = hand_now @ plan.rotation.T @ grasp.rotation
     x_axis, approach = frame[:, 0], frame[:, 2]
     center = position - plan.retreat * approach
-    pos, quat = p.getBasePositionAndOrientation(world.obj, physicsClientId=world.client)
-    com = np.asarray(pos)
+    pose = world.object_pose()
+    com = pose[:3, 3]
     nearest = center + np.dot(com - center, x_axis) * x_axis
     aim = nearest + config.aim_along_axis * x_axis - config.aim_below * _UP
     u = np.cross(_UP, x_axis)
@@ -172,8 +170,7 @@ def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPla
         u = -u if side > 0 else u
     elif np.dot(u, com - world.base) < 0:
         u = -u
-    rot = Rotation.from_quat(quat).as_matrix()
-    verts = (obj.vertices - obj.center_of_mass) @ rot.T + com
+    verts = (obj.vertices - obj.center_of_mass) @ pose[:3, :3].T + com
     end = float(np.max((verts - aim) @ u)) + config.ramp_gap
     return aim, u, end
 
@@ -184,8 +181,7 @@ def _object_in_hand(world: World) -> np.ndarray:
 
     link_pos, link_quat = p.getLinkState(world.robot, robot.GRASP_LINK, computeForwardKinematics=True,
                                          physicsClientId=world.client)[4:6]
-    obj_pos, obj_quat = p.getBasePositionAndOrientation(world.obj, physicsClientId=world.client)
-    return np.linalg.inv(_pose(link_pos, link_quat)) @ _pose(obj_pos, obj_quat)
+    return np.linalg.inv(_pose(link_pos, link_quat)) @ world.object_pose()
 
 
 def _pose(pos, quat) -> np.ndarray:
