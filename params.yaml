@@ -97,6 +97,7 @@ train:
     global_k: 16
     global_dim: 1024
     graph: static              # static: one xyz k-NN graph for every layer | dynamic: DGCNN's
+    global_points: 512         # points the global branch sees (evenly strided); 0: all
   threads: 0                   # torch threads; 0: every core
   accelerator: cpu
   devices: 1

@@ -41,7 +41,7 @@ def test_dask_labels_equal_loky(tmp_path):
 
     objects, keypoints = write_label_inputs(tmp_path / "data")
     runs = {}
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
         for run, backend, scheduler in (("loky", "loky", ""), ("dask-local", "dask", ""),
                                         ("dask-address", "dask", cluster.scheduler_address)):
             out = tmp_path / run

@@ -19,7 +19,6 @@ import pickle
 import subprocess
 import sys
 import tempfile
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +34,7 @@ from stablegrasp.loader import MAX_EXTENT_M, MIN_EXTENT_M, MIN_POINTS, load_clou
 from stablegrasp.storage import load_json, load_npy, load_npz
 
 #: Hypothesis settings of every fuzz test here: few examples, since a CLI call costs ~10-100 ms.
-FUZZ = settings(max_examples=12, deadline=None, derandomize=True,
+FUZZ = settings(max_examples=12, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture,
                                        HealthCheck.too_slow])
 #: The installed command (the venv's console script beside the running interpreter).
@@ -178,9 +177,6 @@ def test_loaders_raise_only_input_errors_on_random_bytes(tmp_path, data, suffix,
                 reader(path)
 
 
-@pytest.mark.xfail(strict=True, raises=(EOFError, zipfile.BadZipFile),
-                   reason="storage.load_npy/load_npz let numpy's EOFError and zipfile's "
-                          "BadZipFile out on an empty or truncated file")
 @pytest.mark.parametrize("reader, cut", [(load_npy, 0), (load_npz, 0), (load_npz, 100)])
 def test_storage_readers_reject_empty_and_truncated_files(tmp_path, reader, cut):
     path = tmp_path / "labels.npz"
@@ -290,6 +286,7 @@ def test_cloud_commands_reject_empty_and_missing_files(command, model_path, cwd,
     assert_rejected(cloud_argv(command, missing, model_path), missing, capfd, cwd)
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 def test_predict_rejects_a_pickled_model(cwd, tmp_path, capfd):
     marker = tmp_path / "unpickled"
     folder = tmp_path / "model"

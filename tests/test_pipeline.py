@@ -13,7 +13,6 @@ import signal
 import subprocess
 import sys
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -128,9 +127,6 @@ def test_killed_label_stage_leaves_no_corrupt_file_and_resumes(reference, tmp_pa
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=zipfile.BadZipFile,
-                   reason="storage.load_npz lets zipfile.BadZipFile out of a truncated .npz, so "
-                          "labelling.label_one's `except InputError` never recomputes it")
 def test_a_torn_labels_file_is_recomputed(reference, tmp_path):
     root = tmp_path / "torn"
     for stage in ("objects", "keypoints", "labels"):

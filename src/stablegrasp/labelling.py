@@ -96,7 +96,7 @@ def fingerprint(raw: np.ndarray, com: np.ndarray, mass: float, config: Stability
 
 def label_cloud(points: np.ndarray, normals: np.ndarray, com: np.ndarray, mass: float,
                 config: StabilityConfig) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The arrays of one labels file (without fingerprint) and the coarse errors (m,).
+    """The arrays of one labels file (without fingerprint) and the coarse errors (m, levels - 1).
 
     points, normals : (n, 3) float64 keypoints and outward normals; com : (3,); mass : kg.
     """

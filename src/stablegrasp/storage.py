@@ -12,6 +12,7 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -106,6 +107,8 @@ def load_npy(path: str | Path) -> np.ndarray:
     """Read a ``.npy`` without ever unpickling; any failure is an :class:`InputError`."""
     try:
         return np.load(path, allow_pickle=False)
+    except EOFError:
+        raise InputError(path, "empty or truncated .npy file") from None
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
     except ValueError as exc:
@@ -120,5 +123,7 @@ def load_npz(path: str | Path) -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError, KeyError) as exc:
+    except EOFError:
+        raise InputError(path, "empty or truncated .npz file") from None
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
         raise InputError(path, f"not a readable .npz of numeric arrays: {exc}") from None

@@ -11,7 +11,8 @@ low-rank edge operator of the graph convolution, ``U diag(P e) Q``, sums over ne
 the EdgeConv's batch norm and LeakyReLU come after the max over neighbours (the same function
 wherever the norm's scale is positive, since both are then monotone per channel), and with
 ``graph="static"`` every layer reuses one k-NN graph of the xyz points instead of rebuilding it
-in feature space (``graph="dynamic"`` is DGCNN's and DeCo's way). The pretext heads (denoising, contrast) used by :mod:`stablegrasp.model.pretraining` live
+in feature space (``graph="dynamic"`` is DGCNN's and DeCo's way). The static graphs are built
+per branch (k of each) on the points that branch sees. The pretext heads (denoising, contrast) used by :mod:`stablegrasp.model.pretraining` live
 here with the branches they train.
 """
 
@@ -24,9 +25,6 @@ from torch import nn
 LEAKY_SLOPE = 0.2
 #: Width of the exponential damping of graph-conv messages, exp(-|e|^2 / EDGE_DAMPING).
 EDGE_DAMPING = 10.0
-#: Messages damped below exp(-DAMPING_FLOOR) are dropped: exp of large arguments gives
-#: subnormal floats, which are many times slower on a CPU (and change nothing).
-DAMPING_FLOOR = 40.0
 #: How the encoder's neighbour graphs are built (see the module docstring).
 GRAPHS = ("static", "dynamic")
 
@@ -46,6 +44,19 @@ def knn(x: torch.Tensor, k: int, queries: torch.Tensor | None = None,
     return d.topk(k, dim=-1, largest=False, sorted=True).indices
 
 
+def neighbour_max(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Channel-wise max of ``x`` (B, N, C) over the neighbours ``idx`` (B, Q, k): (B, Q, C).
+
+    While training, the maxima are located without autograd and then gathered with it, so the
+    backward pass touches (B, Q, C) values instead of the (B, Q, k, C) edge tensor.
+    """
+    if not (torch.is_grad_enabled() and x.requires_grad):
+        return gather(x, idx).amax(dim=2)
+    with torch.no_grad():
+        arg = gather(x, idx).max(dim=2).indices
+    return torch.gather(x, 1, torch.gather(idx, 2, arg))
+
+
 def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Rows of ``x`` ``(B, N, C)`` at ``idx`` ``(B, Q, k)``: returns ``(B, Q, k, C)``."""
     b, n, c = x.shape
@@ -58,7 +69,8 @@ class GraphConv(nn.Module):
 
     The message from neighbour j to point i is ``exp(-|e|^2/10) U diag(P e) Q h_j`` with
     ``e = h_j - h_i``; with the self-loop ``W h_i`` the k + 1 terms are averaged, a bias added and
-    LeakyReLU applied.
+    LeakyReLU applied. The damping weights are constants of the graph, like the neighbours
+    themselves (no gradient flows through them, which halves the backward pass).
     """
 
     def __init__(self, width: int, rank: int):
@@ -73,14 +85,11 @@ class GraphConv(nn.Module):
     def forward(self, h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """h : (B, N, C), idx : (B, N, k) neighbours; returns (B, N, C)."""
         k = idx.shape[-1]
-        ph, qh = self.p(h), self.q(h)
-        near = gather(torch.cat([h, ph, qh], dim=-1), idx)
-        c, r = h.shape[-1], ph.shape[-1]
-        e2 = ((near[..., :c] - h[:, :, None, :]) ** 2).sum(-1, keepdim=True)
-        pe = near[..., c:c + r] - ph[:, :, None, :]
-        damping = torch.exp(-(e2 / EDGE_DAMPING).clamp_max(DAMPING_FLOOR))
-        damping = damping.masked_fill(e2 >= DAMPING_FLOOR * EDGE_DAMPING, 0.0)
-        messages = (damping * pe * near[..., c + r:]).sum(2)
+        with torch.no_grad():
+            e2 = ((gather(h, idx) - h[:, :, None, :]) ** 2).sum(-1, keepdim=True)
+        ph = self.p(h)
+        pe = gather(ph, idx) - ph[:, :, None, :]
+        messages = (torch.exp(-e2 / EDGE_DAMPING) * pe * gather(self.q(h), idx)).sum(2)
         return self.act((self.u(messages) + self.self_loop(h)) / (k + 1) + self.bias)
 
 
@@ -131,7 +140,7 @@ class EdgeConv(nn.Module):
 
     def forward(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         a = self.neighbour(x)
-        h = gather(a, idx).amax(dim=2) + self.centre(x) - a
+        h = neighbour_max(a, idx) + self.centre(x) - a
         b, n, c = h.shape
         return self.act(self.norm(h.reshape(b * n, c))).reshape(b, n, c)
 
@@ -174,17 +183,20 @@ class DeCoEncoder(nn.Module):
     """Both branches and their fusion: points (B, N, 3) -> (features (B, N, F), global (B, G)).
 
     Fusion: a 1x1 conv of the local features plus a linear map of the global descriptor broadcast
-    over the points, summed, LeakyReLU.
+    over the points, summed, LeakyReLU. The global branch, which only yields the max-pooled
+    descriptor, may see a subset of ``global_points`` points (0: all), as DGCNN classifies shapes
+    from 1024.
     """
 
     def __init__(self, feature_dim: int = 128, local_widths: tuple[int, ...] = (33, 66, 99),
                  local_blocks: int = 2, local_k: int = 8, local_rank: int = 33,
                  global_widths: tuple[int, ...] = (64, 64, 128, 256), global_k: int = 24,
-                 global_dim: int = 1024, graph: str = "static"):
+                 global_dim: int = 1024, graph: str = "static", global_points: int = 0):
         super().__init__()
         if graph not in GRAPHS:
             raise ValueError(f"graph must be one of {GRAPHS}, not {graph!r}")
         self.graph = graph
+        self.global_points = global_points
         self.local = LocalBranch(tuple(local_widths), local_blocks, 3, local_k, local_rank)
         self.glob = GlobalBranch(tuple(global_widths), global_k, global_dim)
         self.fuse_local = nn.Linear(self.local.width, feature_dim)
@@ -193,16 +205,23 @@ class DeCoEncoder(nn.Module):
         self.feature_dim = feature_dim
         self.global_dim = global_dim
 
-    def neighbour_graph(self, points: torch.Tensor) -> torch.Tensor | None:
-        """The shared xyz graph (B, N, k) of ``graph="static"``; None for per-layer graphs."""
-        if self.graph == "static":
-            return knn(points, max(self.local.k, self.glob.k), exclude_self=True)
-        return None
+    def local_features(self, points: torch.Tensor) -> torch.Tensor:
+        """The local branch on points (B, N, 3): (B, N, local width)."""
+        static = self.graph == "static"
+        return self.local(points, knn(points, self.local.k, exclude_self=True) if static else None)
+
+    def global_descriptor(self, points: torch.Tensor) -> torch.Tensor:
+        """The global branch on ``global_points`` of points (B, N, 3), evenly strided: (B, G)."""
+        n = points.shape[1]
+        if 0 < self.global_points < n:
+            pick = torch.linspace(0, n - 1, self.global_points, device=points.device).long()
+            points = points[:, pick]
+        static = self.graph == "static"
+        return self.glob(points, knn(points, self.glob.k, exclude_self=True) if static else None)
 
     def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        graph = self.neighbour_graph(points)
-        g = self.glob(points, graph)
-        f = self.act(self.fuse_local(self.local(points, graph)) + self.fuse_global(g)[:, None, :])
+        g = self.global_descriptor(points)
+        f = self.act(self.fuse_local(self.local_features(points)) + self.fuse_global(g)[:, None, :])
         return f, g
 
 

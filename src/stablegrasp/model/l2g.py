@@ -121,10 +121,11 @@ class L2G(nn.Module):
                  local_widths: tuple[int, ...] = (33, 66, 99), local_blocks: int = 2,
                  local_k: int = 8, local_rank: int = 33,
                  global_widths: tuple[int, ...] = (64, 64, 128, 256), global_k: int = 24,
-                 global_dim: int = 1024, graph: str = "static"):
+                 global_dim: int = 1024, graph: str = "static", global_points: int = 0):
         super().__init__()
         self.encoder = DeCoEncoder(feature_dim, tuple(local_widths), local_blocks, local_k,
-                                   local_rank, tuple(global_widths), global_k, global_dim, graph)
+                                   local_rank, tuple(global_widths), global_k, global_dim, graph,
+                                   global_points)
         self.sampler = ContactSampler(feature_dim + global_dim, candidates, tuple(sampler_hidden),
                                       projection_neighbours, initial_temperature)
         self.regressor = GraspRegressor(feature_dim, neighbours)

@@ -65,10 +65,9 @@ def pretext_losses(encoder: DeCoEncoder, denoise: DenoiseHead, contrast: Contras
                    points: torch.Tensor, pp: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
     """(denoising MSE, contrastive NT-Xent) of one batch of clean clouds (B, N, 3)."""
     noisy = points + torch.randn_like(points) * pp["noise_sigma"]
-    local = encoder.local(noisy, encoder.neighbour_graph(noisy))
-    denoising = F.mse_loss(noisy + denoise(local), points)
+    denoising = F.mse_loss(noisy + denoise(encoder.local_features(noisy)), points)
     views = [random_view(points, pp["crop"], tuple(pp["scale"])) for _ in range(2)]
-    embeddings = [contrast(encoder.glob(v, encoder.neighbour_graph(v))) for v in views]
+    embeddings = [contrast(encoder.global_descriptor(v)) for v in views]
     return denoising, nt_xent(*embeddings, pp["temperature"])
 
 
@@ -89,6 +88,7 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
     """Run both pretext tasks for ``pretrain.epochs``; save the branches; returns the last losses."""
     tp, pp = params["train"], params["pretrain"]
     torch.set_num_threads(int(tp["threads"]) or os.cpu_count() or 1)
+    torch.set_flush_denormal(True)  # subnormal floats are many times slower on a CPU
     torch.manual_seed(int_seed(params["base"]["seed"], "pretrain"))
     clouds = load_training_clouds(params, objects_dir)
     net = L2G(**tp["model"])

@@ -29,7 +29,7 @@ def best_pairs(S: np.ndarray, count: int = BEST) -> list[tuple[int, int]]:
 
 def grasp_figure(points: np.ndarray, S: np.ndarray, title: str) -> plt.Figure:
     """The two-panel figure of one cloud: points (n, 3) keypoints, S (n, n)."""
-    fig = plt.figure(figsize=(10, 4.5))
+    fig = plt.figure(figsize=(11, 4.5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax.scatter(*points.T, s=8, c="0.6", depthshade=False)
     pairs = best_pairs(S)
@@ -48,7 +48,7 @@ def grasp_figure(points: np.ndarray, S: np.ndarray, title: str) -> plt.Figure:
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ax.set_title(f"{title}: best {len(pairs)} pairs")
-    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.6, label="S")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.6, pad=0.15, label="S")
     ax2 = fig.add_subplot(1, 2, 2)
     im = ax2.imshow(S, cmap="magma", interpolation="nearest")
     ax2.set_title("S of every keypoint pair")
