@@ -82,6 +82,7 @@ train:
   max_epochs: 6
   loss_weights: {simplification: 10.0, projection: 1.0, prediction: 1.0, classification: 1.0}
   rotation_weight: 0.1         # prediction loss: weight of the rotation angle against the centre error
+  match_radius: 0.006          # m: the classifier also learns on predicted grasps this close to a positive; 0: L2G's GT only
   model:                       # kwargs of stablegrasp.model.L2G (see l2g.py and deco.py)
     feature_dim: 128
     candidates: 50

@@ -96,16 +96,19 @@ def main() -> None:
     clouds, where = _clouds(args.clouds, seed, params["train"]["cloud_source"])
     for cloud in clouds[:WARMUP]:
         predictor.predict(cloud, top=1)
-    times = []
+    times, cpu = [], []
     for cloud in clouds:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         predictor.predict(cloud, top=1)
         times.append((time.perf_counter() - start) * 1e3)
+        cpu.append((time.thread_time() - start_cpu) * 1e3)
     median = statistics.median(times)
     print(f"model: {what}; {len(clouds)} {where}; N = {predictor.points}; torch threads = 1")
     print(f"latency per cloud: median {median:.1f} ms, min {min(times):.1f}, max {max(times):.1f} "
           f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'NOT met'}); "
           f"paper 0.5 s / ours = {PAPER_SECONDS * 1e3 / median:.1f}x")
+    # On a shared machine wall time includes waiting for the core; the thread's CPU time does not.
+    print(f"CPU time of the predicting thread: median {statistics.median(cpu):.1f} ms")
     if args.profile:
         parts = _part_times(predictor, clouds)
         print("median ms per cloud by part: " + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))

@@ -229,7 +229,6 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     params = load_params()
     params["simulate"].update(objects_per_shape=1, validity_grasps=3, mass_bounds=[0.0, 1.0],
                               tolerance=0.25, approach_angles=3)
-    params["label"]["torsion_k"] = 1.0e4  # YAML 1.1 reads params.yaml's "1.0e4" as a string
     texts = []
     for run in ("a", "b"):
         paths = experiments.Paths.under(write_dataset(tmp_path / run))

@@ -21,7 +21,8 @@ from stablegrasp.model.weights import load_l2g, load_pretrained_encoder
 def module_for(params: dict) -> L2GModule:
     tp = params["train"]
     return L2GModule(L2G(**tp["model"]), tp["lr"], tp["weight_decay"], tp["lr_step_epochs"],
-                     tp["lr_gamma"], tp["loss_weights"], tp["rotation_weight"])
+                     tp["lr_gamma"], tp["loss_weights"], tp["rotation_weight"],
+                     tp["match_radius"])
 
 
 def test_fast_dev_run(tmp_path):
@@ -122,3 +123,14 @@ def test_overfitting_one_object_recovers_its_best_grasp(tmp_path):
     with torch.no_grad():
         ratio, distance = top_grasp_quality(module.net.eval()(batch["points"]), batch)
     assert float(ratio) >= 0.9 and float(distance) < 5.0
+
+
+def test_pair_distance_in_either_order():
+    from stablegrasp.model.module import pair_distance
+    g1, g2 = torch.tensor([[[0.0, 0, 0]]]), torch.tensor([[[1.0, 0, 0]]])
+    c1 = torch.tensor([[[1.0, 0.05, 0], [0.0, 0, 0], [0.0, 0.2, 0]]])
+    c2 = torch.tensor([[[0.0, 0, 0], [1.0, 0, 0.1], [1.0, 0, 0]]])
+    d = pair_distance(c1, c2, g1, g2, torch.ones(1, 1, dtype=torch.bool))
+    assert torch.allclose(d, torch.tensor([[0.05, 0.1, 0.2]]))
+    none = pair_distance(c1, c2, g1, g2, torch.zeros(1, 1, dtype=torch.bool))
+    assert torch.isinf(none).all()

@@ -23,6 +23,23 @@ LOSSES = ("simplification", "projection", "prediction", "classification")
 MM = 1000.0
 
 
+def pair_distance(c1: torch.Tensor, c2: torch.Tensor, gt_c1: torch.Tensor, gt_c2: torch.Tensor,
+                  gt_mask: torch.Tensor, combine=torch.maximum) -> torch.Tensor:
+    """Distance (B, M) of each grasp c1, c2 (B, M, 3) to the nearest positive gt_c1, gt_c2
+    (B, P, 3) where gt_mask (B, P), in the better contact order; ``combine`` joins the two
+    contacts' distances (max: both within; mean: on average). No positive: inf."""
+    def far(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        return (a[:, :, None, :] - b[:, None, :, :]).norm(dim=-1)
+    straight = combine(far(c1, gt_c1), far(c2, gt_c2))
+    swapped = combine(far(c1, gt_c2), far(c2, gt_c1))
+    d = torch.minimum(straight, swapped).masked_fill(~gt_mask[:, None, :], float("inf"))
+    return d.min(dim=2).values
+
+
+def _mean(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return (a + b) / 2.0
+
+
 def top_grasp_quality(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]
                       ) -> tuple[torch.Tensor, torch.Tensor]:
     """Stability ratio (B,) and pair distance in mm (B,) of each object's top-scored grasp.
@@ -36,18 +53,23 @@ def top_grasp_quality(out: dict[str, torch.Tensor], batch: dict[str, torch.Tenso
     i = ((kp - c1[:, None]) ** 2).sum(-1).argmin(1)
     j = ((kp - c2[:, None]) ** 2).sum(-1).argmin(1)
     ratio = torch.where(i == j, torch.zeros_like(c1[:, 0]), batch["ratio"][rows, i, j])
-    g1, g2, mask = batch["gt_c1"], batch["gt_c2"], batch["gt_mask"]
-    straight = (g1 - c1[:, None]).norm(dim=-1) + (g2 - c2[:, None]).norm(dim=-1)
-    swapped = (g2 - c1[:, None]).norm(dim=-1) + (g1 - c2[:, None]).norm(dim=-1)
-    d = torch.minimum(straight, swapped).masked_fill(~mask, float("inf")).min(1).values / 2.0
+    d = pair_distance(c1[:, None], c2[:, None], batch["gt_c1"], batch["gt_c2"], batch["gt_mask"],
+                      _mean)[:, 0]
     return ratio, d * batch["scale"] * MM
 
 
 class L2GModule(L.LightningModule):
-    """L2G's training: ``net`` an :class:`L2G`; weights of the four losses; Adam with step LR."""
+    """L2G's training: ``net`` an :class:`L2G`; weights of the four losses; Adam with step LR.
+
+    With ``match_radius`` (metres) > 0 the classifier also learns on the regressor's own grasps
+    (their contacts and angle held fixed), labelled positive when both contacts lie within
+    ``match_radius`` of a positive's: it then ranks the grasps it will actually be asked to rank,
+    regressor errors included. L2G trains it on ground-truth grasps only (``match_radius = 0``).
+    """
 
     def __init__(self, net: L2G, lr: float, weight_decay: float, lr_step_epochs: int,
-                 lr_gamma: float, loss_weights: dict[str, float], rotation_weight: float):
+                 lr_gamma: float, loss_weights: dict[str, float], rotation_weight: float,
+                 match_radius: float = 0.0):
         super().__init__()
         self.net = net
         self.save_hyperparameters(ignore=["net"])
@@ -58,15 +80,23 @@ class L2GModule(L.LightningModule):
         net, points = self.net, batch["points"]
         features, _, generated = net.encode(points)
         c1 = net.sampler.project(generated, points)
-        c2, cos_theta = net.regressor(net.neighbourhood(c1, points, features), c1)
+        nbr = net.neighbourhood(c1, points, features)
+        c2, cos_theta = net.regressor(nbr, c1)
         logits = net.score(batch["cls_c1"], batch["cls_c2"], batch["cls_cos"], points, features)
+        labels = batch["cls_label"]
+        if self.hparams.match_radius > 0:
+            with torch.no_grad():
+                hit = pair_distance(c1, c2, batch["gt_c1"], batch["gt_c2"], batch["gt_mask"]
+                                    ) <= self.hparams.match_radius / batch["scale"][:, None]
+            own = net.classifier(nbr, c2.detach(), cos_theta.detach())
+            logits, labels = torch.cat([logits, own], 1), torch.cat([labels, hit.float()], 1)
         parts = {
             "simplification": simplification_loss(generated, points, batch["region"]),
             "projection": net.sampler.sigma(),
             "prediction": prediction_loss(c1, c2, cos_theta, batch["gt_c1"], batch["gt_c2"],
                                           batch["gt_cos"], batch["gt_mask"],
                                           self.hparams.rotation_weight),
-            "classification": classification_loss(logits, batch["cls_label"]),
+            "classification": classification_loss(logits, labels),
         }
         parts["loss"] = sum(self.loss_weights[k] * parts[k] for k in LOSSES)
         return parts

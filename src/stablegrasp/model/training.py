@@ -159,7 +159,8 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
         load_pretrained_encoder(net, paths.pretrained)
     module = L2GModule(net, lr=float(tp["lr"]), weight_decay=float(tp["weight_decay"]),
                        lr_step_epochs=tp["lr_step_epochs"], lr_gamma=tp["lr_gamma"],
-                       loss_weights=tp["loss_weights"], rotation_weight=tp["rotation_weight"])
+                       loss_weights=tp["loss_weights"], rotation_weight=tp["rotation_weight"],
+                       match_radius=float(tp["match_radius"]))
     tracking_uri = resolve_tracking_uri(tp["mlflow_uri"])
     artifacts = (REPO_ROOT / tp["mlflow_artifacts"]).resolve().as_uri()
     logger = MLFlowLogger(experiment_name=tp["experiment"], tracking_uri=tracking_uri,

@@ -19,7 +19,6 @@ CAMERA_DISTANCE = 0.35
 CAMERA_RISE = 0.12
 FRAME_SIZE = (320, 240)
 PHASES = ("before", "impact", "after")
-GRASP_NAMES = ("network", "analytic_best", "intuitive", "random")
 
 
 class FilmStrip:
@@ -67,16 +66,18 @@ def film_strip(frames: dict[str, np.ndarray], title: str, path: str | Path) -> P
     return save_figure(fig, path)
 
 
-def critical_mass_bars(per_shape: dict[str, dict[str, float]], path: str | Path) -> Path:
-    """Bars of the median critical mass (kg) of each grasp (``GRASP_NAMES``) for each shape."""
+def critical_mass_bars(per_shape: dict[str, dict[str, float | None]], names: tuple[str, ...],
+                       path: str | Path) -> Path:
+    """Bars of the median critical mass (kg) of each grasp in ``names`` for each shape (a missing
+    grasp, None, leaves a gap)."""
     shapes = [k for k in KINDS if k in per_shape]
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    width = 0.8 / len(GRASP_NAMES)
+    width = 0.8 / len(names)
     x = np.arange(len(shapes))
-    for i, name in enumerate(GRASP_NAMES):
+    for i, name in enumerate(names):
         values = [per_shape[s].get(name) for s in shapes]
         ax.bar(x + i * width, [np.nan if v is None else v for v in values], width, label=name)
-    ax.set_xticks(x + width * (len(GRASP_NAMES) - 1) / 2, [s.replace("_", "\n") for s in shapes])
+    ax.set_xticks(x + width * (len(names) - 1) / 2, [s.replace("_", "\n") for s in shapes])
     ax.set_ylabel("critical ball mass (kg)")
     ax.legend(fontsize=8)
     return save_figure(fig, path)

@@ -171,7 +171,8 @@ class _Builder:
         S, eps, _ = pair_labels(p1, o1, p2, o2, center=obj.center_of_mass, mass=obj.mass,
                                 config=self.stability, radius=radius)
         angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
-        self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles, float(S), float(eps)))
+        self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles,
+                             float(S), float(eps)))
 
 
 def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
@@ -334,7 +335,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
     write_grasps_csv(paths.figures / "grasps.csv", builder.jobs, results)
-    critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS},
+    critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS}, GRASP_NAMES,
                        paths.figures / "critical_mass.png")
     scatter = {}
     for kind in KINDS:

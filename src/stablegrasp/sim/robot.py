@@ -12,10 +12,11 @@ Choices (``../shared/design/evaluation.md``):
   hand turned half a turn about the approach (``HALF_TURN``: fingers swapped, the same grasp) is
   tried.
 * **Only the pads touch.** With the fingers open, at the pre-grasp and at the grasp pose, no robot
-  link may come within ``CLEARANCE`` of the object or the table (the base stands on it). Otherwise the hand retreats along the approach axis in
-  ``retreat_step`` steps up to ``max_retreat`` (the contacts then sit higher on the fingers' inner
-  faces, which run 54 mm from the tips, flat over the last 18 mm and within 2.5 mm of flat over
-  the rest), and past that the grasp is infeasible: never executed.
+  link may come within ``CLEARANCE`` of the object or the table (the base stands on it).
+  Otherwise the hand retreats along the approach axis in ``retreat_step`` steps up to
+  ``max_retreat`` (the contacts then sit higher on the fingers' inner faces, which run 54 mm from
+  the tips, flat over the last 18 mm and within 2.5 mm of flat over the rest), and past that the
+  grasp is infeasible: never executed.
 * **Motion.** Joint-space position control between IK waypoints with a smooth (cosine) profile;
   the arm's joints push with the URDF's effort limits. The fingers close by position control
   towards zero with at most ``n_max`` newtons each (so each pad presses with n_max once it
