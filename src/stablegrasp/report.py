@@ -10,6 +10,7 @@ its own). It computes nothing new: every number on the page is one a stage measu
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -59,7 +60,7 @@ def figure(report_dir: Path, path: Path, caption: str) -> list[str]:
     """An image line, linked relative to the report; a note where the stage drew none."""
     if not path.exists():
         return [f"*({caption}: no figure at `{path.as_posix()}`)*", ""]
-    return [f"![{caption}]({path.relative_to(report_dir).as_posix()})", ""]
+    return [f"![{caption}]({Path(os.path.relpath(path, report_dir)).as_posix()})", ""]
 
 
 def _get(metrics: Metrics, *keys: str, default: Any = None) -> Any:
@@ -82,20 +83,78 @@ def dataset_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     rows = []
     for kind in KINDS:
         k = _get(gen, "by_kind", kind, default={})
-        sizes = ", ".join(f"{name} {lo * 100:.1f}–{hi * 100:.1f}"
+        sizes = ", ".join(f"{name} {lo:.2f}–{hi:.2f}" if "ratio" in name
+                          else f"{name} {lo * 100:.1f}–{hi * 100:.1f} cm"
                           for name, (lo, hi) in sorted(k.get("sizes", {}).items()))
         dist = k.get("stitched_to_mesh_m", {})
         rows.append([kind, k.get("objects"), sizes,
                      None if dist.get("median") is None else dist["median"] * 1000,
                      None if dist.get("p95") is None else dist["p95"] * 1000])
-    out += table(["shape", "objects", "sizes drawn (cm)", "stitched to mesh, median (mm)",
+    out += table(["shape", "objects", "sizes drawn", "stitched to mesh, median (mm)",
                   "p95 (mm)"], rows)
     out += figure(report_dir, figures / "dataset" / "contact_sheet.png",
                   "Two objects of each shape: mesh, stitched cloud, keypoints and normals")
     return out
 
 
-SECTIONS: tuple[Callable[[Metrics, Path, Path], list[str]], ...] = (dataset_section,)
+def labels_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
+    lab = m.get("label", {})
+    per_cloud = lab.get("seconds_per_cloud", {})
+    err = lab.get("direction_set_error", {})
+    coarse = lab.get("coarse_error", {})
+    out = ["## The labels", ""]
+    out += [f"S of Eq. 1-3 for every keypoint pair of {fmt(lab.get('clouds'))} clouds "
+            f"({fmt(lab.get('wall_seconds'))} s on {fmt(lab.get('n_jobs'))} workers, backend "
+            f"{lab.get('backend', '–')}; median {fmt(per_cloud.get('median'))} s a cloud on one "
+            "core). Most pairs cannot hold the object against its weight (S = 0):", ""]
+    out += table(["shape", "pairs that can hold", "mean best S", "direction-set error of S"],
+                 [[k, _get(lab, "holding_fraction", k), _get(lab, "mean_best_S", k),
+                   _get(err, "by_shape", k)] for k in KINDS])
+    out += [f"The direction-set error is the relative difference of the best pairs' S at "
+            f"{fmt(coarse.get('full_directions'))} directions against "
+            f"{fmt(err.get('reference_directions'))} (median {fmt(err.get('median'))}, max "
+            f"{fmt(err.get('max'))}). Pairs far below an object's best keep a coarser estimate: "
+            f"median error {fmt(_get(coarse, 'directions_128', 'median'))} at 128 directions, "
+            f"{fmt(_get(coarse, 'directions_512', 'median'))} at 512 (over "
+            f"{fmt(coarse.get('pairs'))} refined pairs).", ""]
+    for kind in KINDS:
+        out += figure(report_dir, figures / "labels" / f"{kind}.png",
+                      f"{kind}: best five pairs coloured by S, and the S matrix")
+    return out
+
+
+def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
+    sim = m.get("simulate", {})
+    out = ["## The physics: critical ball mass in pybullet", ""]
+    out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
+            "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon) with "
+            "the critical mass over grasps spanning the range of S:", ""]
+    out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
+                  "Spearman epsilon"],
+                 [[k] + [_get(sim, k, g) for g in ("network", "analytic_best", "intuitive",
+                                                   "random", "spearman", "spearman_epsilon")]
+                  for k in KINDS])
+    rows = []
+    for row in sim.get("fig10", []):
+        paper = next((p for p in PAPER_FIG10 if p["index"] == row.get("index")), {})
+        rows.append([row.get("index"), " x ".join(f"{v * 100:g}" for v in row.get("size", [])),
+                     paper.get("short"), paper.get("long"), _get(row, "short", "critical_mass"),
+                     _get(row, "long", "critical_mass"), _get(row, "short", "S"),
+                     _get(row, "long", "S"), row.get("longer_holds_more"), row.get("S_agrees")])
+    out += ["### Fig. 10 of the paper, side by side", "",
+            "Five boxes grasped through the centroid across the shorter and the longer horizontal "
+            "side. The absolute masses depend on the simulator, the ball and the track; the "
+            "ordering is what carries over.", ""]
+    out += table(["box", "size (cm)", "paper short (kg)", "paper long (kg)", "ours short (kg)",
+                  "ours long (kg)", "S short", "S long", "longer holds more", "S agrees"], rows)
+    for name, caption in (("film_strip.png", "One trial: before, at impact, after"),
+                          ("critical_mass.png", "Critical mass by grasp and shape"),
+                          ("stability_vs_mass.png", "S against critical mass, per shape")):
+        out += figure(report_dir, figures / "simulate" / name, caption)
+    return out
+
+
+SECTIONS: tuple[Callable[[Metrics, Path, Path], list[str]], ...] = (dataset_section, labels_section, physics_section)
 
 
 def params_section(params: Mapping[str, Any]) -> list[str]:
