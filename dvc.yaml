@@ -58,6 +58,9 @@ stages:
           cache: false
       - reports/metrics/label.json:
           cache: false
+      - reports/label_times.json:
+          cache: false
+          persist: true
 
   pretrain:
     cmd: python stages/pretrain.py

@@ -6,4 +6,5 @@ from stablegrasp.params import REPO_ROOT, load_params
 if __name__ == "__main__":
     label_dataset(REPO_ROOT / "data/objects", REPO_ROOT / "data/keypoints",
                   REPO_ROOT / "data/labels", REPO_ROOT / "reports/metrics/label.json",
-                  REPO_ROOT / "reports/figures/labels", load_params()["label"])
+                  REPO_ROOT / "reports/figures/labels", load_params()["label"],
+                  times_path=REPO_ROOT / "reports/label_times.json")

@@ -18,7 +18,7 @@ from stablegrasp.params import load_params
 from stablegrasp.storage import load_npz
 
 HELPER = Path(__file__).with_name("helpers_cluster.py")
-#: Label arrays that must agree bit for bit (``seconds`` is a wall time and may not).
+#: Label arrays that must agree bit for bit.
 EXACT = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
 
 

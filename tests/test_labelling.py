@@ -54,13 +54,13 @@ def test_labels_files_metrics_and_figures(tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["clouds"] == 4
     assert metrics["direction_set_error"]["max"] < 0.5
     data = load_npz(tmp_path / "labels" / "cylinder_000" / "sampled.npz")
-    assert set(data) == {"S", "epsilon", "force_closure", "best_pair", "seconds", "fingerprint"}
+    assert set(data) == {"S", "epsilon", "force_closure", "best_pair", "fingerprint"}
     S = data["S"]
     assert S.shape == (10, 10) and S.dtype == np.float64
     np.testing.assert_array_equal(S, S.T)
     assert data["force_closure"].dtype == bool and data["best_pair"].dtype == np.int64
     i, j = data["best_pair"]
-    assert S[i, j] == S.max() > 0 and data["seconds"].shape == ()
+    assert S[i, j] == S.max() > 0
     assert len(str(data["fingerprint"])) == 64
 
 

@@ -23,7 +23,7 @@ from stablegrasp.shapes import SOURCES
 from stablegrasp.storage import load_npz
 
 HELPER = Path(__file__).with_name("helpers_pipeline.py")
-#: Label arrays that depend only on the inputs (``seconds`` is the wall time of the cloud).
+#: Label arrays that depend only on the inputs.
 EXACT = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
 LABEL_FILES = {f"{source}.npz" for source in SOURCES}
 #: How long the killed run may take to write its first labels, and how many it must write.
@@ -85,9 +85,6 @@ def test_two_runs_give_equal_labels(reference, second_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="labels .npz store 'seconds', the wall time of each "
-                                       "cloud, so their bytes (and dvc.lock's hash of "
-                                       "data/labels) differ between runs")
 def test_two_runs_write_identical_label_bytes(reference, second_run):
     assert files_of(reference / "labels") == files_of(second_run / "labels")
 

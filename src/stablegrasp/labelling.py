@@ -8,6 +8,11 @@ local one when empty). The stage resumes: a labels file whose fingerprint (the k
 mass, centre of mass, the label parameters and the model's source code) matches is kept,
 a stale one is recomputed, and files of objects no longer listed are deleted. Every file is
 written atomically, so a killed run leaves none half-written.
+
+The labels depend only on their inputs, so two runs give the same bytes. The time each cloud
+took (and its coarse-estimate errors) is a measurement, not a label: it goes to a separate
+record (``reports/label_times.json`` in the pipeline), kept across resumed runs and flushed as
+the work goes, from which the metrics' timing figures are taken.
 """
 
 from __future__ import annotations
@@ -38,7 +43,9 @@ log = logging.getLogger(__name__)
 REFERENCE_DIRECTIONS = 1 << 15
 #: The code a labels file depends on besides its inputs and parameters: the model's sources.
 MECHANICS_DIR = Path(mconfig.__file__).parent
-_LABEL_KEYS = ("S", "epsilon", "force_closure", "best_pair", "seconds", "fingerprint")
+_LABEL_KEYS = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
+#: Computed clouds between two flushes of the time record.
+TIMES_FLUSH_EVERY = 50
 
 
 def config_from_params(group: Mapping[str, Any]) -> StabilityConfig:
@@ -95,27 +102,32 @@ def fingerprint(raw: np.ndarray, com: np.ndarray, mass: float, config: Stability
 
 
 def label_cloud(points: np.ndarray, normals: np.ndarray, com: np.ndarray, mass: float,
-                config: StabilityConfig) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The arrays of one labels file (without fingerprint) and the coarse errors (m, levels - 1).
+                config: StabilityConfig) -> tuple[dict[str, np.ndarray], np.ndarray, float]:
+    """The arrays of one labels file (without fingerprint), the coarse errors (m, levels - 1)
+    and the seconds it took.
 
     points, normals : (n, 3) float64 keypoints and outward normals; com : (3,); mass : kg.
     """
     start = time.perf_counter()
     labels = object_labels(points, normals, center=com, mass=mass, config=config)
     arrays = {"S": labels.S, "epsilon": labels.epsilon, "force_closure": labels.force_closure,
-              "best_pair": labels.best_pair,
-              "seconds": np.float64(time.perf_counter() - start)}
-    return arrays, labels.coarse_error
+              "best_pair": labels.best_pair}
+    return arrays, labels.coarse_error, time.perf_counter() - start
 
 
 def _summary(object_id: str, kind: str, source: str, arrays: Mapping[str, np.ndarray],
-             coarse_error: np.ndarray, skipped: bool) -> dict[str, Any]:
+             digest: str, coarse_error: np.ndarray | None, seconds: float | None
+             ) -> dict[str, Any]:
+    """One cloud's row for the metrics; ``seconds`` and ``coarse_error`` are None when the
+    labels were current and not recomputed (the time record then supplies them)."""
     S = arrays["S"]
     n = len(S)
     iu = np.triu_indices(n, 1)
-    return {"id": object_id, "kind": kind, "source": source, "skipped": skipped,
-            "seconds": float(arrays["seconds"]), "holding": float(np.mean(S[iu] > 0)),
-            "best_S": float(S.max()), "coarse_error": np.asarray(coarse_error, dtype=float).tolist()}
+    return {"id": object_id, "kind": kind, "source": source, "skipped": seconds is None,
+            "fingerprint": digest, "seconds": seconds, "holding": float(np.mean(S[iu] > 0)),
+            "best_S": float(S.max()),
+            "coarse_error": None if coarse_error is None
+            else np.asarray(coarse_error, dtype=float).tolist()}
 
 
 def label_one(object_id: str, source: str, objects_dir: str, keypoints_dir: str, out_dir: str,
@@ -129,12 +141,12 @@ def label_one(object_id: str, source: str, objects_dir: str, keypoints_dir: str,
         try:
             old = load_npz(path)
             if set(_LABEL_KEYS) <= set(old) and str(old["fingerprint"]) == digest:
-                return _summary(object_id, kind, source, old, [], skipped=True)
+                return _summary(object_id, kind, source, old, digest, None, None)
         except InputError:
             log.warning("%s: unreadable, recomputing", path)
-    arrays, coarse_error = label_cloud(points, normals, com, mass, config)
+    arrays, coarse_error, seconds = label_cloud(points, normals, com, mass, config)
     save_npz(path, **arrays, fingerprint=np.array(digest))
-    return _summary(object_id, kind, source, arrays, coarse_error, skipped=False)
+    return _summary(object_id, kind, source, arrays, digest, coarse_error, seconds)
 
 
 def _prune(out_dir: Path, ids: set[str]) -> None:
@@ -203,7 +215,7 @@ def direction_set_error(summaries: list[dict[str, Any]], objects_dir: Path, keyp
 
 def _coarse_summary(summaries: list[dict[str, Any]], config: StabilityConfig) -> dict[str, Any]:
     """Median and 95th percentile of the prefix estimates' errors, per refinement level."""
-    rows = [e for r in summaries for e in r["coarse_error"]]
+    rows = [e for r in summaries for e in r["coarse_error"] or []]
     out: dict[str, Any] = {"pairs": len(rows), "full_directions": config.n_directions}
     errors = np.array(rows, dtype=float).reshape(len(rows), len(mconfig.REFINE_LEVELS) - 1)
     for level, (count, _) in enumerate(mconfig.REFINE_LEVELS[:-1]):
@@ -216,7 +228,7 @@ def _coarse_summary(summaries: list[dict[str, Any]], config: StabilityConfig) ->
 
 def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConfig,
              group: Mapping[str, Any], direction_error: dict[str, Any]) -> dict[str, Any]:
-    seconds = np.array([r["seconds"] for r in summaries])
+    seconds = np.array([r["seconds"] for r in summaries if r["seconds"] is not None])
     by_kind = {k: [r for r in summaries if r["kind"] == k] for k in KINDS}
     return {
         "clouds": len(summaries),
@@ -224,7 +236,7 @@ def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConf
         "wall_seconds": wall,
         "n_jobs": int(group.get("n_jobs", 1)), "backend": group.get("backend", "loky"),
         "seconds_per_cloud": {"median": float(np.median(seconds)) if len(seconds) else None,
-                              "total": float(seconds.sum())},
+                              "total": float(seconds.sum()), "timed": int(len(seconds))},
         "holding_fraction": {k: float(np.mean([r["holding"] for r in rows]))
                              for k, rows in by_kind.items() if rows},
         "mean_best_S": {k: float(np.mean([r["best_S"] for r in rows]))
@@ -234,12 +246,38 @@ def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConf
     }
 
 
+def _read_times(path: Path | None) -> dict[str, dict[str, Any]]:
+    """The time record (``{"<id>/<source>": {"fingerprint", "seconds", "coarse_error"}}``);
+    empty where there is none or it is unreadable (it is only a measurement)."""
+    if path is None or not path.exists():
+        return {}
+    try:
+        record = load_json(path)
+    except InputError:
+        log.warning("%s: unreadable time record, starting a new one", path)
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def _timed(row: dict[str, Any], times: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``row`` with its time and coarse errors: measured now, or from the record when its
+    fingerprint matches; the record is updated with what was measured now."""
+    key = f"{row['id']}/{row['source']}"
+    if row["seconds"] is not None:
+        times[key] = {k: row[k] for k in ("fingerprint", "seconds", "coarse_error")}
+    elif times.get(key, {}).get("fingerprint") == row["fingerprint"]:
+        row = {**row, "seconds": times[key]["seconds"], "coarse_error": times[key]["coarse_error"]}
+    return row
+
+
 def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: str | Path,
                   metrics_path: str | Path, figures_dir: str | Path | None,
-                  group: Mapping[str, Any]) -> dict[str, Any]:
+                  group: Mapping[str, Any], times_path: str | Path | None = None
+                  ) -> dict[str, Any]:
     """Run the stage: label every listed object and source, write metrics and figures.
 
-    group : the ``label`` params group. Returns the metrics dict.
+    group : the ``label`` params group; times_path : the time record kept across resumed runs
+    (None: keep none, time only what this run computes). Returns the metrics dict.
     """
     objects_dir, keypoints_dir, out_dir = Path(objects_dir), Path(keypoints_dir), Path(out_dir)
     config = config_from_params(group)
@@ -257,9 +295,18 @@ def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: s
         results = joblib.Parallel(return_as="generator")(
             joblib.delayed(label_one)(oid, source, str(objects_dir), str(keypoints_dir),
                                       str(out_dir), config) for oid, source in tasks)
-        summaries = list(tqdm(results, total=len(tasks), desc="label", unit="cloud",
-                              disable=None))
+        times_path = None if times_path is None else Path(times_path)
+        times = _read_times(times_path)
+        summaries = []
+        for row in tqdm(results, total=len(tasks), desc="label", unit="cloud", disable=None):
+            summaries.append(_timed(row, times))
+            if times_path is not None and not row["skipped"] and (
+                    sum(not r["skipped"] for r in summaries) % TIMES_FLUSH_EVERY == 0):
+                save_json(times_path, times)
     wall = time.perf_counter() - start
+    if times_path is not None:
+        listed = {f"{oid}/{source}" for oid, source in tasks}
+        save_json(times_path, {k: v for k, v in times.items() if k in listed})
     for row in summaries:
         row["path"] = str(out_dir / row["id"] / f"{row['source']}.npz")
     direction_error = direction_set_error(summaries, objects_dir, keypoints_dir, config)
