@@ -53,7 +53,7 @@ label:
   scheduler: ""                # dask scheduler address; empty: a local cluster
 
 pretrain:                      # DeCo's pretext tasks on the training clouds (train.model's encoder)
-  epochs: 4
+  epochs: 1
   batch_size: 8
   lr: 1.0e-3
   noise_sigma: 0.02            # denoising: Gaussian noise in the normalised frame
@@ -64,7 +64,7 @@ pretrain:                      # DeCo's pretext tasks on the training clouds (tr
 
 train:
   cloud_source: stitched       # stitched | sampled
-  pretrained: true
+  pretrained: false            # true: start the encoder from the pretrain stage's weights
   split: {train: 0.7, val: 0.1, test: 0.2}
   positive_ratio: 0.9          # positives: S / S_max at least this
   negative_ratio: 0.5          # negatives: S / S_max below this (or S = 0)
@@ -73,13 +73,14 @@ train:
   classifier_grasps: 32        # ground-truth grasps the classifier sees per object and step (half positive)
   augment: {rotate_z: true, jitter: 0.001}
   # The paper's settings are batch 4, Adam, lr 1e-4, weight decay 1e-4, 500 epochs, halving every
-  # 100; the default lr is higher so that the 20-minute CPU budget converges.
+  # 100 (lr: 1.0e-4, lr_step_epochs: 100, max_epochs: 500); the defaults take a 10x higher rate,
+  # halved every 4 epochs, so that training fits the 20-minute CPU budget.
   batch_size: 4
-  lr: 1.0e-4
+  lr: 1.0e-3
   weight_decay: 1.0e-4
-  lr_step_epochs: 100
+  lr_step_epochs: 4
   lr_gamma: 0.5
-  max_epochs: 6
+  max_epochs: 10
   loss_weights: {simplification: 10.0, projection: 1.0, prediction: 1.0, classification: 1.0}
   rotation_weight: 0.1         # prediction loss: weight of the rotation angle against the centre error
   match_radius: 0.006          # m: the classifier also learns on predicted grasps this close to a positive; 0: L2G's GT only
