@@ -115,7 +115,9 @@ stages:
       - src/stablegrasp/grasp.py
       - src/stablegrasp/plots/predictor.py
       - src/stablegrasp/plots/common.py
-      - models
+      - models/l2g.pt
+      - models/l2g.json
+      - models/split.json
       - data/objects
       - data/keypoints
       - data/labels

@@ -140,7 +140,7 @@ def label_one(object_id: str, source: str, objects_dir: str, keypoints_dir: str,
     if path.exists():
         try:
             old = load_npz(path)
-            if set(_LABEL_KEYS) <= set(old) and str(old["fingerprint"]) == digest:
+            if set(old) == set(_LABEL_KEYS) and str(old["fingerprint"]) == digest:
                 return _summary(object_id, kind, source, old, digest, None, None)
         except InputError:
             log.warning("%s: unreadable, recomputing", path)
