@@ -178,6 +178,48 @@ stages:
       - reports/figures/simulate:
           cache: false
 
+  speed:
+    cmd: python stages/speed.py
+    deps:
+      - stages/speed.py
+      - src/stablegrasp/speed.py
+      - src/stablegrasp/mechanics
+      - data/objects
+      - data/keypoints
+    params:
+      - base.seed
+      - label
+      - speed
+    outs:
+      - reports/metrics/speed.json:
+          cache: false
+
+  report:
+    cmd: python stages/report.py
+    deps:
+      - stages/report.py
+      - src/stablegrasp/report.py
+      - reports/metrics/generate.json
+      - reports/metrics/keypoints.json
+      - reports/metrics/label.json
+      - reports/metrics/train.json
+      - reports/metrics/predictor.json
+      - reports/metrics/simulate.json
+      - reports/metrics/speed.json
+      - reports/figures/dataset
+      - reports/figures/labels
+      - reports/figures/train
+      - reports/figures/predictor
+      - reports/figures/simulate
+      - reports/ablations.json
+    params:
+      - params.yaml:
+    outs:
+      - reports/report.md:
+          cache: false
+      - reports/metrics.json:
+          cache: false
+
 metrics:
   - reports/metrics/generate.json
   - reports/metrics/keypoints.json

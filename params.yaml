@@ -148,4 +148,8 @@ simulate:
   slip_tolerance: 0.01         # m, object's displacement in the hand frame
   turn_tolerance_deg: 10.0     # object's rotation in the hand frame
 
+speed:                         # the analytic search per scene: fast traversal against the paper's method
+  source: stitched
+  literal_pairs: 4             # pairs of each object timed with the literal method, scaled to all pairs
+
 report: {}

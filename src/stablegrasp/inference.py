@@ -58,6 +58,8 @@ class Predictor:
 
     def __post_init__(self) -> None:
         self.net.eval()
+        # Trained weights make subnormal activations, which run about 3x slower on a CPU.
+        torch.set_flush_denormal(True)
 
     @classmethod
     def load(cls, path: str | Path | None = None, seed: int | None = None) -> "Predictor":

@@ -154,7 +154,89 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     return out
 
 
-SECTIONS: tuple[Callable[[Metrics, Path, Path], list[str]], ...] = (dataset_section, labels_section, physics_section)
+def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
+    pred, train = m.get("predictor", {}), m.get("train", {})
+    out = ["## The predictor: L2G with a DeCo encoder", ""]
+    out += [f"Trained {fmt(train.get('epochs'))} epochs in {fmt(train.get('seconds'))} s on this "
+            "machine's CPU (best epoch "
+            f"{fmt(train.get('best_epoch'))}); every run is in MLflow (`mlflow ui "
+            "--backend-store-uri sqlite:///mlflow.db`, experiment `stablegrasp`, model "
+            "`stablegrasp-l2g` in the registry).", ""]
+    out += figure(report_dir, figures / "train" / "curves.png", "Training curves")
+    out += ["On the test split, the **stability ratio** is S of the network's top grasp (its "
+            "contacts snapped to the mesh, with the mesh's normals) over the best keypoint "
+            "pair's S; success@0.9 is the share of objects at 0.9 or more. L2G's rule-based "
+            "success and coverage (within 25 mm and 30 degrees of a positive) beside them:", ""]
+    keys = ("stability_ratio", "success_at_0.9", "rule_success", "coverage", "objects")
+    out += table(["shape", "mean stability ratio", "success@0.9", "rule success", "coverage",
+                  "test objects"],
+                 [[k] + [_get(pred, k, key) for key in keys] for k in KINDS])
+    out += [f"Inference: median {fmt(pred.get('latency_ms'))} ms a cloud on one core.", ""]
+    for name in sorted(p.name for p in (figures / "predictor").glob("*.png")):
+        out += figure(report_dir, figures / "predictor" / name, name[:-4].replace("_", " "))
+    return out
+
+
+def speed_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
+    speed, pred, lab = m.get("speed", {}), m.get("predictor", {}), m.get("label", {})
+    med = speed.get("median", {})
+    latency = pred.get("latency_ms")
+    out = ["## Speed, side by side on this machine", "",
+           "Seconds per scene (one object, its 50 keypoints: 1225 pairs), one core, warm; the "
+           "literal method timed on a sample of pairs and scaled to all of them:", ""]
+    out += table(["method", "this machine (s)", "paper (s)"], [
+        ["analytic search, fast traversal", med.get("fast_wall_s"), None],
+        ["analytic search, the paper's literal method", med.get("literal_wall_s"),
+         PAPER_ANALYTIC_S],
+        ["network (L2G + DeCo)", None if latency is None else latency / 1000.0,
+         PAPER_NETWORK_S]])
+    out += [f"The fast traversal is {fmt(speed.get('ratio_wall'))} times faster than the literal "
+            f"method (CPU time: {fmt(speed.get('ratio_cpu'))} times); labelling the whole "
+            f"dataset ({fmt(lab.get('clouds'))} clouds) took {fmt(lab.get('wall_seconds'))} s on "
+            "two cores.", ""]
+    rows = [[k] + [_get(speed, "by_kind", k, key) for key in
+                   ("fast_wall_s", "literal_wall_s", "holding", "refined")] for k in KINDS]
+    out += table(["shape", "fast (s)", "literal (s)", "pairs that hold", "pairs refined"], rows)
+    return out
+
+
+def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
+    rows = m.get("ablations") or []
+    out = ["## Ablations", ""]
+    if not rows:
+        return out + ["The ablation queue has not been run in this checkout: `make ablations` "
+                      "runs it (`docs/ablations.md`) and this section then compares the "
+                      "experiments.", ""]
+    out += ["Each experiment is the defaults on a reduced profile with one change "
+            "(`docs/ablations.md`).", ""]
+
+    def mean_over_shapes(metrics: Metrics, stage: str, key: str) -> float | None:
+        values = [_get(metrics, stage, k, key) for k in KINDS]
+        values = [v for v in values if isinstance(v, (int, float))]
+        return sum(values) / len(values) if values else None
+
+    table_rows = []
+    for row in rows:
+        metrics = {Path(name).stem: value for name, value in (row.get("metrics") or {}).items()}
+        table_rows.append([row.get("name"),
+                           ", ".join(f"{k}={v}" for k, v in (row.get("params") or {}).items()),
+                           row.get("state", "done"),
+                           mean_over_shapes(metrics, "predictor", "stability_ratio"),
+                           _mean(_get(metrics, "label", "holding_fraction")),
+                           mean_over_shapes(metrics, "simulate", "spearman")])
+    return out + table(["experiment", "change", "state", "stability ratio (mean over shapes)",
+                        "pairs that hold (mean)", "Spearman S (mean)"], table_rows)
+
+
+def _mean(by_kind: Any) -> float | None:
+    if not isinstance(by_kind, Mapping):
+        return None
+    values = [v for v in by_kind.values() if isinstance(v, (int, float))]
+    return sum(values) / len(values) if values else None
+
+
+SECTIONS: tuple[Callable[[Metrics, Path, Path], list[str]], ...] = (dataset_section, labels_section, predictor_section, physics_section,
+                     speed_section, ablations_section)
 
 
 def params_section(params: Mapping[str, Any]) -> list[str]:
