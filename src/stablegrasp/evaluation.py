@@ -41,6 +41,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
 from stablegrasp.inference import Predictor
+from stablegrasp.layout import StagePaths
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
 from stablegrasp.model.targets import grasp_targets
@@ -96,23 +97,12 @@ class EvaluationConfig:
         return f"success_at_{self.success_threshold:g}"
 
 
-@dataclass(frozen=True)
-class Paths:
-    """Where the stage reads and writes (``docs/data.md``)."""
-
-    objects: Path
-    keypoints: Path
-    labels: Path
-    models: Path
-    metrics: Path
-    figures: Path
+class Paths(StagePaths):
+    """Where the evaluate stage reads and writes: metrics ``predictor.json``."""
 
     @classmethod
-    def under(cls, root: Path) -> "Paths":
-        return cls(objects=root / "data/objects", keypoints=root / "data/keypoints",
-                   labels=root / "data/labels", models=root / "models",
-                   metrics=root / "reports/metrics/predictor.json",
-                   figures=root / "reports/figures/predictor")
+    def under(cls, root: Path, stage: str = "predictor") -> "Paths":
+        return super().under(root, stage)
 
 
 def snap_to_mesh(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

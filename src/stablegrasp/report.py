@@ -19,14 +19,6 @@ import yaml
 from stablegrasp.shapes import KINDS
 from stablegrasp.storage import atomic_path, load_json, save_json
 
-#: The paper's Fig. 10: box sizes (m) and critical masses (kg) across the shorter / longer side.
-PAPER_FIG10 = (
-    {"index": 1, "size": [0.03, 0.02, 0.06], "short": 2.31, "long": 2.61},
-    {"index": 2, "size": [0.06, 0.04, 0.06], "short": 2.62, "long": 5.28},
-    {"index": 3, "size": [0.05, 0.01, 0.06], "short": 2.72, "long": 2.97},
-    {"index": 4, "size": [0.05, 0.07, 0.06], "short": 1.57, "long": 3.55},
-    {"index": 5, "size": [0.03, 0.02, 0.10], "short": 2.43, "long": 2.60},
-)
 #: The paper's timings: analytic search of one scene, and its network.
 PAPER_ANALYTIC_S = 600.0
 PAPER_NETWORK_S = 0.5
@@ -136,7 +128,7 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                   for k in KINDS])
     rows = []
     for row in sim.get("fig10", []):
-        paper = next((p for p in PAPER_FIG10 if p["index"] == row.get("index")), {})
+        paper = row.get("paper", {})
         rows.append([row.get("index"), " x ".join(f"{v * 100:g}" for v in row.get("size", [])),
                      paper.get("short"), paper.get("long"), _get(row, "short", "critical_mass"),
                      _get(row, "long", "critical_mass"), _get(row, "short", "S"),

@@ -37,6 +37,7 @@ from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from stablegrasp.grasp import Grasp, approach_angles
+from stablegrasp.layout import StagePaths
 from stablegrasp.params import rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import grasps as grasp_sets
@@ -61,22 +62,12 @@ FIG10 = (
 FILM_BOX, FILM_SPAN = 2, "long"
 
 
-@dataclass(frozen=True)
-class Paths:
-    """Where the stage reads and writes (``docs/data.md``)."""
-
-    objects: Path
-    keypoints: Path
-    labels: Path
-    models: Path
-    metrics: Path
-    figures: Path
+class Paths(StagePaths):
+    """Where the simulate stage reads and writes: metrics ``simulate.json``."""
 
     @classmethod
-    def under(cls, root: Path) -> "Paths":
-        return cls(root / "data/objects", root / "data/keypoints", root / "data/labels",
-                   root / "models", root / "reports/metrics/simulate.json",
-                   root / "reports/figures/simulate")
+    def under(cls, root: Path, stage: str = "simulate") -> "Paths":
+        return super().under(root, stage)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,61 @@
+"""The report page and the merged metrics, from a small set of stage metrics."""
+
+import json
+
+from stablegrasp.report import build_report, fmt
+from stablegrasp.shapes import KINDS
+
+
+def _stage_metrics(root):
+    metrics = root / "metrics"
+    metrics.mkdir()
+    (metrics / "generate.json").write_text(json.dumps(
+        {"objects": 12, "points": 2000, "seconds": 3.5, "sources": ["sampled", "stitched"],
+         "by_kind": {k: {"objects": 2, "sizes": {"radius": [0.015, 0.03], "radius_ratio": [0.5, 0.7]},
+                         "stitched_to_mesh_m": {"median": 0.00016, "p95": 0.0006}}
+                     for k in KINDS}}))
+    (metrics / "predictor.json").write_text(json.dumps(
+        {**{k: {"stability_ratio": 0.5 + i / 10, "success_at_0.9": 0.25} for i, k in enumerate(KINDS)},
+         "latency_ms": 61.0}))
+    (metrics / "simulate.json").write_text(json.dumps(
+        {"fig10": [{"index": 1, "size": [0.03, 0.02, 0.06], "paper": {"short": 2.31, "long": 2.61},
+                    "short": {"critical_mass": 0.4, "S": 37.6}, "long": {"critical_mass": 1.2, "S": 75.8},
+                    "longer_holds_more": True, "S_agrees": True}]}))
+    figures = root / "figures"
+    (figures / "dataset").mkdir(parents=True)
+    (figures / "dataset" / "contact_sheet.png").write_bytes(b"\x89PNG")
+    return metrics, figures
+
+
+def test_report_merges_metrics_and_links_figures(tmp_path):
+    metrics, figures = _stage_metrics(tmp_path)
+    ablations = tmp_path / "ablations.json"
+    ablations.write_text("[]")
+    report, merged = tmp_path / "out" / "report.md", tmp_path / "out" / "metrics.json"
+    build_report(metrics, figures, {"base": {"seed": 3}}, report, merged, ablations)
+    text = report.read_text()
+    data = json.loads(merged.read_text())
+    assert set(data) == {"generate", "predictor", "simulate", "ablations"}
+    assert data["predictor"]["latency_ms"] == 61.0
+    assert "](../figures/dataset/contact_sheet.png)" in text
+    assert "no figure at" in text  # the labels' pictures are missing here, and it says so
+    assert "| 1 | 3 x 2 x 6 | 2.31 | 2.61 | 0.4 | 1.2 | 37.6 | 75.8 | yes | yes |" in text
+    assert "| two_hemispheres | 1 |" in text and "radius_ratio 0.50–0.70" in text
+    assert "The ablation queue has not been run" in text
+    assert "seed: 3" in text
+
+
+def test_ablation_rows_are_compared(tmp_path):
+    metrics, figures = _stage_metrics(tmp_path)
+    ablations = tmp_path / "ablations.json"
+    ablations.write_text(json.dumps([{"name": "mu-0.3", "params": {"label.mu": 0.3},
+                                      "metrics": {"reports/metrics/label.json":
+                                                  {"holding_fraction": {"sphere": 0.1, "cylinder": 0.3}}}}]))
+    report = tmp_path / "report.md"
+    build_report(metrics, figures, {}, report, tmp_path / "m.json", ablations)
+    assert "| mu-0.3 | label.mu=0.3 | done | – | 0.2 | – |" in report.read_text()
+
+
+def test_numbers_are_formatted_for_tables():
+    assert fmt(None) == fmt(float("nan")) == "–"
+    assert fmt(True) == "yes" and fmt(1234.0) == "1234" and fmt(0.123456) == "0.123"
