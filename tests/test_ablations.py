@@ -85,7 +85,7 @@ def test_dry_run_prints_the_queue_and_runs_nothing(ablations, monkeypatch, capsy
 
 
 def test_docs_list_each_ablation_command(ablations):
-    docs = (REPO_ROOT / "docs/ablations.md").read_text()
+    docs = (REPO_ROOT / "README.md").read_text()
     for name in ablations.ABLATIONS:
         line = shlex.join(ablations.command(name, queue=False)).replace(" --temp", "")
-        assert line in docs, f"docs/ablations.md lacks: {line}"
+        assert line in docs, f"README.md lacks: {line}"

@@ -197,10 +197,10 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out = ["## Ablations", ""]
     if not rows:
         return out + ["The ablation queue has not been run in this checkout: `make ablations` "
-                      "runs it (`docs/ablations.md`) and this section then compares the "
+                      "runs it (the README's Ablations section) and this section then compares the "
                       "experiments.", ""]
     out += ["Each experiment is the defaults on a reduced profile with one change "
-            "(`docs/ablations.md`).", ""]
+            "(the README's Ablations section).", ""]
 
     def mean_over_shapes(metrics: Metrics, stage: str, key: str) -> float | None:
         values = [_get(metrics, stage, k, key) for k in KINDS]
