@@ -48,20 +48,20 @@ PROFILE: dict[str, Any] = {
 }
 #: Each ablation: its name (a DVC experiment name) and what it changes against the defaults.
 #: The defaults themselves (object_radius, gravity on, 50 keypoints, stitched clouds, DeCo
-#: pretrained, mu 0.5) are the ``baseline``.
+#: from scratch, mu 0.5) are the ``baseline``.
 ABLATIONS: dict[str, dict[str, Any]] = {
     "baseline": {},
     "torque-grasp-span": {"label.torque_length": "grasp_span"},
     "gravity-off": {"label.gravity": False},
     "keypoints-100": {"keypoints.count": 100},
     "clouds-sampled": {"train.cloud_source": "sampled"},
-    "deco-scratch": {"train.pretrained": False},
+    "deco-pretrained": {"train.pretrained": True},
     "mu-0.3": {"label.mu": 0.3},
     "mu-0.8": {"label.mu": 0.8},
 }
 #: Which side of each question the baseline stands for (for the docs and the report's table).
 BASELINE_STANDS_FOR = ("torque length object_radius", "gravity on", "50 keypoints",
-                       "stitched training clouds", "DeCo pretrained", "mu 0.5")
+                       "stitched training clouds", "DeCo from scratch", "mu 0.5")
 #: Metrics files left out of the collection: the report's merge of the per-stage files.
 SKIP_METRICS = ("reports/metrics.json",)
 #: Executor states of a finished experiment in ``dvc exp show --json``.
