@@ -11,10 +11,12 @@ back best first as :class:`stablegrasp.grasp.Grasp`.
 
 from __future__ import annotations
 
+import contextlib
 import pickle
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import torch
@@ -58,8 +60,6 @@ class Predictor:
 
     def __post_init__(self) -> None:
         self.net.eval()
-        # Trained weights make subnormal activations, which run about 3x slower on a CPU.
-        torch.set_flush_denormal(True)
 
     @classmethod
     def load(cls, path: str | Path | None = None, seed: int | None = None) -> "Predictor":
@@ -108,7 +108,7 @@ class Predictor:
         sample = resample(cloud, count=self.points, rng=rng(self.seed, *RESAMPLE_STREAM))
         normalised, centre, scale = normalise(sample)
         normalised = np.ascontiguousarray(normalised, dtype=np.float32)
-        with torch.inference_mode():
+        with torch.inference_mode(), flushed_denormals():
             out = self.net(torch.from_numpy(normalised)[None])
         nearest = out["c1_index"][0].numpy()
         c2, cos_theta, score = (out[k][0].double().numpy() for k in ("c2", "cos_theta", "score"))
@@ -123,6 +123,22 @@ class Predictor:
                   for a, b, t, s in zip(c1_world, c2_world, theta, score[keep])
                   if np.linalg.norm(a - b) > DEGENERATE]
         return grasps if top is None else grasps[:top]
+
+
+@contextlib.contextmanager
+def flushed_denormals() -> Iterator[None]:
+    """Flush subnormal floats to zero inside the block only.
+
+    Trained weights drive some activations subnormal, which the CPU computes several times
+    slower (about 170 ms against 62 ms a cloud, the same grasps); the flag is
+    process-wide (FTZ/DAZ) and other numerical code (scipy's KD-tree among them) must not run
+    under it, so it is restored to torch's default on the way out.
+    """
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 def validate_cloud(points: np.ndarray) -> np.ndarray:
