@@ -65,6 +65,16 @@ def test_feature_fps_takes_points_on_the_edges_of_a_stitched_like_cloud():
     assert edge_picks("feature_fps") > 1.5 * edge_picks("random")
 
 
+@pytest.mark.parametrize("method", keypoints.METHODS)
+def test_keypoints_avoid_flipped_normals(method):
+    points, normals = sphere_cloud(2000)
+    flipped = np.random.default_rng(3).random(len(points)) < 0.1
+    normals = np.where(flipped[:, None], -normals, normals)
+    assert keypoints.consistent_normals(points, normals)[flipped].mean() < 0.05
+    chosen = keypoints.select_keypoints(points, normals, 50, method, np.random.default_rng(0))
+    assert not flipped[chosen].any()
+
+
 def test_bad_requests_are_refused():
     points, normals = sphere_cloud(40)
     with pytest.raises(ValueError, match="method"):

@@ -8,6 +8,11 @@ normals: every flat face, the bands of turning normals along edges and the curve
 represented, while a second point close in both position and normal to one already chosen is
 never taken. ``fps`` is plain farthest-point sampling on positions, ``random`` a seeded choice.
 Every method starts from, or draws with, the caller's generator, so it is deterministic.
+
+Keypoints are drawn only from points whose normal agrees with its neighbourhood's (positive dot
+product with the mean normal of its nearest neighbours). A normal estimated from a noisy cloud
+is sometimes flipped (inward); sampling in normal space would otherwise seek such outliers out,
+and a pair of flipped normals "pinches" the object from inside and gets a spurious S.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from stablegrasp.params import rng
@@ -28,6 +34,8 @@ METHODS = ("feature_fps", "fps", "random")
 DEFAULT_NORMAL_WEIGHT = 0.5
 #: Below this RMS radius (m) a cloud is treated as a point and positions are not rescaled.
 DEGENERATE_SCALE = 1e-9
+#: Neighbours whose mean normal a point's normal must agree with to be a keypoint candidate.
+CONSISTENCY_NEIGHBOURS = 10
 
 
 def farthest_point_sampling(features: np.ndarray, count: int, start: int) -> np.ndarray:
@@ -54,12 +62,26 @@ def feature_space(points: np.ndarray, normals: np.ndarray,
     return np.hstack([centred / scale, normal_weight * normals])
 
 
+def consistent_normals(points: np.ndarray, normals: np.ndarray,
+                       neighbours: int = CONSISTENCY_NEIGHBOURS) -> np.ndarray:
+    """``(n,)`` bool: the points whose normal has a positive dot product with the mean normal
+    of its ``neighbours`` nearest other points (``points``, ``normals`` ``(n, 3)``)."""
+    k = min(neighbours, len(points) - 1)
+    if k < 1:
+        return np.ones(len(points), dtype=bool)
+    _, index = cKDTree(points).query(points, k=k + 1)
+    mean = normals[index[:, 1:]].sum(axis=1)
+    return np.einsum("ij,ij->i", mean, normals) > 0
+
+
 def select_keypoints(points: np.ndarray, normals: np.ndarray, count: int, method: str,
                      rng: np.random.Generator,
                      normal_weight: float = DEFAULT_NORMAL_WEIGHT) -> np.ndarray:
     """``(count,)`` int64 indices of the keypoints of a cloud ``points``/``normals`` ``(n, 3)``.
 
     ``method`` is one of :data:`METHODS`; ``rng`` picks the first point (or all, ``random``).
+    Candidates are the points of :func:`consistent_normals` (all points where fewer than
+    ``count`` are).
     """
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
@@ -68,10 +90,16 @@ def select_keypoints(points: np.ndarray, normals: np.ndarray, count: int, method
         raise ValueError(f"unknown keypoint method {method!r}; expected one of {METHODS}")
     if not 0 < count <= n:
         raise ValueError(f"cannot choose {count} keypoints from {n} points")
+    candidates = np.flatnonzero(consistent_normals(points, normals))
+    if len(candidates) < count:
+        candidates = np.arange(n)
+    points, normals = points[candidates], normals[candidates]
     if method == "random":
-        return np.sort(rng.choice(n, size=count, replace=False)).astype(np.int64)
+        chosen = rng.choice(len(candidates), size=count, replace=False)
+        return np.sort(candidates[chosen]).astype(np.int64)
     features = feature_space(points, normals, normal_weight) if method == "feature_fps" else points
-    return farthest_point_sampling(features, count, int(rng.integers(n)))
+    chosen = farthest_point_sampling(features, count, int(rng.integers(len(candidates))))
+    return candidates[chosen].astype(np.int64)
 
 
 def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapping[str, Any],
