@@ -95,10 +95,13 @@ def labels_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     err = lab.get("direction_set_error", {})
     coarse = lab.get("coarse_error", {})
     out = ["## The labels", ""]
-    out += [f"S of Eq. 1-3 for every keypoint pair of {fmt(lab.get('clouds'))} clouds "
-            f"({fmt(lab.get('wall_seconds'))} s on {fmt(lab.get('n_jobs'))} workers, backend "
-            f"{lab.get('backend', '–')}; median {fmt(per_cloud.get('median'))} s a cloud on one "
-            "core). Most pairs cannot hold the object against its weight (S = 0):", ""]
+    out += [f"S of Eq. 1-3 for every keypoint pair of {fmt(lab.get('clouds'))} clouds: median "
+            f"{fmt(per_cloud.get('median'))} s a cloud on one core, "
+            f"{fmt(per_cloud.get('total'))} s of work in all. The last run computed "
+            f"{fmt(lab.get('computed'))} of them (the others were current) in "
+            f"{fmt(lab.get('wall_seconds'))} s on {fmt(lab.get('n_jobs'))} workers (backend "
+            f"{lab.get('backend', '–')}). Most pairs cannot hold the object against its weight "
+            "(S = 0):", ""]
     out += table(["shape", "pairs that can hold", "mean best S", "direction-set error of S"],
                  [[k, _get(lab, "holding_fraction", k), _get(lab, "mean_best_S", k),
                    _get(err, "by_shape", k)] for k in KINDS])
