@@ -58,4 +58,4 @@ def test_ablation_rows_are_compared(tmp_path):
 
 def test_numbers_are_formatted_for_tables():
     assert fmt(None) == fmt(float("nan")) == "–"
-    assert fmt(True) == "yes" and fmt(1234.0) == "1234" and fmt(0.123456) == "0.123"
+    assert fmt(True) == "yes" and fmt(1234.5) == "1234" and fmt(0.123456) == "0.123" and fmt(3.0) == "3"

@@ -35,8 +35,8 @@ def fmt(value: Any, digits: int = 3) -> str:
     if isinstance(value, (int, float)):
         if isinstance(value, float) and not math.isfinite(value):
             return "–"
-        if isinstance(value, int) or float(value).is_integer() and abs(value) >= 10:
-            return f"{int(value):d}"
+        if isinstance(value, int) or abs(value) >= 100 or float(value).is_integer():
+            return f"{value:.0f}"
         return f"{value:.{digits}g}"
     return str(value)
 
@@ -186,9 +186,9 @@ def speed_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
         ["network (L2G + DeCo)", None if latency is None else latency / 1000.0,
          PAPER_NETWORK_S]])
     out += [f"The fast traversal is {fmt(speed.get('ratio_wall'))} times faster than the literal "
-            f"method (CPU time: {fmt(speed.get('ratio_cpu'))} times); labelling the whole "
-            f"dataset ({fmt(lab.get('clouds'))} clouds) took {fmt(lab.get('wall_seconds'))} s on "
-            "two cores.", ""]
+            f"method (CPU time: {fmt(speed.get('ratio_cpu'))} times). Labelling all "
+            f"{fmt(lab.get('clouds'))} clouds is {fmt(_get(lab, 'seconds_per_cloud', 'total'))} s "
+            f"of one core's work, spread over {fmt(lab.get('n_jobs'))} workers.", ""]
     rows = [[k] + [_get(speed, "by_kind", k, key) for key in
                    ("fast_wall_s", "literal_wall_s", "holding", "refined")] for k in KINDS]
     out += table(["shape", "fast (s)", "literal (s)", "pairs that hold", "pairs refined"], rows)
