@@ -109,6 +109,7 @@ stages:
     deps:
       - stages/evaluate.py
       - src/stablegrasp/evaluation.py
+      - src/stablegrasp/layout.py
       - src/stablegrasp/inference.py
       - src/stablegrasp/model
       - src/stablegrasp/mechanics
@@ -146,6 +147,7 @@ stages:
     deps:
       - stages/simulate.py
       - src/stablegrasp/sim
+      - src/stablegrasp/layout.py
       - src/stablegrasp/plots/sim.py
       - src/stablegrasp/plots/common.py
       - src/stablegrasp/mechanics
