@@ -51,23 +51,22 @@ def assert_same_labels(a: Path, b: Path) -> None:
                                           err_msg=f"{name}: {key}")
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> Path:
-    """One uninterrupted run of generate, keypoints and label under a fresh folder."""
-    root = tmp_path_factory.mktemp("run_a")
+def _uninterrupted_run(root: Path) -> Path:
+    """One uninterrupted run of generate, keypoints and label under the fresh folder ``root``."""
     params = tiny_params()
     run_data_stages(root, params)
     run_label_stage(root, params)
     return root
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    return _uninterrupted_run(tmp_path_factory.mktemp("run_a"))
 
 
 @pytest.fixture(scope="module")
 def second_run(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("run_b")
-    params = tiny_params()
-    run_data_stages(root, params)
-    run_label_stage(root, params)
-    return root
+    return _uninterrupted_run(tmp_path_factory.mktemp("run_b"))
 
 
 @pytest.mark.slow
