@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import PARAMS_FILE, int_seed, load_params, rng
+from stablegrasp.params import PARAMS_FILE, find_root, int_seed, load_params, rng
 
 
 def test_streams_are_repeatable_and_independent():
@@ -32,3 +32,14 @@ def test_bad_params_file_is_one_line(tmp_path):
     path.write_text("- 1\n")
     with pytest.raises(InputError, match="'base' group"):
         load_params(path)
+
+
+def test_root_is_the_checkout_of_the_working_directory(tmp_path, monkeypatch):
+    copy = tmp_path / "workspace"
+    (copy / "stages").mkdir(parents=True)
+    (copy / "dvc.yaml").write_text("stages: {}\n")
+    (copy / "params.yaml").write_text("base: {seed: 1}\n")
+    monkeypatch.chdir(copy / "stages")
+    assert find_root() == copy
+    monkeypatch.chdir(tmp_path)
+    assert (find_root() / "src" / "stablegrasp" / "params.py").is_file()

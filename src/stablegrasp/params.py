@@ -16,7 +16,23 @@ import yaml
 
 from stablegrasp.errors import InputError
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def find_root() -> Path:
+    """The checkout this process works in: the nearest folder at or above the working directory
+    that holds both ``dvc.yaml`` and ``params.yaml``, else the one the package lives in.
+
+    DVC runs an experiment's stages in a temporary copy of the workspace (``dvc exp run
+    --temp``, the queue), so the stages must read and write that copy, not the package's.
+    """
+    here = Path.cwd()
+    for folder in (here, *here.parents):
+        if (folder / "dvc.yaml").is_file() and (folder / "params.yaml").is_file():
+            return folder
+    return Path(__file__).resolve().parents[2]
+
+
+REPO_ROOT = find_root()
 PARAMS_FILE = REPO_ROOT / "params.yaml"
 
 
