@@ -200,27 +200,32 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out = ["## Ablations", ""]
     if not rows:
         return out + ["The ablation queue has not been run in this checkout: `make ablations` "
-                      "runs it (the README's Ablations section) and this section then compares the "
-                      "experiments.", ""]
-    out += ["Each experiment is the defaults on a reduced profile with one change "
-            "(the README's Ablations section).", ""]
+                      "runs it (the README's Ablations section) and this section then compares "
+                      "the experiments.", ""]
+    profile = next((r.get("params") or {} for r in rows if r.get("name") == "baseline"), {})
+    out += ["Each experiment is the defaults with one change, on the reduced profile "
+            f"{', '.join(f'`{k}={v}`' for k, v in profile.items()) or '(none)'} (the README's "
+            "Ablations section). On that profile the network trains on a few dozen objects, so "
+            "its column shows the pipeline running, not what the change does to the predictor; "
+            "the labels and the physics answer the questions.", ""]
 
     def mean_over_shapes(metrics: Metrics, stage: str, key: str) -> float | None:
-        values = [_get(metrics, stage, k, key) for k in KINDS]
-        values = [v for v in values if isinstance(v, (int, float))]
-        return sum(values) / len(values) if values else None
+        return _mean({k: _get(metrics, stage, k, key) for k in KINDS})
 
     table_rows = []
     for row in rows:
         metrics = {Path(name).stem: value for name, value in (row.get("metrics") or {}).items()}
+        change = {k: v for k, v in (row.get("params") or {}).items() if k not in profile}
         table_rows.append([row.get("name"),
-                           ", ".join(f"{k}={v}" for k, v in (row.get("params") or {}).items()),
+                           ", ".join(f"{k}={v}" for k, v in change.items()) or "none",
                            row.get("state", "done"),
-                           mean_over_shapes(metrics, "predictor", "stability_ratio"),
                            _mean(_get(metrics, "label", "holding_fraction")),
-                           mean_over_shapes(metrics, "simulate", "spearman")])
-    return out + table(["experiment", "change", "state", "stability ratio (mean over shapes)",
-                        "pairs that hold (mean)", "Spearman S (mean)"], table_rows)
+                           _mean(_get(metrics, "label", "mean_best_S")),
+                           mean_over_shapes(metrics, "simulate", "spearman"),
+                           mean_over_shapes(metrics, "predictor", "stability_ratio")])
+    return out + table(["experiment", "change", "state", "pairs that hold", "best S",
+                        "Spearman S", "stability ratio"],
+                       table_rows) + ["(Means over the six shapes.)", ""]
 
 
 def _mean(by_kind: Any) -> float | None:
