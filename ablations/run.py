@@ -111,9 +111,10 @@ def experiments(show: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                            (data.get("metrics") or {}).items()
                            if "data" in entry and path not in SKIP_METRICS}
                 state = (exp.get("executor") or {}).get("state") or "success"
-                found[rev.get("name") or exp.get("name")] = {
+                # dvc lists the newest commit first: keep the newest run of a name.
+                found.setdefault(rev.get("name") or exp.get("name"), {
                     "state": state, "params": params, "metrics": metrics,
-                    "error": (rev.get("error") or {}).get("msg")}
+                    "error": (rev.get("error") or {}).get("msg")})
     return found
 
 
@@ -150,7 +151,9 @@ def _run(argv: list[str], capture: bool = False) -> str:
 
 def exp_show() -> list[dict[str, Any]]:
     """``dvc exp show --json`` of this repository, parsed."""
-    return json.loads(_run(["dvc", "exp", "show", "--json", "--no-pager"], capture=True))
+    # Every commit's experiments: an ablation run on an earlier commit still counts.
+    return json.loads(_run(["dvc", "exp", "show", "--all-commits", "--json", "--no-pager"],
+                           capture=True))
 
 
 def wait(names: Iterable[str], poll_s: float = POLL_S) -> None:
