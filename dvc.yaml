@@ -111,6 +111,9 @@ stages:
       - src/stablegrasp/evaluation.py
       - src/stablegrasp/layout.py
       - src/stablegrasp/inference.py
+      - src/stablegrasp/refinement.py
+      - src/stablegrasp/surface.py
+      - src/stablegrasp/labelling.py
       - src/stablegrasp/model
       - src/stablegrasp/mechanics
       - src/stablegrasp/grasp.py
@@ -125,6 +128,8 @@ stages:
     params:
       - base.seed
       - evaluate
+      - predict
+      - generate.density
       - label.mu
       - label.torsion_k
       - label.torsion_alpha
@@ -152,6 +157,9 @@ stages:
       - src/stablegrasp/plots/common.py
       - src/stablegrasp/mechanics
       - src/stablegrasp/inference.py
+      - src/stablegrasp/refinement.py
+      - src/stablegrasp/surface.py
+      - src/stablegrasp/labelling.py
       - src/stablegrasp/model
       - src/stablegrasp/evaluation.py
       - src/stablegrasp/grasp.py
@@ -163,6 +171,8 @@ stages:
     params:
       - base.seed
       - simulate
+      - predict
+      - evaluate.edge_tolerance
       - generate.density
       - label.mu
       - label.torsion_k

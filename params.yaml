@@ -111,12 +111,30 @@ train:
   experiment: stablegrasp
   registered_model: stablegrasp-l2g
 
+predict:                       # the physics check of the network's candidates (stablegrasp.refinement)
+  refine: true                 # false: the network's own order (its classifier's score)
+  edge_tolerance: 0.002        # m: a contact this close to a sharp edge is on it (stablegrasp.surface);
+                               # the stitched cloud rounds an edge by about a voxel's diagonal (1.7 mm)
+  antipodes: true              # also pair each c1 with the cloud point across it along its normal
+  ray_radius: 0.002            # m: cloud points this close to that line can be the antipode
+  check_pairs: 12              # the most nearly antipodal candidate pairs that get S
+  coarse_directions: 24        # directions of label's set that score every candidate
+  normal_neighbours: 20        # cloud points of each contact's plane fit
+  search_pairs: 2              # best candidates the local search starts from
+  search_steps: 2              # climbing steps at most
+  search_step: 0.003           # m along the surface per move
+  search_moves: 6              # tangent directions per contact and step
+  final_pairs: 3               # best pairs scored on final_directions
+  final_directions: 256        # (at most label.n_directions)
+
 evaluate:
   top: 1                       # top grasps per object the rule success counts
   success_threshold: 0.9       # success@0.9: stability ratio at least this
   reference_pairs: 5           # the labels' best pairs re-scored on the mesh; the reference is their max
   rule_distance: 0.025         # m: L2G's rule, grasp centres this close ...
   rule_angle_deg: 30.0         # ... and grasp axes within this angle
+  edge_tolerance: 0.001        # m: a contact snapped this close to a mesh edge takes its normal cone's
+                               # direction nearest the grasp axis (stablegrasp.surface; simulate too)
 
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).

@@ -6,7 +6,9 @@ Times :meth:`stablegrasp.inference.Predictor.predict` (resampling, normalisation
 snapping and the grasp frames) with ``torch.set_num_threads(1)``, after a warm-up, on the test
 clouds of the pipeline when they exist (else synthetic box clouds of 2000 points). Without a
 trained model it times a randomly initialised network of the default config: the cost is the same.
-``--profile`` adds where the time goes: each part of the network (forward hooks) and torch's
+Both orders are timed in the same run, interleaved cloud by cloud: the network's own
+(``refine=False``) and the physics check of :mod:`stablegrasp.refinement` (``refine=True``), with
+the check's share. ``--profile`` adds where the time goes: each part of the network (forward hooks) and torch's
 operator table.
 """
 
@@ -74,7 +76,7 @@ def _part_times(predictor: Predictor, clouds: list[np.ndarray]) -> dict[str, flo
     for cloud in clouds:
         for name in PARTS:
             spent[name].clear()
-        predictor.predict(cloud, top=1)
+        predictor.predict(cloud, top=1, refine=False)
         for name in PARTS:
             per_cloud[name].append(sum(spent[name]) * 1e3)
     for h in handles:
@@ -95,20 +97,27 @@ def main() -> None:
     predictor, what = _predictor(args.model, seed)
     clouds, where = _clouds(args.clouds, seed, params["train"]["cloud_source"])
     for cloud in clouds[:WARMUP]:
-        predictor.predict(cloud, top=1)
-    times, cpu = [], []
+        for refine in (False, True):
+            predictor.predict(cloud, top=1, refine=refine)
+    times: dict[bool, list[float]] = {False: [], True: []}
+    cpu: dict[bool, list[float]] = {False: [], True: []}
     for cloud in clouds:
-        start, start_cpu = time.perf_counter(), time.thread_time()
-        predictor.predict(cloud, top=1)
-        times.append((time.perf_counter() - start) * 1e3)
-        cpu.append((time.thread_time() - start_cpu) * 1e3)
-    median = statistics.median(times)
+        for refine in (False, True):
+            start, start_cpu = time.perf_counter(), time.thread_time()
+            predictor.predict(cloud, top=1, refine=refine)
+            times[refine].append((time.perf_counter() - start) * 1e3)
+            cpu[refine].append((time.thread_time() - start_cpu) * 1e3)
     print(f"model: {what}; {len(clouds)} {where}; N = {predictor.points}; torch threads = 1")
-    print(f"latency per cloud: median {median:.1f} ms, min {min(times):.1f}, max {max(times):.1f} "
-          f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'NOT met'}); "
-          f"paper 0.5 s / ours = {PAPER_SECONDS * 1e3 / median:.1f}x")
+    for refine, name in ((False, "network only"), (True, "network + physics check")):
+        median = statistics.median(times[refine])
+        print(f"{name}: latency per cloud median {median:.1f} ms, min {min(times[refine]):.1f}, "
+              f"max {max(times[refine]):.1f} (target <= {TARGET_MS:.0f} ms: "
+              f"{'met' if median <= TARGET_MS else 'NOT met'}); paper 0.5 s / ours = "
+              f"{PAPER_SECONDS * 1e3 / median:.1f}x; CPU time of the thread: median "
+              f"{statistics.median(cpu[refine]):.1f} ms")
     # On a shared machine wall time includes waiting for the core; the thread's CPU time does not.
-    print(f"CPU time of the predicting thread: median {statistics.median(cpu):.1f} ms")
+    share = [b - a for a, b in zip(times[False], times[True])]
+    print(f"the physics check's share: median {statistics.median(share):.1f} ms per cloud")
     if args.profile:
         parts = _part_times(predictor, clouds)
         print("median ms per cloud by part: " + ", ".join(f"{k} {v:.1f}" for k, v in parts.items()))

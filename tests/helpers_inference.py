@@ -65,8 +65,8 @@ def write_dataset(root: Path, kinds=("rectangular_prism", "cylinder"), keypoints
     in test. Returns the ids."""
     import trimesh
 
-    from stablegrasp.evaluation import snap_to_mesh
     from stablegrasp.mechanics import StabilityConfig, object_stability
+    from stablegrasp.surface import closest_points
 
     ids = []
     for n, kind in enumerate(kinds):
@@ -86,7 +86,7 @@ def write_dataset(root: Path, kinds=("rectangular_prism", "cylinder"), keypoints
         meta = {"id": oid, "kind": kind, "mass": mass, "center_of_mass": center.tolist()}
         (folder / "meta.json").write_text(json.dumps(meta))
         sides = np.array([[0.05, 0, 0.02], [-0.05, 0, 0.02], [0, 0.05, 0.03], [0, -0.05, 0.03]])
-        kp_points, kp_normals = snap_to_mesh(mesh, sides)
+        kp_points, kp_normals, _ = closest_points(mesh, sides)
         pick = np.linspace(0, len(cloud) - 1, keypoints - len(sides)).astype(np.int64)
         kp_points = np.vstack([kp_points, np.asarray(cloud)[pick]])
         kp_normals = np.vstack([kp_normals, mesh.face_normals[faces[pick]]])

@@ -1,4 +1,4 @@
-"""The evaluate stage: snapping to the mesh, the stability ratio, L2G's rule, and a tiny run."""
+"""The evaluate stage: S on the mesh, the stability ratio, L2G's rule, and a tiny run."""
 
 from __future__ import annotations
 
@@ -12,8 +12,7 @@ import trimesh
 from helpers_inference import SMALL_CONFIG, build_network, save_model
 from stablegrasp.errors import InputError
 from stablegrasp.evaluation import (EvaluationConfig, Paths, evaluate, mesh_pair_stability,
-                                    reference_pairs, rule_matches, rule_scores,
-                                    snap_to_mesh, stability_ratio)
+                                    reference_pairs, rule_matches, rule_scores, stability_ratio)
 from stablegrasp.shapes import KINDS
 
 SIZE = np.array([0.04, 0.03, 0.06])
@@ -32,14 +31,6 @@ def _grasp(c, axis, theta=np.pi / 2):
 
     axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
     return Grasp(c1=c + 0.02 * axis, c2=c - 0.02 * axis, theta=theta)
-
-
-def test_snap_to_mesh_lands_on_faces_with_outward_normals(box):
-    points = np.array([[0.03, 0.0, 0.03], [0.0, -0.001, 0.02], [0.005, 0.0, 0.07]])
-    snapped, normals = snap_to_mesh(box, points)
-    np.testing.assert_allclose(snapped, [[0.02, 0.0, 0.03], [0.0, -0.015, 0.02], [0.005, 0.0, 0.06]],
-                               atol=1e-12)
-    np.testing.assert_allclose(normals, [[1, 0, 0], [0, -1, 0], [0, 0, 1]], atol=1e-12)
 
 
 def test_stability_ratio_cases():
@@ -94,7 +85,8 @@ def test_config_from_params_takes_train_keys_and_rejects_unknown():
 
 def _s(box, a, b, config):
     return mesh_pair_stability(box, np.array(a), np.array(b), center=box.center_mass,
-                               mass=box.volume * 700.0, config=config, radius=0.045)
+                               mass=box.volume * 700.0, config=config, radius=0.045,
+                               edge_tolerance=0.001)
 
 
 def test_mesh_stability_ratio_on_a_box_where_the_best_grasp_is_known(box):
@@ -123,7 +115,7 @@ class _Oracle:
     def __init__(self, root):
         self.root = root
 
-    def predict(self, points, top=None):
+    def predict(self, points, top=None, refine=None):
         from stablegrasp.grasp import Grasp
 
         for folder in (self.root / "data/objects").iterdir():
@@ -160,11 +152,12 @@ def test_evaluate_writes_the_contract_files_deterministically(tmp_path):
     paths = Paths.under(tmp_path)
     metrics = evaluate(_params(reference_pairs=2), paths)
     written = json.loads(paths.metrics.read_text())
-    assert set(written) == set(KINDS) | {"latency_ms"}
-    assert written["latency_ms"] > 0
+    assert set(written) == set(KINDS) | {"latency_ms", "latency_network_ms"}
+    assert written["latency_ms"] > 0 and written["latency_network_ms"] > 0
     for kind in ("rectangular_prism", "cylinder"):
         figures = written[kind]
-        assert {"stability_ratio", "success_at_0.9", "rule_success", "coverage"} <= set(figures)
+        assert {"stability_ratio", "success_at_0.9", "rule_success", "coverage",
+                "stability_ratio_network", "success_at_0.9_network"} <= set(figures)
         assert figures["stability_ratio"] >= 0 and 0 <= figures["coverage"] <= 1
     assert written["sphere"]["objects"] == 0
     first = (paths.figures / "objects.csv").read_bytes()
@@ -172,8 +165,8 @@ def test_evaluate_writes_the_contract_files_deterministically(tmp_path):
         assert (paths.figures / name).read_bytes()[:4] == b"\x89PNG"
     again = evaluate(_params(reference_pairs=2), paths)
     assert (paths.figures / "objects.csv").read_bytes() == first
-    assert {k: v for k, v in again.items() if k != "latency_ms"} == \
-        {k: v for k, v in metrics.items() if k != "latency_ms"}
+    assert {k: v for k, v in again.items() if not k.startswith("latency")} == \
+        {k: v for k, v in metrics.items() if not k.startswith("latency")}
 
 
 def test_evaluate_without_a_test_split_is_an_input_error(tmp_path):

@@ -12,14 +12,14 @@ from helpers_inference import TEST_POINTS, box_cloud, saved_model  # noqa: F401
 from stablegrasp.errors import InputError
 from stablegrasp.inference import Predictor, metadata_path, validate_cloud
 
-GRASP_KEYS = {"c1", "c2", "angle", "width", "score", "position", "quaternion"}
+GRASP_KEYS = {"c1", "c2", "angle", "width", "score", "stability", "position", "quaternion"}
 
 
 def test_round_trip_predicts_sorted_distinct_grasps_from_the_cloud(saved_model):
     predictor = Predictor.load(saved_model, seed=1)
     assert predictor.points == TEST_POINTS
     cloud = box_cloud()
-    grasps = predictor.predict(cloud, top=None)
+    grasps = predictor.predict(cloud, top=None, refine=False)
     assert len(grasps) >= 2
     scores = [g.score for g in grasps]
     assert scores == sorted(scores, reverse=True)
@@ -28,20 +28,21 @@ def test_round_trip_predicts_sorted_distinct_grasps_from_the_cloud(saved_model):
     # Snapped c1 are points of the user's cloud, in its units.
     assert np.min(np.linalg.norm(c1[:, None] - cloud[None], axis=2), axis=1).max() < 1e-12
     assert all(0.0 <= g.theta <= np.pi for g in grasps)
-    assert len(predictor.predict(cloud, top=3)) == min(3, len(grasps))
+    assert len(predictor.predict(cloud, top=3, refine=False)) == min(3, len(grasps))
 
 
 def test_prediction_is_deterministic_and_follows_the_input_frame(saved_model):
     predictor = Predictor.load(saved_model, seed=1)
     cloud = box_cloud()
-    first = predictor.predict(cloud, top=4)
-    again = predictor.predict(cloud, top=4)
+    first = predictor.predict(cloud, top=4, refine=False)
+    again = predictor.predict(cloud, top=4, refine=False)
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a.c1, b.c1)
         np.testing.assert_array_equal(a.c2, b.c2)
     shift = np.array([1.0, -2.0, 0.5])
-    moved = predictor.predict(cloud + shift, top=4)
-    millimetres = predictor.predict(cloud * 1000.0, top=4)
+    moved = predictor.predict(cloud + shift, top=4, refine=False)
+    # The network is scale-free; the physics check is not (S needs metres), so it is off here.
+    millimetres = predictor.predict(cloud * 1000.0, top=4, refine=False)
     for a, b, c in zip(first, moved, millimetres):
         np.testing.assert_allclose(b.c1, a.c1 + shift, atol=1e-9)
         np.testing.assert_allclose(b.c2, a.c2 + shift, atol=1e-5)
@@ -53,8 +54,11 @@ def test_prediction_is_deterministic_and_follows_the_input_frame(saved_model):
 def test_any_cloud_size(saved_model, count):
     predictor = Predictor.load(saved_model, seed=1)
     assert 1 <= len(predictor.predict(box_cloud(count), top=2)) <= 2
-    c1 = np.array([g.c1 for g in predictor.predict(box_cloud(count), top=None)])
+    c1 = np.array([g.c1 for g in predictor.predict(box_cloud(count), top=None, refine=False)])
     assert len(np.unique(c1, axis=0)) == len(c1)
+    checked = predictor.predict(box_cloud(count), top=None, refine=True)
+    pairs = {tuple(sorted((tuple(g.c1), tuple(g.c2)))) for g in checked}
+    assert len(pairs) == len(checked), "a pair came back twice"
 
 
 def test_the_model_weights_decide_the_grasps(saved_model, tmp_path):
@@ -66,8 +70,8 @@ def test_the_model_weights_decide_the_grasps(saved_model, tmp_path):
         for p in net.parameters():
             p.add_(torch.randn_like(p) * 0.5)
     path = save_model(tmp_path / "other", net, SMALL_CONFIG)
-    direct = Predictor(net=net, points=TEST_POINTS, seed=1).predict(box_cloud(), top=3)
-    loaded = Predictor.load(path, seed=1).predict(box_cloud(), top=3)
+    direct = Predictor(net=net, points=TEST_POINTS, seed=1).predict(box_cloud(), top=3, refine=False)
+    loaded = Predictor.load(path, seed=1).predict(box_cloud(), top=3, refine=False)
     for a, b in zip(direct, loaded):
         np.testing.assert_allclose(a.c2, b.c2, atol=1e-6)
         assert a.score == pytest.approx(b.score, abs=1e-6)
@@ -153,7 +157,13 @@ def test_cli_predict_json(saved_model, tmp_path, capsys, fmt):
         assert np.linalg.norm(g["quaternion"]) == pytest.approx(1.0)
         assert g["width"] == pytest.approx(np.linalg.norm(np.subtract(g["c1"], g["c2"])))
         assert np.min(np.linalg.norm(cloud - np.array(g["c1"]), axis=1)) < 1e-5
-    scores = [g["score"] for g in payload["grasps"]]
+    stability = [g["stability"] for g in payload["grasps"] if g["stability"] is not None]
+    assert stability and stability == sorted(stability, reverse=True)
+    code, out, err = _run(capsys, "predict", path, "--model", saved_model, "--top", 3, "--json",
+                          "--no-refine")
+    plain = json.loads(out)["grasps"]
+    assert code == 0 and all(g["stability"] is None for g in plain)
+    scores = [g["score"] for g in plain]
     assert scores == sorted(scores, reverse=True)
 
 

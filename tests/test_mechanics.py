@@ -267,3 +267,24 @@ def test_config_validation_and_params():
     with pytest.raises(ValueError):
         pair_stability([0, 0, 0], [1, 0, 0], [0, 0, np.nan], [-1, 0, 0], center=[0, 0, 0],
                        mass=0.1, config=CFG)
+
+
+def test_pairs_stability_is_pair_stability_of_each_pair_on_a_prefix():
+    from stablegrasp.mechanics import direction_set, pair_stability, pairs_stability
+
+    gen = np.random.default_rng(11)
+    half = gen.normal(size=(6, 3))
+    # Points on a sphere of 2 cm: six near-antipodal pairs (k, k + 6) and some that cannot hold.
+    points = np.vstack([half, -half + 0.3 * gen.normal(size=(6, 3))])
+    points = 0.02 * points / np.linalg.norm(points, axis=1, keepdims=True)
+    normals = points / 0.02
+    config = StabilityConfig(n_directions=256)
+    pairs = np.array([(0, 6), (1, 7), (8, 2), (3, 9), (0, 1), (4, 5), (5, 11)])
+    center = np.array([0.001, -0.002, 0.0])
+    got = pairs_stability(points, normals, pairs, center=center, mass=0.1, config=config, count=64,
+                          radius=0.05)
+    want = [pair_stability(points[i], normals[i], points[j], normals[j], center=center, mass=0.1,
+                           config=config, directions=direction_set(64), radius=0.05)
+            for i, j in pairs]
+    assert np.count_nonzero(np.asarray(want) > 0) >= 2
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)

@@ -72,15 +72,18 @@ def predict(
     top: int = typer.Option(5, "--top", min=1, help="How many grasps to print."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Draw the cloud and grasps to this PNG."),
+    refine: Optional[bool] = typer.Option(None, "--refine/--no-refine",
+                                          help="Check the network's candidates by analytic S "
+                                               "(default: params.yaml's predict.refine)."),
 ) -> None:
-    """Grasps predicted by the trained L2G network for CLOUD, best first."""
+    """Grasps predicted by the trained L2G network for CLOUD (metres), best first."""
     import numpy as np
 
     from stablegrasp.inference import Predictor
     from stablegrasp.loader import load_cloud
 
     points = load_cloud(cloud).points
-    grasps = Predictor.load(model).predict(points, top=top)
+    grasps = Predictor.load(model).predict(points, top=top, refine=refine)
     if plot is not None:
         from stablegrasp.plots.common import save_figure
         from stablegrasp.plots.predictor import draw_grasps
@@ -89,8 +92,8 @@ def predict(
             save_figure(draw_grasps(points, grasps, title=cloud.name), plot)
         except OSError as exc:
             raise InputError(plot, f"cannot write the plot: {exc.strerror or exc}") from None
-    lines = [f"{'#':>2} {'score':>6} {'width mm':>8} {'angle deg':>9}  c1 (m)  c2 (m)"]
-    lines += [f"{i:>2} {g.score:6.3f} {g.width * 1e3:8.1f} {np.degrees(g.theta):9.1f}  "
+    lines = [f"{'#':>2} {'S':>7} {'score':>6} {'width mm':>8} {'angle deg':>9}  c1 (m)  c2 (m)"]
+    lines += [f"{i:>2} {g.stability:7.3f} {g.score:6.3f} {g.width * 1e3:8.1f} {np.degrees(g.theta):9.1f}  "
               f"{np.array2string(np.asarray(g.c1), precision=4)}  "
               f"{np.array2string(np.asarray(g.c2), precision=4)}"
               for i, g in enumerate(grasps, start=1)]

@@ -2,13 +2,18 @@
 
 For each test object (``models/split.json``) the predictor runs on the object's cloud
 (``train.cloud_source``). Its top grasp's contacts are snapped to the mesh surface (trimesh's
-closest point) and take the mesh's face normals there as outward normals; their stability S comes
+closest point) and take the contact normals a flat pad meets there (the face's normal, or on an
+edge the direction of its normal cone closest to the grasp axis: :mod:`stablegrasp.surface`,
+``edge_tolerance``); their stability S comes
 from :func:`stablegrasp.mechanics.pair_stability` with the label params. The reference is computed
 the same way, like for like: the best keypoint pairs of the labels (the ``reference_pairs`` highest
 S of the label matrix) snapped to the mesh, S by the same function, the largest of them. Their
 quotient is the object's **stability ratio** (where no reference pair holds on the mesh: 1 if
 the prediction holds, else 0, with a warning); per shape we report its mean and the fraction of
-objects at or above ``success_threshold``.
+objects at or above ``success_threshold``. The predictor's top grasp is that of its default
+order (``predict.refine``: the physics check of :mod:`stablegrasp.refinement`); the network's
+own top grasp (its classifier's order) is scored beside it (``*_network``), so the report shows
+what each part contributes.
 
 Beside it, L2G's rule-based figures: a predicted grasp succeeds when its centre lies within
 ``rule_distance`` of a positive ground-truth grasp's centre and its hand frame within
@@ -18,7 +23,7 @@ c1 and c2 does not matter). The ground truth is the training's own
 ``train.positive_ratio``, each with its collision-free approach closest to straight down). The
 rule success is that rate over the top grasps, the coverage the fraction of positives matched by
 some candidate. Latency is the median time of
-:meth:`Predictor.predict` over the test clouds on one torch thread.
+:meth:`Predictor.predict` over the test clouds on one torch thread, with and without the check.
 """
 
 from __future__ import annotations
@@ -49,14 +54,16 @@ from stablegrasp.plots.common import save_figure
 from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
 from stablegrasp.shapes import KINDS
 from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
+from stablegrasp.surface import snap_pair
 
 log = logging.getLogger(__name__)
 
 #: Grasps drawn per object in the examples figure.
 EXAMPLE_GRASPS = 5
 #: The per-object table's columns (``dvc plots``), in order.
-OBJECT_COLUMNS = ("object", "kind", "s_predicted", "s_reference", "s_label_best", "stability_ratio",
-                  "rule_success", "coverage", "candidates")
+OBJECT_COLUMNS = ("object", "kind", "s_predicted", "s_network", "s_reference", "s_label_best",
+                  "stability_ratio", "stability_ratio_network", "rule_success", "coverage",
+                  "candidates")
 
 
 @dataclass(frozen=True)
@@ -67,6 +74,8 @@ class EvaluationConfig:
     success_threshold : a stability ratio at least this is a success (success@0.9).
     reference_pairs : how many of the labels' best keypoint pairs make the reference.
     rule_distance : metres; rule_angle_deg : degrees (L2G's 25 mm and 30 deg).
+    edge_tolerance : metres; a snapped contact this close to an edge or vertex takes its normal
+        from the normal cone there (:mod:`stablegrasp.surface`); the simulate stage shares it.
     positive_ratio : ground-truth positives have S / S_max at least this (``train``).
     cloud_source : the clouds the network sees (``train``).
     """
@@ -76,6 +85,7 @@ class EvaluationConfig:
     reference_pairs: int = 5
     rule_distance: float = 0.025
     rule_angle_deg: float = 30.0
+    edge_tolerance: float = 0.001
     positive_ratio: float = 0.9
     cloud_source: str = "stitched"
 
@@ -105,20 +115,16 @@ class Paths(StagePaths):
         return super().under(root, stage)
 
 
-def snap_to_mesh(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The closest surface points of ``mesh`` to ``points`` ``(k, 3)`` and the outward unit face
-    normals there; both ``(k, 3)`` float64."""
-    closest, _, faces = trimesh.proximity.closest_point(mesh, np.asarray(points, dtype=np.float64))
-    return np.asarray(closest, dtype=np.float64), np.asarray(mesh.face_normals[faces], dtype=np.float64)
-
-
 def mesh_pair_stability(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray, *, center: np.ndarray,
-                        mass: float, config: StabilityConfig, radius: float) -> float:
-    """S of the two contacts ``c1``, ``c2`` ``(3,)`` once snapped to ``mesh`` with its normals.
+                        mass: float, config: StabilityConfig, radius: float,
+                        edge_tolerance: float) -> float:
+    """S of the two contacts ``c1``, ``c2`` ``(3,)`` once snapped to ``mesh``, with the contact
+    normals of :func:`stablegrasp.surface.snap_pair`.
 
-    radius : the object radius that ``torque_length="object_radius"`` takes (metres).
+    radius : the object radius that ``torque_length="object_radius"`` takes (metres);
+    edge_tolerance : metres, a contact this close to an edge or vertex is on it.
     """
-    points, normals = snap_to_mesh(mesh, np.stack([c1, c2]))
+    points, normals = snap_pair(mesh, c1, c2, edge_tolerance)
     return float(pair_stability(points[0], normals[0], points[1], normals[1], center=center,
                                 mass=mass, config=config, radius=radius))
 
@@ -195,10 +201,12 @@ def _load_mesh(path: Path) -> trimesh.Trimesh:
 
 def evaluate_object(oid: str, predictor: Predictor, paths: Paths, config: EvaluationConfig,
                     stability_config: StabilityConfig
-                    ) -> tuple[dict, list[Grasp], np.ndarray, float]:
+                    ) -> tuple[dict, list[Grasp], np.ndarray, tuple[float, float]]:
     """One test object: ``(record, grasps best first, cloud (n, 3), predict seconds)``.
 
-    The object radius of the torque length is taken over the keypoints, as the labels take it.
+    The grasps are the predictor's as configured (``predict.refine``); the record also holds the
+    network's own top grasp (``refine=False``), and the seconds are those of both calls. The
+    object radius of the torque length is taken over the keypoints, as the labels take it.
     """
     meta = load_json(paths.objects / oid / "meta.json")
     mesh = _load_mesh(paths.objects / oid / "mesh.obj")
@@ -212,41 +220,53 @@ def evaluate_object(oid: str, predictor: Predictor, paths: Paths, config: Evalua
 
     start = time.perf_counter()
     grasps = predictor.predict(cloud, top=None)
-    seconds = time.perf_counter() - start
+    middle = time.perf_counter()
+    network = predictor.predict(cloud, top=1, refine=False)
+    seconds = (middle - start, time.perf_counter() - middle)
 
     def s_of(c1, c2):
         return mesh_pair_stability(mesh, c1, c2, center=center, mass=mass,
-                                   config=stability_config, radius=radius)
+                                   config=stability_config, radius=radius,
+                                   edge_tolerance=config.edge_tolerance)
 
     s_reference = max(s_of(points[a], points[b]) for a, b in reference_pairs(S, config.reference_pairs))
     if s_reference == 0.0:
         log.warning("%s: none of the labels' best %d pairs holds on the mesh; its ratio is 1 if "
                     "the prediction holds, else 0", oid, config.reference_pairs)
     s_predicted = s_of(grasps[0].c1, grasps[0].c2) if grasps else 0.0
+    s_network = s_of(network[0].c1, network[0].c2) if network else 0.0
     positives = positive_grasps(S, points, cloud, config.positive_ratio)
     success, coverage = rule_scores(grasps, positives, config.top, config)
     record = {"object": oid, "kind": meta["kind"], "s_predicted": s_predicted,
-              "s_reference": s_reference, "s_label_best": float(S.max()),
+              "s_network": s_network, "s_reference": s_reference, "s_label_best": float(S.max()),
               "stability_ratio": stability_ratio(s_predicted, s_reference),
+              "stability_ratio_network": stability_ratio(s_network, s_reference),
               "rule_success": success, "coverage": coverage, "candidates": len(grasps)}
     return record, grasps, cloud, seconds
 
 
-def summarise(records: list[dict], latencies: list[float], config: EvaluationConfig) -> dict:
-    """The metrics file: per shape of :data:`KINDS` the means, and the median latency in ms."""
+def summarise(records: list[dict], latencies: list[tuple[float, float]],
+              config: EvaluationConfig) -> dict:
+    """The metrics file: per shape of :data:`KINDS` the means, and the median latencies in ms
+    (``latency_ms``: the predictor as configured; ``latency_network_ms``: the network alone)."""
     metrics: dict = {}
     for kind in KINDS:
         rows = [r for r in records if r["kind"] == kind]
         ratios = np.array([r["stability_ratio"] for r in rows], dtype=np.float64)
+        network = np.array([r["stability_ratio_network"] for r in rows], dtype=np.float64)
         metrics[kind] = {
             "objects": len(rows),
             "stability_ratio": float(ratios.mean()) if len(rows) else None,
             "stability_ratio_median": float(np.median(ratios)) if len(rows) else None,
             config.success_key: float((ratios >= config.success_threshold).mean()) if len(rows) else None,
+            "stability_ratio_network": float(network.mean()) if len(rows) else None,
+            f"{config.success_key}_network":
+                float((network >= config.success_threshold).mean()) if len(rows) else None,
             "rule_success": float(np.mean([r["rule_success"] for r in rows])) if rows else None,
             "coverage": float(np.mean([r["coverage"] for r in rows])) if rows else None,
         }
-    metrics["latency_ms"] = float(np.median(latencies) * 1e3) if latencies else None
+    metrics["latency_ms"] = float(np.median([a for a, _ in latencies]) * 1e3) if latencies else None
+    metrics["latency_network_ms"] = float(np.median([b for _, b in latencies]) * 1e3) if latencies else None
     return metrics
 
 
@@ -274,7 +294,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     test_ids = split.get("test") if isinstance(split, dict) else None
     if not test_ids:
         raise InputError(paths.models / "split.json", "no 'test' list of object ids")
-    predictor = Predictor.load(model or paths.models / "l2g.pt", seed=int(params["base"]["seed"]))
+    predictor = Predictor.load(model or paths.models / "l2g.pt", params=params)
     records, latencies, examples = [], [], {}
     with one_thread():
         for oid in tqdm(test_ids, desc="evaluate", unit="object", disable=None):
@@ -287,8 +307,11 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
     write_objects_csv(paths.figures / "objects.csv", records)
-    ratios = {k: [r["stability_ratio"] for r in records if r["kind"] == k] for k in KINDS}
-    save_figure(draw_stability_ratios({k: v for k, v in ratios.items() if v},
-                                      config.success_threshold), paths.figures / "stability_ratio.png")
+    series = {name: {k: [r[key] for r in records if r["kind"] == k] for k in KINDS
+                     if any(r["kind"] == k for r in records)}
+              for name, key in (("network alone", "stability_ratio_network"),
+                                ("network + physics check", "stability_ratio"))}
+    save_figure(draw_stability_ratios(series, config.success_threshold),
+                paths.figures / "stability_ratio.png")
     save_figure(draw_examples(examples), paths.figures / "examples.png")
     return metrics

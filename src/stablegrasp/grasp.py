@@ -57,12 +57,14 @@ def approach_angles(count: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Grasp:
-    """One grasp: contacts ``c1``, ``c2`` ``(3,)`` in metres, angle ``theta``, a score."""
+    """One grasp: contacts ``c1``, ``c2`` ``(3,)`` in metres, angle ``theta``, the network's
+    score, and its analytic stability S where it was checked (NaN where not)."""
 
     c1: np.ndarray
     c2: np.ndarray
     theta: float
     score: float = float("nan")
+    stability: float = float("nan")
 
     @property
     def center(self) -> np.ndarray:
@@ -89,6 +91,7 @@ class Grasp:
             "angle": float(self.theta),
             "width": self.width,
             "score": float(self.score),
+            "stability": float(self.stability) if np.isfinite(self.stability) else None,
             "position": [float(v) for v in self.center],
             "quaternion": [float(v) for v in self.quaternion],
         }

@@ -5,8 +5,15 @@ caller should not have to know: the cloud is resampled to the network's N points
 random stream (so the same cloud always gives the same grasps), normalised to the unit sphere, run
 through the network under ``torch.inference_mode``, and the candidates are mapped back to the
 input's frame and units. Each first contact c1 is snapped by the network to its nearest cloud
-point (as L2G does at inference; eval mode returns its index), and candidates whose snapped c1 repeats a better-scored one are dropped. Grasps come
-back best first as :class:`stablegrasp.grasp.Grasp`.
+point (as L2G does at inference; eval mode returns its index).
+
+Two orders are on offer. With a :class:`~stablegrasp.refinement.RefinementConfig` whose
+``refine`` is on (``predict.refine``, the default), the candidates are checked by the analytic
+stability S on the cloud and a short local search (:mod:`stablegrasp.refinement`; the cloud must
+then be in metres, since S is not scale-free), and come back by S, each grasp carrying its S.
+Without it they come back in the network's own order (its classifier's score), candidates whose
+snapped c1 repeats a better-scored one dropped. Grasps are :class:`stablegrasp.grasp.Grasp`,
+best first.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
 from stablegrasp.model import L2G, denormalise, normalise, resample
 from stablegrasp.params import REPO_ROOT, load_params, rng
+from stablegrasp.refinement import RefinementConfig, check_candidates
 from stablegrasp.storage import load_json
 
 #: The model this checkout's pipeline trains (stage ``train``).
@@ -52,21 +60,26 @@ class Predictor:
         points to the dict of :data:`OUTPUT_SHAPES`.
     points : N, the cloud size the network takes.
     seed : ``base.seed``; the resampling stream derives from it.
+    refinement : the physics check of the candidates (module docstring); None, or ``refine``
+        off: the network's own order.
     """
 
     net: torch.nn.Module
     points: int = DEFAULT_POINTS
     seed: int = 0
+    refinement: RefinementConfig | None = None
 
     def __post_init__(self) -> None:
         self.net.eval()
 
     @classmethod
-    def load(cls, path: str | Path | None = None, seed: int | None = None) -> "Predictor":
+    def load(cls, path: str | Path | None = None, seed: int | None = None,
+             params: dict | None = None) -> "Predictor":
         """Load ``path`` (default: :data:`DEFAULT_MODEL`) and its ``l2g.json`` beside it.
 
-        A missing, corrupt or mismatched file is an :class:`InputError` naming it. ``seed``
-        defaults to ``base.seed`` of this checkout's ``params.yaml``.
+        A missing, corrupt or mismatched file is an :class:`InputError` naming it. ``params``
+        (default: this checkout's ``params.yaml``) gives the physics check (``predict``,
+        ``label``, ``generate.density``) and, unless ``seed`` is given, ``base.seed``.
         """
         path = Path(path) if path is not None else DEFAULT_MODEL
         if not path.is_file():
@@ -93,15 +106,19 @@ class Predictor:
             first = str(exc).strip().splitlines()
             raise InputError(path, f"does not match the network of {meta_file.name}: "
                                    f"{' '.join(first[1:3]) or first[0]}") from None
-        if seed is None:
-            seed = int(load_params()["base"]["seed"])
-        return cls(net=net, points=points, seed=seed)
+        params = load_params() if params is None else params
+        seed = int(params["base"]["seed"]) if seed is None else seed
+        return cls(net=net, points=points, seed=seed,
+                   refinement=RefinementConfig.from_params(params))
 
-    def predict(self, points: np.ndarray, top: int | None = 5) -> list[Grasp]:
+    def predict(self, points: np.ndarray, top: int | None = 5, refine: bool | None = None
+                ) -> list[Grasp]:
         """Grasps for a cloud, best first.
 
-        points : (n, 3) float, metres, any frame; any n >= 1 (resampled to N).
+        points : (n, 3) float, metres, any frame; any n >= 1 (resampled to N; the physics check
+            needs a cloud with a 3-D convex hull).
         top : how many grasps at most; None for every distinct candidate.
+        refine : check the candidates by S (default: the refinement config's ``refine``).
         Returns at most ``top`` grasps in the input's frame and units.
         """
         cloud = validate_cloud(points)
@@ -112,15 +129,23 @@ class Predictor:
             out = self.net(torch.from_numpy(normalised)[None])
         nearest = out["c1_index"][0].numpy()
         c2, cos_theta, score = (out[k][0].double().numpy() for k in ("c2", "cos_theta", "score"))
+        theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
+        c2_world = np.asarray(denormalise(c2, centre, scale), dtype=np.float64)
+        if refine is None:
+            refine = self.refinement is not None and self.refinement.refine
+        if refine:
+            pairs = check_candidates(sample, nearest, c2_world, score,
+                                     self.refinement or RefinementConfig())
+            grasps = [Grasp(c1=sample[p.i], c2=sample[p.j], theta=float(theta[p.origin]),
+                            score=float(score[p.origin]), stability=p.S) for p in pairs]
+            return grasps if top is None else grasps[:top]
         order = np.argsort(-score, kind="stable")
         # By position, not index: a small cloud resampled with repeats holds a point twice.
         _, first = np.unique(sample[nearest[order]], axis=0, return_index=True)
         keep = order[np.sort(first)]
         c1_world = np.asarray(sample[nearest[keep]], dtype=np.float64)
-        c2_world = np.asarray(denormalise(c2[keep], centre, scale), dtype=np.float64)
-        theta = np.arccos(np.clip(cos_theta[keep], -1.0, 1.0))
         grasps = [Grasp(c1=a, c2=b, theta=float(t), score=float(s))
-                  for a, b, t, s in zip(c1_world, c2_world, theta, score[keep])
+                  for a, b, t, s in zip(c1_world, c2_world[keep], theta[keep], score[keep])
                   if np.linalg.norm(a - b) > DEGENERATE]
         return grasps if top is None else grasps[:top]
 

@@ -158,15 +158,21 @@ def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "--backend-store-uri sqlite:///mlflow.db`, experiment `stablegrasp`, model "
             "`stablegrasp-l2g` in the registry).", ""]
     out += figure(report_dir, figures / "train" / "curves.png", "Training curves")
-    out += ["On the test split, the **stability ratio** is S of the network's top grasp (its "
-            "contacts snapped to the mesh, with the mesh's normals) over the best keypoint "
-            "pair's S; success@0.9 is the share of objects at 0.9 or more. L2G's rule-based "
-            "success and coverage (within 25 mm and 30 degrees of a positive) beside them:", ""]
-    keys = ("stability_ratio", "success_at_0.9", "rule_success", "coverage", "objects")
-    out += table(["shape", "mean stability ratio", "success@0.9", "rule success", "coverage",
-                  "test objects"],
+    out += ["On the test split, the **stability ratio** is S of the predictor's top grasp (its "
+            "contacts snapped to the mesh, with the contact normals of the mesh: a face's, or "
+            "on an edge the direction of its normal cone nearest the grasp axis) over the best "
+            "keypoint pair's S; success@0.9 is the share of objects at 0.9 or more. The "
+            "predictor's grasp is the network's candidates checked by the analytic S on the "
+            "cloud and a short local search (`predict.refine`, `stablegrasp.refinement`); the "
+            "network's own top grasp (its classifier's order) is beside it. L2G's rule-based "
+            "success and coverage (within 25 mm and 30 degrees of a positive) follow:", ""]
+    keys = ("stability_ratio", "success_at_0.9", "stability_ratio_network",
+            "success_at_0.9_network", "rule_success", "coverage", "objects")
+    out += table(["shape", "mean stability ratio", "success@0.9", "network alone: ratio",
+                  "network alone: success@0.9", "rule success", "coverage", "test objects"],
                  [[k] + [_get(pred, k, key) for key in keys] for k in KINDS])
-    out += [f"Inference: median {fmt(pred.get('latency_ms'))} ms a cloud on one core.", ""]
+    out += [f"Inference: median {fmt(pred.get('latency_ms'))} ms a cloud on one core with the "
+            f"physics check, {fmt(pred.get('latency_network_ms'))} ms for the network alone.", ""]
     for name in sorted(p.name for p in (figures / "predictor").glob("*.png")):
         out += figure(report_dir, figures / "predictor" / name, name[:-4].replace("_", " "))
     return out
@@ -175,7 +181,7 @@ def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
 def speed_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     speed, pred, lab = m.get("speed", {}), m.get("predictor", {}), m.get("label", {})
     med = speed.get("median", {})
-    latency = pred.get("latency_ms")
+    latency, network = pred.get("latency_ms"), pred.get("latency_network_ms")
     out = ["## Speed, side by side on this machine", "",
            "Seconds per scene (one object, its 50 keypoints: 1225 pairs), one core, warm; the "
            "literal method timed on a sample of pairs and scaled to all of them:", ""]
@@ -183,8 +189,9 @@ def speed_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
         ["analytic search, fast traversal", med.get("fast_wall_s"), None],
         ["analytic search, the paper's literal method", med.get("literal_wall_s"),
          PAPER_ANALYTIC_S],
-        ["network (L2G + DeCo)", None if latency is None else latency / 1000.0,
-         PAPER_NETWORK_S]])
+        ["network (L2G + DeCo)", None if network is None else network / 1000.0, PAPER_NETWORK_S],
+        ["network + physics check (the predictor's default)",
+         None if latency is None else latency / 1000.0, None]])
     out += [f"The fast traversal is {fmt(speed.get('ratio_wall'))} times faster than the literal "
             f"method (CPU time: {fmt(speed.get('ratio_cpu'))} times). Labelling all "
             f"{fmt(lab.get('clouds'))} clouds is {fmt(_get(lab, 'seconds_per_cloud', 'total'))} s "

@@ -11,8 +11,8 @@ from stablegrasp.mechanics.contact import force_closure
 from stablegrasp.mechanics.directions import direction_set
 from stablegrasp.mechanics.literal import literal_pair_stability
 from stablegrasp.mechanics.stability import (ObjectLabels, object_labels, object_stability,
-                                             pair_labels, pair_stability)
+                                             pair_labels, pair_stability, pairs_stability)
 
-__all__ = ["StabilityConfig", "ObjectLabels", "pair_stability", "pair_labels",
+__all__ = ["StabilityConfig", "ObjectLabels", "pair_stability", "pairs_stability", "pair_labels",
            "object_stability", "object_labels", "literal_pair_stability", "force_closure",
            "direction_set"]

@@ -186,6 +186,38 @@ def pair_stability(p1, o1, p2, o2, *, center, mass: float, config: StabilityConf
                        directions=directions, radius=radius)[0]
 
 
+def pairs_stability(points, normals, pairs, *, center, mass: float, config: StabilityConfig,
+                    count: int | None = None, radius: float | None = None) -> np.ndarray:
+    """S of chosen pairs of one point set, on the first ``count`` directions of the set.
+
+    points : (K, 3) contact points (m); normals : (K, 3) outward normals; pairs : (m, 2) int
+    indices into them; center : (3,); mass : kg; count : a prefix of the direction set (None:
+    config.n_directions); radius : the object radius for ``torque_length="object_radius"``
+    (default: the largest distance of a point from the centre). Returns (m,) float64. The
+    contact matrices are built once for all points and epsilon is not computed, so checking many
+    pairs of one cloud (:mod:`stablegrasp.refinement`) costs little more than their radial solves.
+    """
+    pts, nrm, c = _validate_object(points, normals, center, mass)
+    index = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    dirs = direction_set(config.n_directions if count is None else min(int(count), config.n_directions))
+    if radius is None:
+        radius = float(np.max(np.linalg.norm(pts - c, axis=1)))
+    wrench = contact_wrench_matrices(pts, nrm, c)
+    spans = np.linalg.norm(pts[index[:, 1]] - pts[index[:, 0]], axis=1)
+    phi = domain.direction_weights(dirs)
+    scale = np.tile(_scaled_columns(config), 2)
+    out = np.zeros(len(index))
+    for k, ((i, j), span) in enumerate(zip(index, spans)):
+        G, wg = pair_domain(wrench[[i, j]], span, radius, mass, config)
+        if config.torsion_alpha != 2.0:
+            out[k] = torsion.pair_stability_general(G, wg, config, dirs)[0]
+            continue
+        pair = _factor(G * scale, wg, config.mu)
+        if pair.holds:
+            out[k] = SPHERE_AREA * _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)[0] / len(dirs)
+    return out
+
+
 def _validate_object(points, normals, center, mass):
     pts = np.asarray(points, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)

@@ -67,24 +67,31 @@ def draw_examples(examples: Mapping[str, tuple[str, np.ndarray, Sequence[Grasp]]
     return fig
 
 
-def draw_stability_ratios(ratios: Mapping[str, Sequence[float]], threshold: float) -> "plt.Figure":
-    """Bar chart of the mean stability ratio per shape, its objects as dots, ``threshold`` dashed.
+def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
+                          threshold: float) -> "plt.Figure":
+    """Grouped bars of the mean stability ratio per shape, one bar per series, its objects as
+    dots, ``threshold`` dashed.
 
-    ratios : ``{kind: per-object ratios}`` for the kinds of :data:`KINDS` present.
+    series : ``{name: {kind: per-object ratios}}`` (e.g. the network alone, and with the physics
+        check), for the kinds of :data:`KINDS` present.
     """
-    kinds = [k for k in KINDS if k in ratios]
-    fig, ax = plt.subplots(figsize=(7.5, 4))
-    for x, kind in enumerate(kinds):
-        values = np.asarray(ratios[kind], dtype=np.float64)
-        mean = values.mean() if len(values) else 0.0
-        ax.bar(x, mean, color=SHAPE_COLOURS[kind], alpha=0.7)
-        ax.annotate(f"{mean:.2f}", (x, mean), ha="center", va="bottom", fontsize=8,
-                    xytext=(0, 2), textcoords="offset points")
-        ax.scatter(np.full(len(values), x) + np.linspace(-0.25, 0.25, len(values)), values,
-                   s=8, color="k", zorder=3)
+    kinds = [k for k in KINDS if any(k in by_kind for by_kind in series.values())]
+    width = 0.8 / max(len(series), 1)
+    fig, ax = plt.subplots(figsize=(8.5, 4))
+    for s, (name, by_kind) in enumerate(series.items()):
+        for x, kind in enumerate(kinds):
+            values = np.asarray(by_kind.get(kind, []), dtype=np.float64)
+            mean = values.mean() if len(values) else 0.0
+            at = x - 0.4 + width * (s + 0.5)
+            ax.bar(at, mean, width=width * 0.9, color=SHAPE_COLOURS[kind], alpha=0.35 + 0.5 * s,
+                   label=name if x == 0 else None, edgecolor="k", lw=0.5)
+            ax.annotate(f"{mean:.2f}", (at, mean), ha="center", va="bottom", fontsize=7,
+                        xytext=(0, 2), textcoords="offset points")
+            ax.scatter(np.full(len(values), at) + np.linspace(-width / 3, width / 3, len(values)),
+                       values, s=5, color="k", zorder=3)
     ax.axhline(threshold, color="k", ls="--", lw=1, label=f"success threshold {threshold:g}")
     ax.legend(loc="lower right", fontsize=8)
     ax.set_xticks(range(len(kinds)), [k.replace("_", "\n") for k in kinds], fontsize=8)
     ax.set_ylabel("S(predicted top grasp) / S(best keypoint pair)")
-    ax.set_title("Stability ratio on the test objects")
+    ax.set_title("Stability ratio on the test objects (light: network alone; dark: with the check)")
     return fig

@@ -141,9 +141,10 @@ def _load_predictor(paths: Paths, seed: int):
 class _Builder:
     """Collects objects and jobs with their model S and epsilon."""
 
-    def __init__(self, stability, fan: tuple[float, ...]):
+    def __init__(self, stability, fan: tuple[float, ...], edge_tolerance: float):
         self.stability = stability
         self.fan = fan
+        self.edge_tolerance = edge_tolerance
         self.objects: list[SimObject] = []
         self.ids: list[str] = []
         self.jobs: list[Job] = []
@@ -158,7 +159,8 @@ class _Builder:
         from stablegrasp.mechanics import pair_labels
 
         obj = self.objects[index]
-        p1, o1, p2, o2 = grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2))
+        p1, o1, p2, o2 = grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2),
+                                                self.edge_tolerance)
         S, eps, _ = pair_labels(p1, o1, p2, o2, center=obj.center_of_mass, mass=obj.mass,
                                 config=self.stability, radius=radius)
         angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
@@ -297,6 +299,7 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
 
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
+    from stablegrasp.evaluation import EvaluationConfig
     from stablegrasp.mechanics import StabilityConfig
     from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
 
@@ -304,7 +307,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = _Builder(StabilityConfig.from_params(params["label"]),
-                       tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))))
+                       tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))),
+                       EvaluationConfig.from_params(params).edge_tolerance)
     chosen = test_objects(paths, int(sim["objects_per_shape"]), seed)
     predictor = _load_predictor(paths, seed)
     for kind in KINDS:

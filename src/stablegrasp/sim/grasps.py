@@ -11,7 +11,8 @@
 * **validity**: keypoint pairs with S > 0 that fit the hand, at evenly spaced ranks of S (so they
   span its range), for the rank correlation of S with the critical mass.
 
-Every pair's contacts are snapped to the mesh (closest point, that face's outward normal) before
+Every pair's contacts are snapped to the mesh (closest point, the contact normal of
+:mod:`stablegrasp.surface`: the face's, or on an edge its normal cone's closest to the grasp axis) before
 it is simulated and before its S and epsilon are computed, so the physics and the model see the
 same contacts. Keypoint pairs have no angle: they try the approach fan of
 ``grasp.approach_angles`` (from straight above outwards) and take the first feasible angle.
@@ -22,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from stablegrasp.evaluation import snap_to_mesh
+from stablegrasp.surface import snap_pair
 from stablegrasp.sim.robot import WIDTH_MARGIN
 from stablegrasp.sim.scene import FINGER_OPEN
 
@@ -32,10 +33,11 @@ INTUITIVE_DIRECTIONS = 180
 MAX_WIDTH = 2 * FINGER_OPEN - WIDTH_MARGIN
 
 
-def snapped_pair(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray
+def snapped_pair(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray, edge_tolerance: float
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(p1, o1, p2, o2): the contacts (3,) snapped to ``mesh`` and its outward normals there."""
-    points, normals = snap_to_mesh(mesh, np.stack([c1, c2]))
+    """(p1, o1, p2, o2): the contacts (3,) snapped to ``mesh`` and their outward contact normals
+    there (:func:`stablegrasp.surface.snap_pair`; ``edge_tolerance`` in metres)."""
+    points, normals = snap_pair(mesh, c1, c2, edge_tolerance)
     return points[0], normals[0], points[1], normals[1]
 
 

@@ -1,0 +1,283 @@
+"""The physics check of the network's candidates: analytic S on the cloud, then a local search.
+
+The network proposes M candidates (c1 on the cloud, c2 regressed, an angle, a score) in one
+forward pass; its classifier's score ranks them, but a score is not the stability S. With
+``predict.refine`` on, :class:`stablegrasp.inference.Predictor` checks them with the model of
+:mod:`stablegrasp.mechanics`, on nothing but the cloud (what a user has):
+
+* the centre of mass and mass are the cloud's convex hull's (its volume centroid; its volume
+  times ``generate.density``), as ``stablegrasp label`` takes them, and the object radius of the
+  torque length is the largest distance of a cloud point from that centre;
+* c1 is the predicted cloud point and c2 the cloud point nearest the regressed c2;
+* each contact's outward normal is the normal of the plane fitted (PCA) to its
+  ``normal_neighbours`` nearest cloud points, turned away from the centre of mass;
+* every distinct candidate pair gets S on the first ``coarse_directions`` directions of the set
+  (a prefix estimate: :mod:`stablegrasp.mechanics.stability` measures its error);
+* the ``search_pairs`` best then climb: each step moves one contact at a time to each of its
+  ``search_moves`` cloud points nearest to a step of ``search_step`` metres along the surface's
+  tangent directions, and keeps the best pair, for at most ``search_steps`` steps;
+* the best pairs are scored on the first ``final_directions`` directions (at most
+  ``label.n_directions``), best first, until the ``final_pairs`` leading ones all are.
+
+The grasps come back ordered by S, best first; the network's score breaks ties and orders the
+pairs with S = 0 (which the check cannot tell apart) after those that hold. A grasp found by the
+search keeps the approach angle of the candidate it started from. The cost is the network's
+forward pass plus some hundred pair evaluations (``benchmarks/bench_inference.py`` times both).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from stablegrasp.errors import InputError
+from stablegrasp.grasp import DEGENERATE
+from stablegrasp.mechanics import StabilityConfig, pairs_stability
+from stablegrasp.surface import contact_normal, edge_normals
+
+
+@dataclass(frozen=True)
+class RefinementConfig:
+    """The ``predict`` params group (module docstring), with the physics of ``label``.
+
+    refine : check and re-rank the network's candidates (False: the network's own order).
+    density : kg/m^3, the mass from the hull's volume (``generate.density``).
+    """
+
+    refine: bool = True
+    edge_tolerance: float = 0.002
+    antipodes: bool = True
+    ray_radius: float = 0.002
+    check_pairs: int = 24
+    coarse_directions: int = 32
+    normal_neighbours: int = 20
+    search_pairs: int = 3
+    search_steps: int = 3
+    search_step: float = 0.003
+    search_moves: int = 6
+    final_pairs: int = 3
+    final_directions: int = 512
+    density: float = 700.0
+    stability: StabilityConfig = StabilityConfig()
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> "RefinementConfig":
+        """From the whole params dict: ``predict``, ``label`` and ``generate.density``."""
+        group = dict(params.get("predict") or {})
+        known = {f.name for f in dataclasses.fields(cls)} - {"density", "stability"}
+        unknown = set(group) - known
+        if unknown:
+            raise InputError("params.yaml", f"unknown predict keys: {sorted(unknown)}")
+        density = float((params.get("generate") or {}).get("density", cls.density))
+        return cls(**group, density=density,
+                   stability=StabilityConfig.from_params(params.get("label") or {}))
+
+
+@dataclass(frozen=True)
+class CheckedPair:
+    """One pair of cloud points ``i``, ``j`` with its S, from candidate ``origin``; ``exact``: S
+    on the ``final_directions`` (else on the coarse prefix)."""
+
+    i: int
+    j: int
+    S: float
+    origin: int
+    exact: bool = False
+
+
+class CloudPhysics:
+    """What the check needs of one cloud ``points`` ``(n, 3)``: its k-d tree, hull mass
+    properties, normals on demand and S of pairs of its points (both cached)."""
+
+    def __init__(self, points: np.ndarray, config: RefinementConfig):
+        from stablegrasp.labelling import hull_mass_properties
+
+        self.points = points
+        self.config = config
+        self.tree = cKDTree(points)
+        self.center, self.mass = hull_mass_properties(points, config.density, "the cloud")
+        self.radius = float(np.linalg.norm(points - self.center, axis=1).max())
+        self._normals = np.zeros_like(points)
+        self._fitted = np.zeros(len(points), dtype=bool)
+        self._sharp: dict[int, np.ndarray] = {}
+        self._scores: dict[tuple[int, int, int], float] = {}
+
+    def normals(self, indices) -> np.ndarray:
+        """Outward unit normals ``(k, 3)`` at points ``indices``: each point's plane fit to its
+        ``normal_neighbours`` nearest points, turned away from the centre of mass (fitted once,
+        when first asked for)."""
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        todo = np.unique(indices[~self._fitted[indices]])
+        if len(todo):
+            k = min(self.config.normal_neighbours, len(self.points))
+            _, near = self.tree.query(self.points[todo], k=k)
+            patch = self.points[np.asarray(near).reshape(len(todo), -1)]
+            patch = patch - patch.mean(axis=1, keepdims=True)
+            fitted = np.linalg.eigh(np.einsum("kni,knj->kij", patch, patch))[1][:, :, 0]
+            inward = np.einsum("ki,ki->k", fitted, self.points[todo] - self.center) < 0
+            fitted[inward] *= -1.0
+            self._normals[todo] = fitted
+            self._fitted[todo] = True
+        return self._normals[indices]
+
+    def _sharp_normals(self, indices: np.ndarray) -> list[np.ndarray]:
+        """For each point of ``indices``, the :func:`~stablegrasp.surface.edge_normals` among the
+        fitted normals within ``edge_tolerance`` of it (``(e, 3)``, often empty); cached."""
+        todo = [int(i) for i in np.unique(indices) if int(i) not in self._sharp]
+        if todo:
+            balls = self.tree.query_ball_point(self.points[todo], self.config.edge_tolerance)
+            everyone = np.unique(np.concatenate([np.asarray(b, dtype=np.int64) for b in balls]))
+            self.normals(everyone)
+            for i, ball in zip(todo, balls):
+                self._sharp[i] = edge_normals(self._normals[i],
+                                              self._normals[np.asarray(ball, dtype=np.int64)])
+        return [self._sharp[int(i)] for i in indices]
+
+    def contact_normals(self, pairs) -> np.ndarray:
+        """``(m, 2, 3)``: the contact normals of each pair ``(i, j)`` by the pad rule of
+        :func:`stablegrasp.surface.contact_normal`, over the fitted normals within
+        ``edge_tolerance`` of each contact."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        out = self.normals(pairs).reshape(-1, 2, 3)
+        sharp = self._sharp_normals(pairs.reshape(-1))
+        for flat in (k for k, normals in enumerate(sharp) if len(normals)):
+            k, side = divmod(flat, 2)
+            axis = self.points[pairs[k, side]] - self.points[pairs[k, 1 - side]]
+            axis /= max(np.linalg.norm(axis), DEGENERATE)
+            out[k, side] = contact_normal(out[k, side], sharp[flat], axis)
+        return out
+
+    def stability(self, pairs, directions: int) -> np.ndarray:
+        """S ``(m,)`` of the pairs ``(i, j)`` of points on the first ``directions`` of the set,
+        with their :meth:`contact_normals` (0 for coincident points)."""
+        keys = [(min(int(i), int(j)), max(int(i), int(j)), int(directions)) for i, j in pairs]
+        todo = sorted({k for k in keys if k not in self._scores})
+        if todo:
+            todo_pairs = np.array([k[:2] for k in todo])
+            apart = np.linalg.norm(self.points[todo_pairs[:, 0]] - self.points[todo_pairs[:, 1]],
+                                   axis=1) > DEGENERATE
+            S = np.zeros(len(todo))
+            if apart.any():
+                chosen = todo_pairs[apart]
+                S[apart] = pairs_stability(self.points[chosen].reshape(-1, 3),
+                                           self.contact_normals(chosen).reshape(-1, 3),
+                                           np.arange(2 * len(chosen)).reshape(-1, 2),
+                                           center=self.center, mass=self.mass,
+                                           config=self.config.stability, count=directions,
+                                           radius=self.radius)
+            self._scores.update(zip(todo, S.tolist()))
+        return np.array([self._scores[k] for k in keys], dtype=np.float64)
+
+    def antipodes(self, indices) -> np.ndarray:
+        """For each point of ``indices`` ``(k,)``, the cloud point where the line along its inward
+        normal leaves the cloud: the farthest along it of the points within ``ray_radius`` of the
+        line (-1 where none is). Returns ``(k,)`` int."""
+        indices = np.asarray(indices, dtype=np.int64)
+        inward = -self.normals(indices)
+        offset = self.points[None, :, :] - self.points[indices, None, :]  # (k, n, 3)
+        depth = np.einsum("kni,ki->kn", offset, inward)
+        across = np.linalg.norm(offset - depth[..., None] * inward[:, None, :], axis=2)
+        depth = np.where((across <= self.config.ray_radius) & (depth > DEGENERATE), depth, -np.inf)
+        far = np.argmax(depth, axis=1)
+        return np.where(np.isfinite(depth[np.arange(len(indices)), far]), far, -1)
+
+    def misalignment(self, pairs) -> np.ndarray:
+        """``(m,)`` radians: for each pair ``(i, j)``, the larger angle between a contact's normal
+        (:meth:`contact_normals`) and the outward grasp axis there (0 for an antipodal pair)."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        axis = self.points[pairs[:, 0]] - self.points[pairs[:, 1]]
+        axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), DEGENERATE)
+        normals = self.contact_normals(pairs)
+        cos_i = np.einsum("ki,ki->k", normals[:, 0], axis)
+        cos_j = -np.einsum("ki,ki->k", normals[:, 1], axis)
+        return np.arccos(np.clip(np.minimum(cos_i, cos_j), -1.0, 1.0))
+
+    def moves(self, index: int) -> np.ndarray:
+        """Cloud points one ``search_step`` away from point ``index`` along its tangent plane,
+        in ``search_moves`` evenly spread directions (indices, without ``index``)."""
+        normal = self.normals([index])[0]
+        helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
+        u = np.cross(normal, helper)
+        u /= np.linalg.norm(u)
+        v = np.cross(normal, u)
+        angles = 2 * np.pi * np.arange(self.config.search_moves) / self.config.search_moves
+        targets = self.points[index] + self.config.search_step * (
+            np.outer(np.cos(angles), u) + np.outer(np.sin(angles), v))
+        _, near = self.tree.query(targets)
+        near = np.unique(np.atleast_1d(near))
+        return near[near != index]
+
+
+def _climb(physics: CloudPhysics, pair: CheckedPair) -> CheckedPair:
+    """Hill-climb ``pair`` by one-contact moves (module docstring) on the coarse directions."""
+    best = pair
+    for _ in range(physics.config.search_steps):
+        trials = ([(m, best.j) for m in physics.moves(best.i)]
+                  + [(best.i, m) for m in physics.moves(best.j)])
+        if not trials:
+            break
+        S = physics.stability(trials, physics.config.coarse_directions)
+        k = int(np.argmax(S))
+        if S[k] <= best.S:
+            break
+        best = CheckedPair(trials[k][0], trials[k][1], float(S[k]), pair.origin)
+    return best
+
+
+def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
+                     scores: np.ndarray, config: RefinementConfig) -> list[CheckedPair]:
+    """The candidates checked and searched, best first.
+
+    points : (n, 3) float64, the cloud the network saw (metres); first : (m,) int, c1's index
+    into it; second : (m, 3) the regressed c2; scores : (m,) the network's scores.
+    Returns the checked pairs (and those the search found) ordered by S and then by network
+    score, the ``final_pairs`` first with S on the final directions (``exact``), the rest with
+    the coarse prefix's estimate; then the unchecked pairs, S = NaN, in the network's order.
+    """
+    physics = CloudPhysics(points, config)
+    order = np.argsort(-np.asarray(scores), kind="stable")
+    rank = {int(k): r for r, k in enumerate(order)}
+    _, nearest = physics.tree.query(np.asarray(second, dtype=np.float64))
+    partners = [nearest]
+    if config.antipodes:
+        partners.append(physics.antipodes(first))
+    seen: dict[tuple[int, int], CheckedPair] = {}
+    for k in order:
+        for partner in partners:
+            i, j = int(first[k]), int(partner[k])
+            key = (min(i, j), max(i, j))
+            if j >= 0 and key not in seen and np.linalg.norm(points[i] - points[j]) > DEGENERATE:
+                seen[key] = CheckedPair(i, j, float("nan"), int(k))
+    pairs = list(seen.values())
+    if not pairs:
+        return []
+    # The cheap filter: the most nearly antipodal pairs are checked (stable: network order breaks ties).
+    checked = np.argsort(physics.misalignment([(p.i, p.j) for p in pairs]), kind="stable")
+    checked = checked[:config.check_pairs]
+    S = physics.stability([(pairs[k].i, pairs[k].j) for k in checked], config.coarse_directions)
+    for k, value in zip(checked, S):
+        pairs[k] = dataclasses.replace(pairs[k], S=float(value))
+    leaders = sorted((p for p in pairs if p.S > 0), key=lambda p: (-p.S, rank[p.origin]))
+    for pair in leaders[:config.search_pairs]:
+        found = _climb(physics, pair)
+        key = (min(found.i, found.j), max(found.i, found.j))
+        if key not in seen:
+            seen[key] = found
+            pairs.append(found)
+    full = min(config.final_directions, config.stability.n_directions)
+
+    def by_stability(p: CheckedPair):
+        return (not np.isfinite(p.S), -p.S if np.isfinite(p.S) else 0.0, rank[p.origin])
+
+    while True:  # score the leaders on the final directions until the final_pairs best all are
+        pairs.sort(key=by_stability)
+        coarse_leaders = [k for k, p in enumerate(pairs[:config.final_pairs]) if p.S > 0 and not p.exact]
+        if not coarse_leaders:
+            return pairs
+        S = physics.stability([(pairs[k].i, pairs[k].j) for k in coarse_leaders], full)
+        for k, value in zip(coarse_leaders, S):
+            pairs[k] = dataclasses.replace(pairs[k], S=float(value), exact=True)

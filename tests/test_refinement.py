@@ -1,0 +1,148 @@
+"""The physics check of the network's candidates: S on the cloud, the local search, the order."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from helpers_inference import box_cloud, saved_model  # noqa: F401
+from stablegrasp.errors import InputError
+from stablegrasp.mechanics import StabilityConfig, direction_set, pair_stability
+from stablegrasp.refinement import CloudPhysics, RefinementConfig, check_candidates
+
+SIZE = np.array([0.04, 0.03, 0.06])
+CONFIG = RefinementConfig(coarse_directions=64, stability=StabilityConfig(n_directions=256))
+
+
+@pytest.fixture(scope="module")
+def cloud() -> np.ndarray:
+    return box_cloud(1500, size=tuple(SIZE))
+
+
+def _index_near(cloud, point):
+    return int(np.argmin(np.linalg.norm(cloud - point, axis=1)))
+
+
+def test_normals_are_outward_face_normals_on_a_box(cloud):
+    physics = CloudPhysics(cloud, CONFIG)
+    centre = cloud.mean(axis=0)
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            target = centre.copy()
+            target[axis] += sign * SIZE[axis] / 2
+            want = np.zeros(3)
+            want[axis] = sign
+            normal = physics.normals([_index_near(cloud, target)])[0]
+            assert normal @ want > 0.99
+
+
+def test_pair_score_is_the_mechanics_s_of_the_cloud_contacts(cloud):
+    physics = CloudPhysics(cloud, CONFIG)
+    centre = cloud.mean(axis=0)
+    i = _index_near(cloud, centre + [SIZE[0] / 2, 0, 0])
+    j = _index_near(cloud, centre - [SIZE[0] / 2, 0, 0])
+    n = physics.normals([i, j])
+    want = pair_stability(cloud[i], n[0], cloud[j], n[1], center=physics.center, mass=physics.mass,
+                          config=CONFIG.stability, radius=physics.radius,
+                          directions=direction_set(64))
+    assert want > 0 and physics.stability([(i, j), (j, i), (i, i)], 64).tolist() == \
+        pytest.approx([want, want, 0.0], rel=1e-12)
+
+
+def test_search_climbs_from_a_poor_pair_and_the_order_is_by_s(cloud):
+    centre = cloud.mean(axis=0)
+    high = np.array([0.0, 0.0, 0.022])  # both contacts near the top of the two x faces
+    poor = (_index_near(cloud, centre + [SIZE[0] / 2, 0, 0] + high),
+            _index_near(cloud, centre - [SIZE[0] / 2, 0, 0] + high))
+    same_face = (_index_near(cloud, centre + [SIZE[0] / 2, 0.01, 0]),
+                 _index_near(cloud, centre + [SIZE[0] / 2, -0.01, 0]))
+    first = np.array([poor[0], same_face[0]])
+    second = cloud[[poor[1], same_face[1]]] + 1e-4  # regressed c2: a little off the cloud
+    no_search = check_candidates(cloud, first, second, np.array([0.9, 0.8]),
+                                 dataclasses.replace(CONFIG, search_pairs=0, antipodes=False))
+    assert [(p.i, p.j) for p in no_search] == [poor, same_face]
+    assert no_search[0].S > 0 and no_search[1].S == 0.0
+    searched = check_candidates(cloud, first, second, np.array([0.9, 0.8]),
+                                dataclasses.replace(CONFIG, antipodes=False))
+    S = [p.S for p in searched]
+    assert S == sorted(S, reverse=True)
+    assert all(p.exact for p in searched[:CONFIG.final_pairs] if p.S > 0)
+    assert searched[0].S > no_search[0].S
+    assert cloud[searched[0].i][2] < cloud[poor[0]][2] or cloud[searched[0].j][2] < cloud[poor[1]][2]
+    assert searched[0].origin == 0
+
+
+def test_ties_and_pairs_that_do_not_hold_follow_the_network_score(cloud):
+    centre = cloud.mean(axis=0)
+    face = [_index_near(cloud, centre + [SIZE[0] / 2, y, 0]) for y in (-0.01, 0.0, 0.01)]
+    first = np.array(face[:2])
+    second = cloud[[face[1], face[2]]]
+    pairs = check_candidates(cloud, first, second, np.array([0.2, 0.7]),
+                             dataclasses.replace(CONFIG, antipodes=False))
+    assert [p.S for p in pairs] == [0.0, 0.0] and not any(p.exact for p in pairs)
+    assert [p.origin for p in pairs] == [1, 0]
+
+
+def test_config_from_params_takes_label_and_density_and_rejects_unknown_keys():
+    params = {"predict": {"refine": False, "search_steps": 1}, "label": {"mu": 0.3},
+              "generate": {"density": 500.0}}
+    config = RefinementConfig.from_params(params)
+    assert (config.refine, config.search_steps, config.density, config.stability.mu) == \
+        (False, 1, 500.0, 0.3)
+    with pytest.raises(InputError, match="unknown predict keys"):
+        RefinementConfig.from_params({"predict": {"search": 1}})
+
+
+def test_predictor_refined_grasps_carry_s_best_first_on_cloud_points(saved_model):
+    from stablegrasp.inference import Predictor
+
+    predictor = Predictor.load(saved_model, seed=1)
+    cloud = box_cloud()
+    grasps = predictor.predict(cloud, top=None, refine=True)
+    S = np.array([g.stability for g in grasps])
+    checked = np.isfinite(S)
+    assert checked[0] and list(S[checked]) == sorted(S[checked], reverse=True)
+    # The unchecked candidates (S unknown) follow the checked ones.
+    assert not checked[np.argmax(~checked):].any() or checked.all()
+    for g in grasps:
+        for c in (g.c1, g.c2):
+            assert np.min(np.linalg.norm(cloud - c, axis=1)) < 1e-12
+    plain = predictor.predict(cloud, top=None, refine=False)
+    assert all(np.isnan(g.stability) for g in plain)
+    assert predictor.predict(cloud, top=2, refine=True)[0].c1.tolist() == grasps[0].c1.tolist()
+
+
+def test_antipodes_cross_the_box_along_the_normal(cloud):
+    physics = CloudPhysics(cloud, CONFIG)
+    centre = cloud.mean(axis=0)
+    i = _index_near(cloud, centre + [SIZE[0] / 2, 0.004, -0.01])
+    j = physics.antipodes([i])[0]
+    assert cloud[j][0] == pytest.approx(cloud[:, 0].min(), abs=1e-12)
+    assert np.linalg.norm((cloud[j] - cloud[i])[1:]) <= CONFIG.ray_radius
+    assert physics.misalignment([(i, j)])[0] < np.radians(5.0)
+    # A same-face pair holds nothing; the antipode of its c1 makes a pair that holds.
+    k = _index_near(cloud, centre + [SIZE[0] / 2, -0.004, -0.01])
+    pairs = check_candidates(cloud, np.array([i]), cloud[[k]], np.array([1.0]), CONFIG)
+    assert pairs[0].S > 0 and pairs[-1].S == 0.0
+
+
+def test_a_contact_on_a_cloud_edge_takes_the_grasp_axis():
+    import trimesh
+
+    from stablegrasp.shapes import canonical_mesh
+
+    prism = canonical_mesh("triangular_prism", {"side": 0.05, "height": 0.06}, 1, 3)
+    points, _ = trimesh.sample.sample_surface_even(prism, 4000, seed=3)
+    points = np.asarray(points, dtype=np.float64)
+    physics = CloudPhysics(points, CONFIG)
+    corner = prism.vertices[np.argmax(prism.vertices @ [1.0, 0.3, 0.0])]
+    edge = _index_near(points, [corner[0], corner[1], 0.03])
+    centre = np.array([0.0, 0.0, 0.03])
+    face = _index_near(points, centre - (points[edge] - centre) / 2)
+    normal = physics.contact_normals([(edge, face)])[0, 0]
+    # The cone of a vertical edge holds horizontal directions only: the axis, levelled.
+    level = (points[edge] - points[face]) * [1.0, 1.0, 0.0]
+    assert normal @ (level / np.linalg.norm(level)) > np.cos(np.radians(3.0))
+    assert physics.stability([(edge, face)], 64)[0] > 0
