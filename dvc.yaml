@@ -172,7 +172,6 @@ stages:
       - base.seed
       - simulate
       - predict
-      - evaluate.edge_tolerance
       - generate.density
       - label.mu
       - label.torsion_k

@@ -113,8 +113,9 @@ train:
 
 predict:                       # the physics check of the network's candidates (stablegrasp.refinement)
   refine: true                 # false: the network's own order (its classifier's score)
-  edge_tolerance: 0.002        # m: a contact this close to a sharp edge is on it (stablegrasp.surface);
-                               # the stitched cloud rounds an edge by about a voxel's diagonal (1.7 mm)
+  edge_tolerance: 0.002        # m: a contact this close to a sharp edge is on it (stablegrasp.surface), on
+                               # clouds here and on meshes in evaluate and simulate; the stitched cloud
+                               # rounds an edge by about a voxel's diagonal (1.7 mm)
   antipodes: true              # also pair each c1 with the cloud point across it along its normal
   ray_radius: 0.002            # m: cloud points this close to that line can be the antipode
   check_pairs: 12              # the most nearly antipodal candidate pairs that get S
@@ -133,8 +134,6 @@ evaluate:
   reference_pairs: 5           # the labels' best pairs re-scored on the mesh; the reference is their max
   rule_distance: 0.025         # m: L2G's rule, grasp centres this close ...
   rule_angle_deg: 30.0         # ... and grasp axes within this angle
-  edge_tolerance: 0.001        # m: a contact snapped this close to a mesh edge takes its normal cone's
-                               # direction nearest the grasp axis (stablegrasp.surface; simulate too)
 
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).

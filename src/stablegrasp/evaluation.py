@@ -4,7 +4,7 @@ For each test object (``models/split.json``) the predictor runs on the object's 
 (``train.cloud_source``). Its top grasp's contacts are snapped to the mesh surface (trimesh's
 closest point) and take the contact normals a flat pad meets there (the face's normal, or on an
 edge the direction of its normal cone closest to the grasp axis: :mod:`stablegrasp.surface`,
-``edge_tolerance``); their stability S comes
+``predict.edge_tolerance``); their stability S comes
 from :func:`stablegrasp.mechanics.pair_stability` with the label params. The reference is computed
 the same way, like for like: the best keypoint pairs of the labels (the ``reference_pairs`` highest
 S of the label matrix) snapped to the mesh, S by the same function, the largest of them. Their
@@ -75,7 +75,8 @@ class EvaluationConfig:
     reference_pairs : how many of the labels' best keypoint pairs make the reference.
     rule_distance : metres; rule_angle_deg : degrees (L2G's 25 mm and 30 deg).
     edge_tolerance : metres; a snapped contact this close to an edge or vertex takes its normal
-        from the normal cone there (:mod:`stablegrasp.surface`); the simulate stage shares it.
+        from the normal cone there (:mod:`stablegrasp.surface`): ``predict.edge_tolerance``, the
+        one reach of the contact model, which the simulate stage and the physics check share.
     positive_ratio : ground-truth positives have S / S_max at least this (``train``).
     cloud_source : the clouds the network sees (``train``).
     """
@@ -85,21 +86,24 @@ class EvaluationConfig:
     reference_pairs: int = 5
     rule_distance: float = 0.025
     rule_angle_deg: float = 30.0
-    edge_tolerance: float = 0.001
+    edge_tolerance: float = 0.002
     positive_ratio: float = 0.9
     cloud_source: str = "stitched"
 
     @classmethod
     def from_params(cls, params: dict) -> "EvaluationConfig":
-        """From the whole params dict: the ``evaluate`` group and ``train``'s shared keys."""
+        """From the whole params dict: the ``evaluate`` group, ``train``'s shared keys and
+        ``predict.edge_tolerance``."""
         group = dict(params.get("evaluate") or {})
         train = params.get("train") or {}
+        predict = params.get("predict") or {}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(group) - known
         if unknown:
             raise InputError("params.yaml", f"unknown evaluate keys: {sorted(unknown)}")
         group.setdefault("positive_ratio", train.get("positive_ratio", cls.positive_ratio))
         group.setdefault("cloud_source", train.get("cloud_source", cls.cloud_source))
+        group.setdefault("edge_tolerance", predict.get("edge_tolerance", cls.edge_tolerance))
         return cls(**group)
 
     @property

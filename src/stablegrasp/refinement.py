@@ -8,11 +8,18 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
 * the centre of mass and mass are the cloud's convex hull's (its volume centroid; its volume
   times ``generate.density``), as ``stablegrasp label`` takes them, and the object radius of the
   torque length is the largest distance of a cloud point from that centre;
-* c1 is the predicted cloud point and c2 the cloud point nearest the regressed c2;
-* each contact's outward normal is the normal of the plane fitted (PCA) to its
-  ``normal_neighbours`` nearest cloud points, turned away from the centre of mass;
-* every distinct candidate pair gets S on the first ``coarse_directions`` directions of the set
-  (a prefix estimate: :mod:`stablegrasp.mechanics.stability` measures its error);
+* each point's fitted normal is the normal of the plane fitted (PCA) to its
+  ``normal_neighbours`` nearest cloud points, turned away from the centre of mass; a contact's
+  normal is the pad rule of :func:`stablegrasp.surface.contact_normal` over the fitted normals
+  within ``edge_tolerance`` (on a convex edge, the direction of its normal cone nearest the
+  grasp axis), the same rule the evaluation applies on the mesh;
+* the pairs: each c1 with the cloud point nearest its regressed c2, and (``antipodes``) with
+  its antipode, the cloud point where the line along its inward normal leaves the cloud (within
+  ``ray_radius`` of the line); a c1 on an edge also pushes through along the edge's other side;
+* the ``check_pairs`` most nearly antipodal pairs (the larger of the two angles between a
+  contact normal and the grasp axis, a cheap filter) get S on the first ``coarse_directions``
+  directions of the set (a prefix estimate: :mod:`stablegrasp.mechanics.stability` measures
+  its error);
 * the ``search_pairs`` best then climb: each step moves one contact at a time to each of its
   ``search_moves`` cloud points nearest to a step of ``search_step`` metres along the surface's
   tangent directions, and keeps the best pair, for at most ``search_steps`` steps;
@@ -20,9 +27,10 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
   ``label.n_directions``), best first, until the ``final_pairs`` leading ones all are.
 
 The grasps come back ordered by S, best first; the network's score breaks ties and orders the
-pairs with S = 0 (which the check cannot tell apart) after those that hold. A grasp found by the
-search keeps the approach angle of the candidate it started from. The cost is the network's
-forward pass plus some hundred pair evaluations (``benchmarks/bench_inference.py`` times both).
+pairs with S = 0 after those that hold, and the pairs the filter left unchecked (S = NaN) come
+last in the network's order. A pair keeps the approach angle of the candidate it came from. The
+cost is the network's forward pass plus some tens of pair evaluations
+(``benchmarks/bench_inference.py`` times both).
 """
 
 from __future__ import annotations
@@ -133,8 +141,9 @@ class CloudPhysics:
             everyone = np.unique(np.concatenate([np.asarray(b, dtype=np.int64) for b in balls]))
             self.normals(everyone)
             for i, ball in zip(todo, balls):
-                self._sharp[i] = edge_normals(self._normals[i],
-                                              self._normals[np.asarray(ball, dtype=np.int64)])
+                ball = np.asarray(ball, dtype=np.int64)
+                self._sharp[i] = edge_normals(self._normals[i], self._normals[ball],
+                                              self.points[ball] - self.points[i])
         return [self._sharp[int(i)] for i in indices]
 
     def contact_normals(self, pairs) -> np.ndarray:
@@ -172,18 +181,28 @@ class CloudPhysics:
             self._scores.update(zip(todo, S.tolist()))
         return np.array([self._scores[k] for k in keys], dtype=np.float64)
 
-    def antipodes(self, indices) -> np.ndarray:
-        """For each point of ``indices`` ``(k,)``, the cloud point where the line along its inward
-        normal leaves the cloud: the farthest along it of the points within ``ray_radius`` of the
-        line (-1 where none is). Returns ``(k,)`` int."""
+    def antipodes(self, indices, outward: np.ndarray | None = None) -> np.ndarray:
+        """For each point of ``indices`` ``(k,)``, the cloud point where the line along
+        ``-outward`` ``(k, 3)`` (default: the point's normal) leaves the cloud: the farthest
+        along it of the points within ``ray_radius`` of the line (-1 where none is).
+        Returns ``(k,)`` int."""
         indices = np.asarray(indices, dtype=np.int64)
-        inward = -self.normals(indices)
+        inward = -(self.normals(indices) if outward is None else np.asarray(outward, dtype=np.float64))
         offset = self.points[None, :, :] - self.points[indices, None, :]  # (k, n, 3)
         depth = np.einsum("kni,ki->kn", offset, inward)
         across = np.linalg.norm(offset - depth[..., None] * inward[:, None, :], axis=2)
         depth = np.where((across <= self.config.ray_radius) & (depth > DEGENERATE), depth, -np.inf)
         far = np.argmax(depth, axis=1)
         return np.where(np.isfinite(depth[np.arange(len(indices)), far]), far, -1)
+
+    def edge_rays(self, indices) -> tuple[np.ndarray, np.ndarray]:
+        """The points of ``indices`` on an edge and, for each, its edge normal farthest from its
+        own normal: ``(e,)`` int and ``(e, 3)``, the other side of the edge to push through."""
+        sharp = self._sharp_normals(np.asarray(indices, dtype=np.int64))
+        on_edge = [k for k, normals in enumerate(sharp) if len(normals)]
+        own = self.normals(np.asarray(indices, dtype=np.int64)[on_edge])
+        far = [sharp[k][int(np.argmin(sharp[k] @ n))] for k, n in zip(on_edge, own)]
+        return np.asarray(indices, dtype=np.int64)[on_edge], np.array(far).reshape(-1, 3)
 
     def misalignment(self, pairs) -> np.ndarray:
         """``(m,)`` radians: for each pair ``(i, j)``, the larger angle between a contact's normal
@@ -241,14 +260,19 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
     physics = CloudPhysics(points, config)
     order = np.argsort(-np.asarray(scores), kind="stable")
     rank = {int(k): r for r, k in enumerate(order)}
+    first = np.asarray(first, dtype=np.int64)
     _, nearest = physics.tree.query(np.asarray(second, dtype=np.float64))
-    partners = [nearest]
+    proposals = [(first, np.asarray(nearest, dtype=np.int64), np.arange(len(first)))]
     if config.antipodes:
-        partners.append(physics.antipodes(first))
+        proposals.append((first, physics.antipodes(first), np.arange(len(first))))
+        on_edge, far = physics.edge_rays(first)
+        origin = {int(i): k for k, i in reversed(list(enumerate(first)))}
+        proposals.append((on_edge, physics.antipodes(on_edge, far),
+                          np.array([origin[int(i)] for i in on_edge], dtype=np.int64)))
     seen: dict[tuple[int, int], CheckedPair] = {}
-    for k in order:
-        for partner in partners:
-            i, j = int(first[k]), int(partner[k])
+    for where, partner, origin in proposals:
+        for i, j, k in sorted(zip(where.tolist(), partner.tolist(), origin.tolist()),
+                              key=lambda t: rank[t[2]]):
             key = (min(i, j), max(i, j))
             if j >= 0 and key not in seen and np.linalg.norm(points[i] - points[j]) > DEGENERATE:
                 seen[key] = CheckedPair(i, j, float("nan"), int(k))

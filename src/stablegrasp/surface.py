@@ -17,9 +17,9 @@ non-negative least-squares problem (``scipy.optimize.nnls``).
 :func:`contact_normal` is the rule itself, for any surface whose normals near the contact are
 known: the mesh's faces here, a cloud's fitted normals in :mod:`stablegrasp.refinement`.
 
-The rule is for convex edges and vertices, where a pad can touch; at a concave crease (the join of
-the two-hemisphere object) a pad meets the two faces apart, and the rule's blend is an
-approximation.
+The rule is for convex edges and vertices, where a pad can touch an edge; at a concave crease (the
+join of the two-hemisphere object) a pad meets the two faces apart, so the faces across a concave
+crease do not widen the cone (:func:`edge_normals`).
 """
 
 from __future__ import annotations
@@ -51,22 +51,28 @@ def cone_direction(normals: np.ndarray, direction: np.ndarray) -> np.ndarray:
     return x / norm
 
 
-def edge_normals(own: np.ndarray, nearby: np.ndarray) -> np.ndarray:
-    """The rows of ``nearby`` ``(k, 3)`` (surface normals within a pad's reach) that meet ``own``
-    (3,) at an edge sharper than :data:`CREASE_DEG`: ``(e, 3)``, empty inside a smooth surface."""
-    nearby = np.asarray(nearby, dtype=np.float64).reshape(-1, 3)
-    return nearby[nearby @ np.asarray(own, dtype=np.float64) < np.cos(np.radians(CREASE_DEG))]
+def edge_normals(own: np.ndarray, nearby: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """The rows of ``nearby`` ``(k, 3)`` (surface normals within a pad's reach, at ``offsets``
+    ``(k, 3)`` from the contact) that meet ``own`` (3,) at a convex edge sharper than
+    :data:`CREASE_DEG`: ``(e, 3)``, empty inside a smooth surface or at a concave crease.
 
-
-def contact_normal(own: np.ndarray, nearby: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """The contact normal (3,) a flat pad pressing along the outward ``direction`` (3,) meets.
-
-    own : (3,) the surface normal at the contact; nearby : (k, 3) the surface normals within the
-    pad's reach. Those of an edge (:func:`edge_normals`) span the normal cone with ``own``; the
-    cone's direction nearest ``direction`` is the contact normal.
+    Convex: the other side falls away below the contact's tangent plane (offset . own <= 0).
     """
     own = np.asarray(own, dtype=np.float64)
-    sharp = edge_normals(own, nearby)
+    nearby = np.asarray(nearby, dtype=np.float64).reshape(-1, 3)
+    offsets = np.asarray(offsets, dtype=np.float64).reshape(-1, 3)
+    return nearby[(nearby @ own < np.cos(np.radians(CREASE_DEG))) & (offsets @ own <= 0.0)]
+
+
+def contact_normal(own: np.ndarray, sharp: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The contact normal (3,) a flat pad pressing along the outward ``direction`` (3,) meets.
+
+    own : (3,) the surface normal at the contact; sharp : (e, 3) the normals of a convex edge
+    there (:func:`edge_normals`), which span the normal cone with ``own``; the cone's direction
+    nearest ``direction`` is the contact normal (``own`` where ``sharp`` is empty).
+    """
+    own = np.asarray(own, dtype=np.float64)
+    sharp = np.asarray(sharp, dtype=np.float64).reshape(-1, 3)
     if len(sharp) == 0:
         return own
     return cone_direction(np.vstack([own, sharp]), direction)
@@ -111,5 +117,7 @@ def snap_pair(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray, tolerance: 
         return points, normals
     for k, sign in enumerate((1.0, -1.0)):
         near = faces_near(mesh, points[k], int(faces[k]), tolerance)
-        normals[k] = contact_normal(normals[k], mesh.face_normals[near], sign * axis / span)
+        sharp = edge_normals(normals[k], mesh.face_normals[near],
+                             mesh.triangles_center[near] - points[k])
+        normals[k] = contact_normal(normals[k], sharp, sign * axis / span)
     return points, normals
