@@ -100,7 +100,7 @@ def _lookup(tree: Mapping[str, Any], dotted: str) -> Any:
 
 def experiments(show: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """The experiments of ``dvc exp show --json`` output by name: ``{"state", "params" (the
-    whole params.yaml), "metrics" ({file: figures}), "error"}``."""
+    whole params.yaml), "metrics" ({file: figures}), "error", "commit" (the code it ran on)}``."""
     found: dict[str, dict[str, Any]] = {}
     for commit in show:
         for exp in commit.get("experiments") or []:
@@ -114,7 +114,7 @@ def experiments(show: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 # dvc lists the newest commit first: keep the newest run of a name.
                 found.setdefault(rev.get("name") or exp.get("name"), {
                     "state": state, "params": params, "metrics": metrics,
-                    "error": (rev.get("error") or {}).get("msg")})
+                    "error": (rev.get("error") or {}).get("msg"), "commit": commit.get("rev")})
     return found
 
 
@@ -131,7 +131,7 @@ def collect(show: list[dict[str, Any]], ablations: Mapping[str, Mapping[str, Any
             continue
         row = {"name": name,
                "params": {key: _lookup(exp["params"], key) for key in {**profile, **overrides}},
-               "metrics": exp["metrics"]}
+               "metrics": exp["metrics"], "commit": exp.get("commit")}
         if exp["state"] != "success" or exp["error"]:
             row.update(state=exp["state"], error=exp["error"])
         rows.append(row)

@@ -37,7 +37,8 @@ def test_collect_reads_params_metrics_and_failures(ablations):
     ok, failed, missing = rows
     assert ok == {"name": "mu-0.8", "params": {"keypoints.count": 50, "label.mu": 0.8},
                   "metrics": {"reports/metrics/label.json": {
-                      "holding": 1.6, "by_kind": {"sphere": {"ratio": 0.9}}}}}
+                      "holding": 1.6, "by_kind": {"sphere": {"ratio": 0.9}}}},
+                  "commit": "3f948387071c76dda57a972cb4f394d5b8bcc9f8"}
     assert failed["state"] == "failed" and failed["error"] == "Experiment run failed"
     assert failed["metrics"] == {} and failed["params"]["label.mu"] == 2
     assert missing["state"] == "missing" and missing["metrics"] == {}

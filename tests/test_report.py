@@ -53,7 +53,7 @@ def test_ablation_rows_are_compared(tmp_path):
                                                   {"holding_fraction": {"sphere": 0.1, "cylinder": 0.3}}}}]))
     report = tmp_path / "report.md"
     build_report(metrics, figures, {}, report, tmp_path / "m.json", ablations)
-    assert "| mu-0.3 | label.mu=0.3 | done | 0.2 | – | – | – |" in report.read_text()
+    assert "| mu-0.3 | label.mu=0.3 | done | – | 0.2 | – | – | – |" in report.read_text()
 
 
 def test_numbers_are_formatted_for_tables():

@@ -123,7 +123,10 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out = ["## The physics: critical ball mass in pybullet", ""]
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
             "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon) with "
-            "the critical mass over grasps spanning the range of S:", ""]
+            "the critical mass over grasps spanning the range of S. The network's grasp is the "
+            "predictor's top grasp as `stablegrasp predict` returns it (with the physics check "
+            "of `predict.refine`); the S of every grasp takes the mesh's contact normals (a "
+            "face's, or on a convex edge its normal cone's nearest the grasp axis):", ""]
     out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
                   "Spearman epsilon"],
                  [[k] + [_get(sim, k, g) for g in ("network", "analytic_best", "intuitive",
@@ -214,7 +217,9 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             f"{', '.join(f'`{k}={v}`' for k, v in profile.items()) or '(none)'} (the README's "
             "Ablations section). On that profile the network trains on a few dozen objects, so "
             "its column shows the pipeline running, not what the change does to the predictor; "
-            "the labels and the physics answer the questions.", ""]
+            "the labels and the physics answer the questions. Each row ran on the code of the "
+            "commit beside it (rows without one were collected before commits were recorded).",
+            ""]
 
     def mean_over_shapes(metrics: Metrics, stage: str, key: str) -> float | None:
         return _mean({k: _get(metrics, stage, k, key) for k in KINDS})
@@ -225,12 +230,12 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
         change = {k: v for k, v in (row.get("params") or {}).items() if k not in profile}
         table_rows.append([row.get("name"),
                            ", ".join(f"{k}={v}" for k, v in change.items()) or "none",
-                           row.get("state", "done"),
+                           row.get("state", "done"), (row.get("commit") or "")[:7] or None,
                            _mean(_get(metrics, "label", "holding_fraction")),
                            _mean(_get(metrics, "label", "mean_best_S")),
                            mean_over_shapes(metrics, "simulate", "spearman"),
                            mean_over_shapes(metrics, "predictor", "stability_ratio")])
-    return out + table(["experiment", "change", "state", "pairs that hold", "best S",
+    return out + table(["experiment", "change", "state", "commit", "pairs that hold", "best S",
                         "Spearman S", "stability ratio"],
                        table_rows) + ["(Means over the six shapes.)", ""]
 

@@ -127,12 +127,12 @@ def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]
     return chosen
 
 
-def _load_predictor(paths: Paths, seed: int):
+def _load_predictor(paths: Paths, params: dict[str, Any]):
     from stablegrasp.errors import InputError
     from stablegrasp.inference import Predictor
 
     try:
-        return Predictor.load(paths.models / "l2g.pt", seed=seed)
+        return Predictor.load(paths.models / "l2g.pt", params=params)
     except InputError as exc:
         log.warning("no network grasps: %s", exc)
         return None
@@ -310,7 +310,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
                        tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))),
                        EvaluationConfig.from_params(params).edge_tolerance)
     chosen = test_objects(paths, int(sim["objects_per_shape"]), seed)
-    predictor = _load_predictor(paths, seed)
+    predictor = _load_predictor(paths, params)
     for kind in KINDS:
         ids = chosen.get(kind, [])
         for k, oid in enumerate(ids):
