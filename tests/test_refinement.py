@@ -146,3 +146,16 @@ def test_a_contact_on_a_cloud_edge_takes_the_grasp_axis():
     level = (points[edge] - points[face]) * [1.0, 1.0, 0.0]
     assert normal @ (level / np.linalg.norm(level)) > np.cos(np.radians(3.0))
     assert physics.stability([(edge, face)], 64)[0] > 0
+
+
+def test_an_edge_contact_settles_at_the_cloud_point_farthest_along_the_axis(cloud):
+    physics = CloudPhysics(cloud, CONFIG)
+    top = cloud[:, 2].max()
+    edge = _index_near(cloud, [cloud[:, 0].max(), cloud[:, 1].mean(), top - 0.0015])
+    across = _index_near(cloud, [cloud[:, 0].min(), cloud[:, 1].mean(), top - 0.0015])
+    (i, j), = physics.settle([(edge, across)])
+    assert j == across
+    near = physics.tree.query_ball_point(cloud[edge], CONFIG.edge_tolerance)
+    assert cloud[i, 0] == pytest.approx(max(cloud[near, 0]), abs=1e-12)
+    face = _index_near(cloud, [cloud[:, 0].max(), cloud[:, 1].mean(), top - 0.02])
+    assert physics.settle([(face, across)]).tolist() == [[face, across]]

@@ -16,6 +16,8 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
 * the pairs: each c1 with the cloud point nearest its regressed c2, and (``antipodes``) with
   its antipode, the cloud point where the line along its inward normal leaves the cloud (within
   ``ray_radius`` of the line); a c1 on an edge also pushes through along the edge's other side;
+  a contact on an edge then settles where a flat pad pressing along the grasp axis meets it,
+  the cloud point within ``edge_tolerance`` farthest out along the axis;
 * the ``check_pairs`` most nearly antipodal pairs (the larger of the two angles between a
   contact normal and the grasp axis, a cheap filter) get S on the first ``coarse_directions``
   directions of the set (a prefix estimate: :mod:`stablegrasp.mechanics.stability` measures
@@ -204,6 +206,20 @@ class CloudPhysics:
         far = [sharp[k][int(np.argmin(sharp[k] @ n))] for k, n in zip(on_edge, own)]
         return np.asarray(indices, dtype=np.int64)[on_edge], np.array(far).reshape(-1, 3)
 
+    def settle(self, pairs) -> np.ndarray:
+        """``(m, 2)`` the pairs with each contact on an edge moved to where a flat pad pressing
+        along the grasp axis meets it: the cloud point within ``edge_tolerance`` of it that lies
+        farthest out along the axis (the cloud's points fall short of a sharp edge)."""
+        pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+        sharp = self._sharp_normals(pairs.reshape(-1))
+        for flat in (k for k, normals in enumerate(sharp) if len(normals)):
+            k, side = divmod(flat, 2)
+            a, b = pairs[k, side], pairs[k, 1 - side]
+            near = np.asarray(self.tree.query_ball_point(self.points[a], self.config.edge_tolerance),
+                              dtype=np.int64)
+            pairs[k, side] = near[int(np.argmax(self.points[near] @ (self.points[a] - self.points[b])))]
+        return pairs
+
     def misalignment(self, pairs) -> np.ndarray:
         """``(m,)`` radians: for each pair ``(i, j)``, the larger angle between a contact's normal
         (:meth:`contact_normals`) and the outward grasp axis there (0 for an antipodal pair)."""
@@ -265,16 +281,18 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
     proposals = [(first, np.asarray(nearest, dtype=np.int64), np.arange(len(first)))]
     if config.antipodes:
         proposals.append((first, physics.antipodes(first), np.arange(len(first))))
-        on_edge, far = physics.edge_rays(first)
         origin = {int(i): k for k, i in reversed(list(enumerate(first)))}
+        on_edge, far = physics.edge_rays(first)
         proposals.append((on_edge, physics.antipodes(on_edge, far),
                           np.array([origin[int(i)] for i in on_edge], dtype=np.int64)))
     seen: dict[tuple[int, int], CheckedPair] = {}
     for where, partner, origin in proposals:
-        for i, j, k in sorted(zip(where.tolist(), partner.tolist(), origin.tolist()),
-                              key=lambda t: rank[t[2]]):
+        valid = partner >= 0
+        settled = physics.settle(np.column_stack([where[valid], partner[valid]]))
+        for i, j, k in sorted(zip(settled[:, 0].tolist(), settled[:, 1].tolist(),
+                                  origin[valid].tolist()), key=lambda t: rank[t[2]]):
             key = (min(i, j), max(i, j))
-            if j >= 0 and key not in seen and np.linalg.norm(points[i] - points[j]) > DEGENERATE:
+            if key not in seen and np.linalg.norm(points[i] - points[j]) > DEGENERATE:
                 seen[key] = CheckedPair(i, j, float("nan"), int(k))
     pairs = list(seen.values())
     if not pairs:
