@@ -16,6 +16,7 @@ Usage (from the repository root, the pipeline committed)::
     python ablations/run.py --dry-run    # print the commands only
     python ablations/run.py --only mu-0.3            # run one now (dvc exp run --temp)
     python ablations/run.py --collect-only           # only rewrite reports/ablations.json
+    python ablations/run.py --wait-only              # wait for the queued ones, then collect
 
 ``reports/ablations.json`` is a list of ``{"name", "params": {key: value}, "metrics": {file:
 figures}}`` in the order of :data:`ABLATIONS`, ``params`` the keys the ablation sets as the
@@ -160,7 +161,14 @@ def wait(names: Iterable[str], poll_s: float = POLL_S) -> None:
     """Block until every experiment of ``names`` has finished (success or failure)."""
     names = list(names)
     while True:
-        found = experiments(exp_show())
+        try:
+            found = experiments(exp_show())
+        except subprocess.CalledProcessError as exc:
+            # A queue worker setting up its temporary copy makes `dvc exp show` fail for a
+            # moment ("directory ... .dvc does not exist"): ask again at the next poll.
+            log.warning("dvc exp show failed (%s); asking again", exc.returncode)
+            time.sleep(poll_s)
+            continue
         pending = [n for n in names if found.get(n, {}).get("state") not in FINISHED]
         if not pending:
             return
@@ -179,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", choices=sorted(ABLATIONS), help="run this one now (in a temporary copy)")
     parser.add_argument("--collect-only", action="store_true",
                         help="only collect the finished experiments into reports/ablations.json")
+    parser.add_argument("--wait-only", action="store_true",
+                        help="wait for the ablations already queued to finish, then collect")
     parser.add_argument("--jobs", type=int, default=1, help="queue workers (default 1)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
@@ -190,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         print("\n".join(shlex.join(r) for r in runs))
         return 0
-    if not args.collect_only:
+    if args.wait_only:
+        wait(names)
+    elif not args.collect_only:
         stale = sorted(set(names) & set(experiments(exp_show())))
         if stale:  # an experiment's name is taken until the old one is removed
             _run(["dvc", "exp", "remove", *stale])

@@ -60,6 +60,21 @@ def test_wait_returns_once_every_experiment_finished(ablations, monkeypatch):
     assert len(calls) == 3
 
 
+def test_wait_asks_again_when_exp_show_fails_for_a_moment(ablations, monkeypatch):
+    import subprocess
+
+    answers = iter([subprocess.CalledProcessError(1, ["dvc"]), sample("finished")])
+
+    def show():
+        answer = next(answers)
+        if isinstance(answer, Exception):
+            raise answer
+        return answer
+
+    monkeypatch.setattr(ablations, "exp_show", show)
+    ablations.wait(["mu-0.8", "mu-2"], poll_s=0.0)
+
+
 def test_every_ablation_sets_existing_params_on_the_reduced_profile(ablations):
     params = load_params()
     for name, overrides in ablations.ABLATIONS.items():
@@ -90,3 +105,13 @@ def test_docs_list_each_ablation_command(ablations):
     for name in ablations.ABLATIONS:
         line = shlex.join(ablations.command(name, queue=False)).replace(" --temp", "")
         assert line in docs, f"README.md lacks: {line}"
+
+
+def test_wait_only_queues_nothing_and_collects(ablations, monkeypatch, tmp_path):
+    waited, ran, written = [], [], []
+    monkeypatch.setattr(ablations, "wait", lambda names: waited.append(list(names)))
+    monkeypatch.setattr(ablations, "_run", lambda argv, capture=False: ran.append(argv) or "")
+    monkeypatch.setattr(ablations, "exp_show", lambda: sample("finished"))
+    monkeypatch.setattr(ablations, "write", lambda rows: written.append(rows))
+    assert ablations.main(["--wait-only"]) == 0
+    assert waited == [list(ablations.ABLATIONS)] and ran == [] and len(written) == 1
