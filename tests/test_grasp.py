@@ -33,7 +33,9 @@ def test_json_round_trips_the_pose():
     assert np.allclose(js["position"], (g.c1 + g.c2) / 2)
     assert np.isclose(js["width"], np.linalg.norm(g.c1 - g.c2))
     assert np.allclose(Rotation.from_quat(js["quaternion"]).as_matrix(), g.rotation)
-    assert set(js) == {"c1", "c2", "angle", "width", "score", "position", "quaternion"}
+    assert set(js) == {"c1", "c2", "angle", "width", "score", "stability", "position", "quaternion"}
+    assert js["stability"] is None  # not checked: JSON null, never NaN
+    assert Grasp(g.c1, g.c2, 1.2, stability=12.5).to_json()["stability"] == 12.5
 
 
 def test_coincident_contacts_are_rejected():
