@@ -13,7 +13,8 @@ from stablegrasp.mechanics import StabilityConfig, direction_set, pair_stability
 from stablegrasp.refinement import CloudPhysics, RefinementConfig, check_candidates
 
 SIZE = np.array([0.04, 0.03, 0.06])
-CONFIG = RefinementConfig(coarse_directions=64, stability=StabilityConfig(n_directions=256))
+CONFIG = RefinementConfig(coarse_directions=64, search_pairs=3, search_steps=3, final_directions=512,
+                          stability=StabilityConfig(n_directions=512))
 
 
 @pytest.fixture(scope="module")

@@ -52,7 +52,8 @@ from stablegrasp.surface import contact_normal, edge_normals
 
 @dataclass(frozen=True)
 class RefinementConfig:
-    """The ``predict`` params group (module docstring), with the physics of ``label``.
+    """The ``predict`` params group (module docstring; the defaults are those of
+    ``params.yaml``), with the physics of ``label``.
 
     refine : check and re-rank the network's candidates (False: the network's own order).
     density : kg/m^3, the mass from the hull's volume (``generate.density``).
@@ -62,15 +63,15 @@ class RefinementConfig:
     edge_tolerance: float = 0.002
     antipodes: bool = True
     ray_radius: float = 0.002
-    check_pairs: int = 24
-    coarse_directions: int = 32
+    check_pairs: int = 12
+    coarse_directions: int = 24
     normal_neighbours: int = 20
-    search_pairs: int = 3
-    search_steps: int = 3
+    search_pairs: int = 2
+    search_steps: int = 2
     search_step: float = 0.003
     search_moves: int = 6
     final_pairs: int = 3
-    final_directions: int = 512
+    final_directions: int = 256
     density: float = 700.0
     stability: StabilityConfig = StabilityConfig()
 
