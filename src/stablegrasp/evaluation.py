@@ -52,6 +52,7 @@ from stablegrasp.model.losses import rotation_angle
 from stablegrasp.model.targets import grasp_targets
 from stablegrasp.plots.common import save_figure
 from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
+from stablegrasp.refinement import RefinementConfig
 from stablegrasp.shapes import KINDS
 from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
 from stablegrasp.surface import snap_pair
@@ -86,7 +87,7 @@ class EvaluationConfig:
     reference_pairs: int = 5
     rule_distance: float = 0.025
     rule_angle_deg: float = 30.0
-    edge_tolerance: float = 0.002
+    edge_tolerance: float = RefinementConfig.edge_tolerance
     positive_ratio: float = 0.9
     cloud_source: str = "stitched"
 
@@ -96,14 +97,13 @@ class EvaluationConfig:
         ``predict.edge_tolerance``."""
         group = dict(params.get("evaluate") or {})
         train = params.get("train") or {}
-        predict = params.get("predict") or {}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(group) - known
         if unknown:
             raise InputError("params.yaml", f"unknown evaluate keys: {sorted(unknown)}")
         group.setdefault("positive_ratio", train.get("positive_ratio", cls.positive_ratio))
         group.setdefault("cloud_source", train.get("cloud_source", cls.cloud_source))
-        group.setdefault("edge_tolerance", predict.get("edge_tolerance", cls.edge_tolerance))
+        group.setdefault("edge_tolerance", RefinementConfig.from_params(params).edge_tolerance)
         return cls(**group)
 
     @property

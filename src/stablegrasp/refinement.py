@@ -115,6 +115,7 @@ class CloudPhysics:
         self._normals = np.zeros_like(points)
         self._fitted = np.zeros(len(points), dtype=bool)
         self._sharp: dict[int, np.ndarray] = {}
+        self._balls: dict[int, np.ndarray] = {}
         self._scores: dict[tuple[int, int, int], float] = {}
 
     def normals(self, indices) -> np.ndarray:
@@ -135,16 +136,23 @@ class CloudPhysics:
             self._fitted[todo] = True
         return self._normals[indices]
 
+    def _reach(self, indices) -> list[np.ndarray]:
+        """For each point of ``indices``, the cloud points within ``edge_tolerance`` of it (the
+        pad's reach; itself included), cached."""
+        todo = [int(i) for i in np.unique(indices) if int(i) not in self._balls]
+        if todo:
+            balls = self.tree.query_ball_point(self.points[todo], self.config.edge_tolerance)
+            self._balls.update((i, np.asarray(b, dtype=np.int64)) for i, b in zip(todo, balls))
+        return [self._balls[int(i)] for i in indices]
+
     def _sharp_normals(self, indices: np.ndarray) -> list[np.ndarray]:
         """For each point of ``indices``, the :func:`~stablegrasp.surface.edge_normals` among the
         fitted normals within ``edge_tolerance`` of it (``(e, 3)``, often empty); cached."""
         todo = [int(i) for i in np.unique(indices) if int(i) not in self._sharp]
         if todo:
-            balls = self.tree.query_ball_point(self.points[todo], self.config.edge_tolerance)
-            everyone = np.unique(np.concatenate([np.asarray(b, dtype=np.int64) for b in balls]))
-            self.normals(everyone)
+            balls = self._reach(todo)
+            self.normals(np.unique(np.concatenate(balls)))
             for i, ball in zip(todo, balls):
-                ball = np.asarray(ball, dtype=np.int64)
                 self._sharp[i] = edge_normals(self._normals[i], self._normals[ball],
                                               self.points[ball] - self.points[i])
         return [self._sharp[int(i)] for i in indices]
@@ -216,8 +224,7 @@ class CloudPhysics:
         for flat in (k for k, normals in enumerate(sharp) if len(normals)):
             k, side = divmod(flat, 2)
             a, b = pairs[k, side], pairs[k, 1 - side]
-            near = np.asarray(self.tree.query_ball_point(self.points[a], self.config.edge_tolerance),
-                              dtype=np.int64)
+            near = self._reach([a])[0]
             pairs[k, side] = near[int(np.argmax(self.points[near] @ (self.points[a] - self.points[b])))]
         return pairs
 

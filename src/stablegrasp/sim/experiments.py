@@ -299,16 +299,16 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
 
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
-    from stablegrasp.evaluation import EvaluationConfig
     from stablegrasp.mechanics import StabilityConfig
     from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
+    from stablegrasp.refinement import RefinementConfig
 
     sim = params["simulate"]
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = _Builder(StabilityConfig.from_params(params["label"]),
                        tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))),
-                       EvaluationConfig.from_params(params).edge_tolerance)
+                       RefinementConfig.from_params(params).edge_tolerance)
     chosen = test_objects(paths, int(sim["objects_per_shape"]), seed)
     predictor = _load_predictor(paths, params)
     for kind in KINDS:
