@@ -287,6 +287,47 @@ def test_cloud_commands_reject_empty_and_missing_files(command, model_path, cwd,
 
 
 @pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def _flat_cloud(count: int = 500) -> np.ndarray:
+    """``(count, 3)`` points of a square in the plane z = 1 cm: no 3-D hull, no orientable normals."""
+    flat = np.random.default_rng(0).uniform(-0.02, 0.02, size=(count, 3))
+    flat[:, 2] = 0.01
+    return flat
+
+
+def test_predict_rejects_a_flat_cloud_naming_its_file(model_path, cwd, tmp_path, capfd):
+    bad = tmp_path / "flat.npy"
+    np.save(bad, _flat_cloud())
+    line = assert_rejected(cloud_argv("predict", bad, model_path), bad, capfd, cwd)
+    assert "flat" in line
+
+
+def test_label_rejects_a_flat_cloud_naming_its_file(cwd, tmp_path, capfd):
+    flat = _flat_cloud()
+    with_normals = tmp_path / "flat_normals.npy"
+    np.save(with_normals, np.hstack([flat, np.tile([0.0, 0.0, 1.0], (len(flat), 1))]))
+    assert "flat" in assert_rejected(cloud_argv("label", with_normals, None), with_normals, capfd, cwd)
+    bare = tmp_path / "flat.npy"
+    np.save(bare, flat)
+    capfd.readouterr()
+    assert main(cloud_argv("label", bare, None)) == 2
+    out, err = capfd.readouterr()
+    # The notice that normals are being estimated, then the one error line naming the file.
+    lines = err.strip().splitlines()
+    assert out == "" and "Traceback" not in err and len(lines) == 2
+    assert lines[1].startswith(f"stablegrasp: error: {bare}: cannot estimate normals")
+
+
+def test_about_names_the_file_only_where_an_error_names_none():
+    from stablegrasp.errors import about
+
+    with pytest.raises(InputError, match=r"^c\.npy: the cloud is empty$"):
+        with about("c.npy"):
+            raise InputError(None, "the cloud is empty")
+    with pytest.raises(InputError, match=r"^m\.json: bad$"):
+        with about("c.npy"):
+            raise InputError("m.json", "bad")
+
+
 def test_predict_rejects_a_pickled_model(cwd, tmp_path, capfd):
     marker = tmp_path / "unpickled"
     folder = tmp_path / "model"

@@ -15,7 +15,7 @@ from typing import Optional
 
 import typer
 
-from stablegrasp.errors import InputError
+from stablegrasp.errors import InputError, about
 
 app = typer.Typer(
     add_completion=False,
@@ -49,7 +49,8 @@ def label(
         from stablegrasp.sensing import estimate_normals
 
         typer.echo(f"stablegrasp: {cloud} has no normals; estimating them (open3d)", err=True)
-        normals = estimate_normals(data.points)
+        with about(cloud):
+            normals = estimate_normals(data.points)
     result = label_user_cloud(data.points, normals, params, cloud, top)
     lines = [f"{cloud}: {result['points']} points, {result['keypoints']} keypoints, "
              f"mass {result['mass']:.3f} kg, {result['pairs_holding']} pairs hold",
@@ -83,7 +84,9 @@ def predict(
     from stablegrasp.loader import load_cloud
 
     points = load_cloud(cloud).points
-    grasps = Predictor.load(model).predict(points, top=top, refine=refine)
+    predictor = Predictor.load(model)
+    with about(cloud):
+        grasps = predictor.predict(points, top=top, refine=refine)
     if plot is not None:
         from stablegrasp.plots.common import save_figure
         from stablegrasp.plots.predictor import draw_grasps

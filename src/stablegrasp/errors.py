@@ -7,7 +7,9 @@ problem. The CLI prints it to stderr and exits non-zero, with no traceback.
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
+from typing import Iterator
 
 
 class InputError(ValueError):
@@ -17,3 +19,15 @@ class InputError(ValueError):
         self.source = None if source is None else str(source)
         self.problem = " ".join(str(problem).split())
         super().__init__(self.problem if self.source is None else f"{self.source}: {self.problem}")
+
+
+@contextlib.contextmanager
+def about(source: str | Path) -> Iterator[None]:
+    """Inside the block, an :class:`InputError` that names no file is about ``source``: it is
+    raised again naming it (library code that checks an array cannot know its file)."""
+    try:
+        yield
+    except InputError as err:
+        if err.source is not None:
+            raise
+        raise InputError(source, err.problem) from None

@@ -319,7 +319,7 @@ def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: s
     return metrics
 
 
-def hull_mass_properties(points: np.ndarray, density: float, source: str | Path
+def hull_mass_properties(points: np.ndarray, density: float, source: str | Path | None
                          ) -> tuple[np.ndarray, float]:
     """(centre of mass (3,), mass) of a user's cloud: the convex hull's volume centroid, and
     its volume x density. points : (n, 3). A flat or too small cloud is an InputError."""
@@ -330,7 +330,8 @@ def hull_mass_properties(points: np.ndarray, density: float, source: str | Path
         hull = trimesh.convex.convex_hull(points)
     except (QhullError, ValueError) as exc:
         raise InputError(source, f"the cloud has no 3-D convex hull: {exc}") from None
-    volume = float(hull.volume)
+    with np.errstate(invalid="ignore", divide="ignore"):  # a flat hull: zero volume, checked next
+        volume = float(hull.volume)
     if not (np.isfinite(volume) and volume > 0):
         raise InputError(source, "the cloud is flat: its convex hull has no volume")
     return np.asarray(hull.center_mass, dtype=np.float64), volume * density

@@ -110,7 +110,7 @@ class CloudPhysics:
         self.points = points
         self.config = config
         self.tree = cKDTree(points)
-        self.center, self.mass = hull_mass_properties(points, config.density, "the cloud")
+        self.center, self.mass = hull_mass_properties(points, config.density, None)
         self.radius = float(np.linalg.norm(points - self.center, axis=1).max())
         self._normals = np.zeros_like(points)
         self._fitted = np.zeros(len(points), dtype=bool)

@@ -20,6 +20,8 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
+from stablegrasp.errors import InputError
+
 #: Half the side of the table box (m) and its thickness (m): far larger than any object.
 TABLE_HALF_SIZE = 1.0
 TABLE_THICKNESS = 0.05
@@ -173,11 +175,17 @@ def estimate_normals(points: np.ndarray, neighbours: int = DEFAULT_NEIGHBOURS) -
 
     open3d fits a plane to each point's ``neighbours`` nearest points, the normals are
     oriented consistently along a minimum spanning tree of tangent planes, and the whole field
-    is then flipped if most normals point towards the cloud's interior (its centroid).
+    is then flipped if most normals point towards the cloud's interior (its centroid). Points
+    open3d cannot orient (flat, cocircular) are an :class:`InputError` naming no file.
     """
     points = np.asarray(points, dtype=np.float64)
     cloud = _o3d_normals(points, neighbours)
-    cloud.orient_normals_consistent_tangent_plane(int(neighbours))
+    try:
+        cloud.orient_normals_consistent_tangent_plane(int(neighbours))
+    except RuntimeError as exc:  # Qhull: coplanar, cocircular or too few points
+        problem = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(None, f"cannot estimate normals (the points are degenerate: "
+                               f"{problem[:120]})") from None
     normals = _unit(np.asarray(cloud.normals))
     outward = np.einsum("ij,ij->i", normals, points - points.mean(axis=0))
     return -normals if np.count_nonzero(outward < 0) > np.count_nonzero(outward > 0) else normals
