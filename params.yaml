@@ -116,12 +116,13 @@ predict:                       # the physics check of the network's candidates (
   edge_tolerance: 0.002        # m: a contact this close to a sharp edge is on it (stablegrasp.surface), on
                                # clouds here and on meshes in evaluate and simulate; the stitched cloud
                                # rounds an edge by about a voxel's diagonal (1.7 mm)
-  antipodes: true              # also pair each c1 with the cloud point across it along its normal
-  ray_radius: 0.002            # m: cloud points this close to that line can be the antipode
-  check_pairs: 12              # the most nearly antipodal candidate pairs that get S
+  antipodes: true              # also close on the line along each c1's normal (and an edge's other side)
+  centroid_lines: 12           # also close on this many horizontal lines through the centre of mass (0: none)
+  ray_radius: 0.002            # m: cloud points this close to a line are where it meets the cloud
+  check_pairs: 12              # the most nearly antipodal network pairs that get S (the centroid pairs all do)
   coarse_directions: 24        # directions of label's set that score every candidate
   normal_neighbours: 20        # cloud points of each contact's plane fit
-  search_pairs: 2              # best candidates the local search starts from
+  search_pairs: 1              # best candidates the local search starts from
   search_steps: 2              # climbing steps at most
   search_step: 0.003           # m along the surface per move
   search_moves: 6              # tangent directions per contact and step

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -44,7 +45,7 @@ def _pairs_of(kind: str, rng: np.random.Generator, holding: int, failing: int, c
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_fast_path_matches_reference_on_every_shape(kind):
-    rng = np.random.default_rng(abs(hash(kind)) % 2 ** 32)
+    rng = np.random.default_rng(zlib.crc32(kind.encode()))  # hash() of a str varies per process
     pairs, c, m, radius = _pairs_of(kind, rng, holding=3, failing=1)
     assert len(pairs) == 4
     for pair in pairs:

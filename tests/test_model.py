@@ -10,7 +10,7 @@ from helpers_model import box_cloud, write_dataset
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import grasp_rotation
 from stablegrasp.model import L2G, denormalise, normalise, resample, split_objects
-from stablegrasp.model.deco import DeCoEncoder, gather, knn
+from stablegrasp.model.deco import DeCoEncoder, gather, knn, tree_neighbours
 from stablegrasp.model.losses import (hand_frames, prediction_loss, rotation_angle,
                                       simplification_loss)
 from stablegrasp.model.targets import approach_angle, grasp_targets
@@ -38,6 +38,29 @@ def test_knn_sorted_and_excludes_self_even_with_repeats():
     assert (d[..., 1:] >= d[..., :-1] - 1e-6).all()
     brute = torch.cdist(x, x) + torch.eye(50) * 1e9
     assert torch.allclose(d[..., 0], brute.min(-1).values, atol=1e-5)
+
+
+def test_tree_neighbours_are_the_dense_neighbours_and_leave_training_alone():
+    x = unit_cloud(2, 300, seed=3)
+    x[:, 1] = x[:, 0]  # a repeated point: the other copy is its nearest, never itself
+    dense = knn(x, 8, exclude_self=True)
+    with tree_neighbours():
+        tree = knn(x, 8, exclude_self=True)
+        assert not (tree == torch.arange(300)[None, :, None]).any()
+        assert (tree[:, 0, 0] == 1).all()
+        d_tree = (gather(x, tree) - x[:, :, None]).norm(dim=-1)
+        d_dense = (gather(x, dense) - x[:, :, None]).norm(dim=-1)
+        assert torch.allclose(d_tree, d_dense, atol=1e-6)  # the same neighbours up to ties
+        # With autograd on a tensor that needs it (training), the dense path, bit for bit.
+        y = x.clone().requires_grad_(True)
+        assert torch.equal(knn(y, 8, exclude_self=True), dense)
+    net = L2G(**TINY).eval()
+    with torch.inference_mode():
+        plain = net(x)
+        with tree_neighbours():
+            fast = net(x)
+    assert torch.equal(plain["c1_index"], fast["c1_index"])
+    assert torch.allclose(plain["score"], fast["score"], atol=1e-5)
 
 
 @pytest.mark.parametrize("graph", ["static", "dynamic"])

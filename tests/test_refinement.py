@@ -15,6 +15,8 @@ from stablegrasp.refinement import CloudPhysics, RefinementConfig, check_candida
 SIZE = np.array([0.04, 0.03, 0.06])
 CONFIG = RefinementConfig(coarse_directions=64, search_pairs=3, search_steps=3, final_directions=512,
                           stability=StabilityConfig(n_directions=512))
+#: The candidates' own pairs only (no lines through the centre of mass).
+CANDIDATES_ONLY = dataclasses.replace(CONFIG, antipodes=False, centroid_lines=0)
 
 
 @pytest.fixture(scope="module")
@@ -57,16 +59,21 @@ def test_search_climbs_from_a_poor_pair_and_the_order_is_by_s(cloud):
     high = np.array([0.0, 0.0, 0.022])  # both contacts near the top of the two x faces
     poor = (_index_near(cloud, centre + [SIZE[0] / 2, 0, 0] + high),
             _index_near(cloud, centre - [SIZE[0] / 2, 0, 0] + high))
-    same_face = (_index_near(cloud, centre + [SIZE[0] / 2, 0.01, 0]),
-                 _index_near(cloud, centre + [SIZE[0] / 2, -0.01, 0]))
-    first = np.array([poor[0], same_face[0]])
-    second = cloud[[poor[1], same_face[1]]] + 1e-4  # regressed c2: a little off the cloud
+    # Two adjacent faces, each normal at 45 degrees to the axis: holds nothing.
+    skew = (_index_near(cloud, centre + [SIZE[0] / 2, 0, 0]),
+            _index_near(cloud, centre + [0, SIZE[1] / 2, 0]))
+    first = np.array([poor[0], skew[0]])
+    second = cloud[[poor[1], skew[1]]] + 1e-4  # regressed c2: a little off the cloud
     no_search = check_candidates(cloud, first, second, np.array([0.9, 0.8]),
-                                 dataclasses.replace(CONFIG, search_pairs=0, antipodes=False))
-    assert [(p.i, p.j) for p in no_search] == [poor, same_face]
+                                 dataclasses.replace(CANDIDATES_ONLY, search_pairs=0))
+    # Closing along the line, then along the pair's own axis, keeps each contact on its face.
+    faces = {poor: ((0, 1.0), (0, -1.0)), skew: ((0, 1.0), (1, 1.0))}
+    for found, given in zip(no_search, (poor, skew)):
+        for (axis, sign) in faces[given]:
+            face = cloud[:, axis].max() if sign > 0 else cloud[:, axis].min()
+            assert any(cloud[k, axis] == pytest.approx(face, abs=1e-9) for k in (found.i, found.j))
     assert no_search[0].S > 0 and no_search[1].S == 0.0
-    searched = check_candidates(cloud, first, second, np.array([0.9, 0.8]),
-                                dataclasses.replace(CONFIG, antipodes=False))
+    searched = check_candidates(cloud, first, second, np.array([0.9, 0.8]), CANDIDATES_ONLY)
     S = [p.S for p in searched]
     assert S == sorted(S, reverse=True)
     assert all(p.exact for p in searched[:CONFIG.final_pairs] if p.S > 0)
@@ -80,8 +87,7 @@ def test_ties_and_pairs_that_do_not_hold_follow_the_network_score(cloud):
     face = [_index_near(cloud, centre + [SIZE[0] / 2, y, 0]) for y in (-0.01, 0.0, 0.01)]
     first = np.array(face[:2])
     second = cloud[[face[1], face[2]]]
-    pairs = check_candidates(cloud, first, second, np.array([0.2, 0.7]),
-                             dataclasses.replace(CONFIG, antipodes=False))
+    pairs = check_candidates(cloud, first, second, np.array([0.2, 0.7]), CANDIDATES_ONLY)
     assert [p.S for p in pairs] == [0.0, 0.0] and not any(p.exact for p in pairs)
     assert [p.origin for p in pairs] == [1, 0]
 
@@ -115,18 +121,53 @@ def test_predictor_refined_grasps_carry_s_best_first_on_cloud_points(saved_model
     assert predictor.predict(cloud, top=2, refine=True)[0].c1.tolist() == grasps[0].c1.tolist()
 
 
-def test_antipodes_cross_the_box_along_the_normal(cloud):
+def test_the_line_along_a_normal_closes_across_the_box(cloud):
     physics = CloudPhysics(cloud, CONFIG)
     centre = cloud.mean(axis=0)
     i = _index_near(cloud, centre + [SIZE[0] / 2, 0.004, -0.01])
-    j = physics.antipodes([i])[0]
+    (near, j), = physics.close(cloud[[i]], physics.normals([i]))
+    assert cloud[near][0] == pytest.approx(cloud[:, 0].max(), abs=1e-12)
     assert cloud[j][0] == pytest.approx(cloud[:, 0].min(), abs=1e-12)
     assert np.linalg.norm((cloud[j] - cloud[i])[1:]) <= CONFIG.ray_radius
     assert physics.misalignment([(i, j)])[0] < np.radians(5.0)
-    # A same-face pair holds nothing; the antipode of its c1 makes a pair that holds.
+    # A line that misses the cloud closes on nothing.
+    assert physics.close([[1.0, 1.0, 1.0]], [[1.0, 0.0, 0.0]]).tolist() == [[-1, -1]]
+    # A same-face pair holds nothing; the line along the normal of its c1 makes a pair that holds.
     k = _index_near(cloud, centre + [SIZE[0] / 2, -0.004, -0.01])
-    pairs = check_candidates(cloud, np.array([i]), cloud[[k]], np.array([1.0]), CONFIG)
+    pairs = check_candidates(cloud, np.array([i]), cloud[[k]], np.array([1.0]),
+                             dataclasses.replace(CONFIG, centroid_lines=0))
     assert pairs[0].S > 0 and pairs[-1].S == 0.0
+
+
+def test_a_line_grazing_a_face_closes_on_its_edges(cloud):
+    """Two pads closing along a line in the top face meet its two edges, not the face inside."""
+    physics = CloudPhysics(cloud, CONFIG)
+    centre = cloud.mean(axis=0)
+    inside = [_index_near(cloud, centre + [x, 0.0, SIZE[2] / 2]) for x in (0.006, -0.006)]
+    (i, j), = physics.settle([inside])
+    assert cloud[i, 0] > cloud[:, 0].max() - CONFIG.ray_radius
+    assert cloud[j, 0] < cloud[:, 0].min() + CONFIG.ray_radius
+    # On the faces of a convex cloud a pair along a face normal stays where it is.
+    face = [_index_near(cloud, centre + [sign * SIZE[0] / 2, 0.0, 0.0]) for sign in (1, -1)]
+    (a, b), = physics.settle([face])
+    assert np.linalg.norm(cloud[a] - cloud[face[0]]) <= CONFIG.ray_radius
+    assert np.linalg.norm(cloud[b] - cloud[face[1]]) <= CONFIG.ray_radius
+
+
+def test_centroid_lines_find_the_long_side_the_candidates_miss():
+    """On a thin box (x 1.5 cm, y 5 cm), candidates across the thin side only: the horizontal
+    lines through the centre of mass add the grasp across the long side, which holds more."""
+    long_box = box_cloud(2000, size=(0.015, 0.05, 0.05))
+    centre = long_box.mean(axis=0)
+    first = np.array([_index_near(long_box, centre + [0.0075, y, 0.0]) for y in (-0.01, 0.01)])
+    second = long_box[[_index_near(long_box, centre + [-0.0075, y, 0.0]) for y in (-0.01, 0.01)]]
+    config = dataclasses.replace(CONFIG, search_pairs=0)
+    without = check_candidates(long_box, first, second, np.array([0.9, 0.8]),
+                               dataclasses.replace(config, centroid_lines=0))
+    with_lines = check_candidates(long_box, first, second, np.array([0.9, 0.8]), config)
+    best = with_lines[0]
+    assert abs(long_box[best.i, 1] - long_box[best.j, 1]) > 0.045  # across the long side
+    assert best.S > without[0].S > 0 and best.origin == 0
 
 
 def test_a_contact_on_a_cloud_edge_takes_the_grasp_axis():
@@ -149,14 +190,3 @@ def test_a_contact_on_a_cloud_edge_takes_the_grasp_axis():
     assert physics.stability([(edge, face)], 64)[0] > 0
 
 
-def test_an_edge_contact_settles_at_the_cloud_point_farthest_along_the_axis(cloud):
-    physics = CloudPhysics(cloud, CONFIG)
-    top = cloud[:, 2].max()
-    edge = _index_near(cloud, [cloud[:, 0].max(), cloud[:, 1].mean(), top - 0.0015])
-    across = _index_near(cloud, [cloud[:, 0].min(), cloud[:, 1].mean(), top - 0.0015])
-    (i, j), = physics.settle([(edge, across)])
-    assert j == across
-    near = physics.tree.query_ball_point(cloud[edge], CONFIG.edge_tolerance)
-    assert cloud[i, 0] == pytest.approx(max(cloud[near, 0]), abs=1e-12)
-    face = _index_near(cloud, [cloud[:, 0].max(), cloud[:, 1].mean(), top - 0.02])
-    assert physics.settle([(face, across)]).tolist() == [[face, across]]

@@ -13,13 +13,18 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
   normal is the pad rule of :func:`stablegrasp.surface.contact_normal` over the fitted normals
   within ``edge_tolerance`` (on a convex edge, the direction of its normal cone nearest the
   grasp axis), the same rule the evaluation applies on the mesh;
-* the pairs: each c1 with the cloud point nearest its regressed c2, and (``antipodes``) with
-  its antipode, the cloud point where the line along its inward normal leaves the cloud (within
-  ``ray_radius`` of the line); a c1 on an edge also pushes through along the edge's other side;
-  a contact on an edge then settles where a flat pad pressing along the grasp axis meets it,
-  the cloud point within ``edge_tolerance`` farthest out along the axis;
-* the ``check_pairs`` most nearly antipodal pairs (the larger of the two angles between a
-  contact normal and the grasp axis, a cheap filter) get S on the first ``coarse_directions``
+* the pairs are closed along lines, as two pads closing along a line meet the object: a line
+  gives the pair of cloud points within ``ray_radius`` of it that lie farthest out along it on
+  either side (on a convex surface, where the line leaves the cloud; a line that grazes a face
+  closes on the face's boundary, a rim or an edge). The lines: through each c1 and the cloud
+  point nearest its regressed c2; (``antipodes``) through each c1 along its normal, and a c1 on
+  an edge also along the edge's other side; and ``centroid_lines`` horizontal lines through the
+  centre of mass, evenly spread in azimuth (the intuitive grasps of the paper, which the fingers
+  can close on from above). Each pair found then closes once more along its own axis, the line
+  its two fingers close on;
+* the ``check_pairs`` most nearly antipodal of the network's pairs (the larger of the two
+  angles between a contact normal and the grasp axis, a cheap filter) and every centroid pair
+  get S on the first ``coarse_directions``
   directions of the set (a prefix estimate: :mod:`stablegrasp.mechanics.stability` measures
   its error);
 * the ``search_pairs`` best then climb: each step moves one contact at a time to each of its
@@ -30,7 +35,8 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
 
 The grasps come back ordered by S, best first; the network's score breaks ties and orders the
 pairs with S = 0 after those that hold, and the pairs the filter left unchecked (S = NaN) come
-last in the network's order. A pair keeps the approach angle of the candidate it came from. The
+last in the network's order. A pair keeps the approach angle of the candidate it came from (a
+centroid pair, that of the network's best-scored candidate). The
 cost is the network's forward pass plus some tens of pair evaluations
 (``benchmarks/bench_inference.py`` times both).
 """
@@ -62,11 +68,12 @@ class RefinementConfig:
     refine: bool = True
     edge_tolerance: float = 0.002
     antipodes: bool = True
+    centroid_lines: int = 12
     ray_radius: float = 0.002
     check_pairs: int = 12
     coarse_directions: int = 24
     normal_neighbours: int = 20
-    search_pairs: int = 2
+    search_pairs: int = 1
     search_steps: int = 2
     search_step: float = 0.003
     search_moves: int = 6
@@ -192,19 +199,35 @@ class CloudPhysics:
             self._scores.update(zip(todo, S.tolist()))
         return np.array([self._scores[k] for k in keys], dtype=np.float64)
 
-    def antipodes(self, indices, outward: np.ndarray | None = None) -> np.ndarray:
-        """For each point of ``indices`` ``(k,)``, the cloud point where the line along
-        ``-outward`` ``(k, 3)`` (default: the point's normal) leaves the cloud: the farthest
-        along it of the points within ``ray_radius`` of the line (-1 where none is).
-        Returns ``(k,)`` int."""
-        indices = np.asarray(indices, dtype=np.int64)
-        inward = -(self.normals(indices) if outward is None else np.asarray(outward, dtype=np.float64))
-        offset = self.points[None, :, :] - self.points[indices, None, :]  # (k, n, 3)
-        depth = np.einsum("kni,ki->kn", offset, inward)
-        across = np.linalg.norm(offset - depth[..., None] * inward[:, None, :], axis=2)
-        depth = np.where((across <= self.config.ray_radius) & (depth > DEGENERATE), depth, -np.inf)
-        far = np.argmax(depth, axis=1)
-        return np.where(np.isfinite(depth[np.arange(len(indices)), far]), far, -1)
+    def close(self, through: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """``(k, 2)`` int: the pair each line closes on, for lines through ``through`` ``(k, 3)``
+        along ``directions`` ``(k, 3)`` (unit): of the cloud points within ``ray_radius`` of the
+        line, the one farthest along the direction, then the one farthest against it (the
+        module docstring); both the same point where the line touches the cloud at one point
+        only, and ``-1`` where no cloud point is that close to it."""
+        through = np.asarray(through, dtype=np.float64).reshape(-1, 3)
+        directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        # Along the line, and the squared distance from it |p - t|^2 - along^2, both (k, n).
+        along = directions @ self.points.T - np.einsum("ki,ki->k", directions, through)[:, None]
+        squared = ((self.points ** 2).sum(axis=1)[None, :] - 2.0 * through @ self.points.T
+                   + (through ** 2).sum(axis=1)[:, None])
+        near = squared - along ** 2 <= self.config.ray_radius ** 2
+        pairs = np.column_stack([np.argmax(np.where(near, along, -np.inf), axis=1),
+                                 np.argmin(np.where(near, along, np.inf), axis=1)])
+        pairs[~near.any(axis=1)] = -1
+        return pairs
+
+    def settle(self, pairs) -> np.ndarray:
+        """``(m, 2)`` the pairs ``(i, j)`` closed along their own axes (:meth:`close` on the line
+        through them): where two pads closing along the grasp axis meet the cloud. Rows with a
+        negative index, or with ``i == j``, come back as they are."""
+        pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+        axis = self.points[pairs[:, 0]] - self.points[pairs[:, 1]]
+        length = np.linalg.norm(axis, axis=1)
+        move = (pairs >= 0).all(axis=1) & (length > DEGENERATE)
+        if move.any():
+            pairs[move] = self.close(self.points[pairs[move, 1]], axis[move] / length[move, None])
+        return pairs
 
     def edge_rays(self, indices) -> tuple[np.ndarray, np.ndarray]:
         """The points of ``indices`` on an edge and, for each, its edge normal farthest from its
@@ -214,19 +237,6 @@ class CloudPhysics:
         own = self.normals(np.asarray(indices, dtype=np.int64)[on_edge])
         far = [sharp[k][int(np.argmin(sharp[k] @ n))] for k, n in zip(on_edge, own)]
         return np.asarray(indices, dtype=np.int64)[on_edge], np.array(far).reshape(-1, 3)
-
-    def settle(self, pairs) -> np.ndarray:
-        """``(m, 2)`` the pairs with each contact on an edge moved to where a flat pad pressing
-        along the grasp axis meets it: the cloud point within ``edge_tolerance`` of it that lies
-        farthest out along the axis (the cloud's points fall short of a sharp edge)."""
-        pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
-        sharp = self._sharp_normals(pairs.reshape(-1))
-        for flat in (k for k, normals in enumerate(sharp) if len(normals)):
-            k, side = divmod(flat, 2)
-            a, b = pairs[k, side], pairs[k, 1 - side]
-            near = self._reach([a])[0]
-            pairs[k, side] = near[int(np.argmax(self.points[near] @ (self.points[a] - self.points[b])))]
-        return pairs
 
     def misalignment(self, pairs) -> np.ndarray:
         """``(m,)`` radians: for each pair ``(i, j)``, the larger angle between a contact's normal
@@ -286,28 +296,43 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
     rank = {int(k): r for r, k in enumerate(order)}
     first = np.asarray(first, dtype=np.int64)
     _, nearest = physics.tree.query(np.asarray(second, dtype=np.float64))
-    proposals = [(first, np.asarray(nearest, dtype=np.int64), np.arange(len(first)))]
+    candidates = np.arange(len(first))
+    # Lines (through, direction, origin candidate, checked whatever the filter says).
+    lines = [(points[first], points[first] - points[nearest], candidates, False)]
     if config.antipodes:
-        proposals.append((first, physics.antipodes(first), np.arange(len(first))))
-        origin = {int(i): k for k, i in reversed(list(enumerate(first)))}
+        lines.append((points[first], physics.normals(first), candidates, False))
+        candidate_of = {int(i): k for k, i in reversed(list(enumerate(first)))}
         on_edge, far = physics.edge_rays(first)
-        proposals.append((on_edge, physics.antipodes(on_edge, far),
-                          np.array([origin[int(i)] for i in on_edge], dtype=np.int64)))
+        lines.append((points[on_edge], far, np.array([candidate_of[int(i)] for i in on_edge],
+                                                     dtype=np.int64), False))
+    if config.centroid_lines > 0:
+        azimuth = np.pi * np.arange(config.centroid_lines) / config.centroid_lines
+        level = np.column_stack([np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)])
+        lines.append((np.tile(physics.center, (len(level), 1)), level,
+                      np.full(len(level), order[0]), True))
     seen: dict[tuple[int, int], CheckedPair] = {}
-    for where, partner, origin in proposals:
-        valid = partner >= 0
-        settled = physics.settle(np.column_stack([where[valid], partner[valid]]))
-        for i, j, k in sorted(zip(settled[:, 0].tolist(), settled[:, 1].tolist(),
+    always: set[tuple[int, int]] = set()
+    for through, direction, origin, forced in lines:
+        length = np.linalg.norm(direction, axis=1)
+        valid = length > DEGENERATE
+        closed = physics.settle(physics.close(through[valid], direction[valid] / length[valid, None]))
+        for i, j, k in sorted(zip(closed[:, 0].tolist(), closed[:, 1].tolist(),
                                   origin[valid].tolist()), key=lambda t: rank[t[2]]):
             key = (min(i, j), max(i, j))
-            if key not in seen and np.linalg.norm(points[i] - points[j]) > DEGENERATE:
-                seen[key] = CheckedPair(i, j, float("nan"), int(k))
+            if i < 0 or np.linalg.norm(points[i] - points[j]) <= DEGENERATE:
+                continue
+            seen.setdefault(key, CheckedPair(i, j, float("nan"), int(k)))
+            if forced:
+                always.add(key)
     pairs = list(seen.values())
     if not pairs:
         return []
-    # The cheap filter: the most nearly antipodal pairs are checked (stable: network order breaks ties).
+    # The cheap filter: the most nearly antipodal pairs are checked (stable: network order breaks
+    # ties), and the centroid pairs all are.
     checked = np.argsort(physics.misalignment([(p.i, p.j) for p in pairs]), kind="stable")
-    checked = checked[:config.check_pairs]
+    checked = np.union1d(checked[:config.check_pairs],
+                         [k for k, p in enumerate(pairs) if (min(p.i, p.j), max(p.i, p.j)) in always])
+    checked = checked.astype(np.int64)
     S = physics.stability([(pairs[k].i, pairs[k].j) for k in checked], config.coarse_directions)
     for k, value in zip(checked, S):
         pairs[k] = dataclasses.replace(pairs[k], S=float(value))

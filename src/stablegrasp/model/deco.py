@@ -18,7 +18,13 @@ here with the branches they train.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+from typing import Iterator
+
+import numpy as np
 import torch
+from scipy.spatial import cKDTree
 from torch import nn
 
 #: LeakyReLU slope of DeCo and DGCNN.
@@ -29,6 +35,35 @@ EDGE_DAMPING = 10.0
 GRAPHS = ("static", "dynamic")
 
 
+#: Inside :func:`tree_neighbours`: the encoder's xyz graphs come from a k-d tree.
+_TREE_GRAPHS = contextvars.ContextVar("tree_graphs", default=False)
+
+
+@contextlib.contextmanager
+def tree_neighbours() -> Iterator[None]:
+    """Inside the block, :func:`knn` of a CPU point set with itself (``exclude_self``, 3
+    channels, no autograd) uses scipy's k-d tree: the same neighbours, nearest first, up to ties
+    within float32 rounding, in a fifth of the time of the dense distance matrix on 2000 points
+    (inference only: training and validation keep the dense path, bit for bit)."""
+    token = _TREE_GRAPHS.set(True)
+    try:
+        yield
+    finally:
+        _TREE_GRAPHS.reset(token)
+
+
+def _tree_knn(x: torch.Tensor, k: int) -> torch.Tensor:
+    """:func:`knn` of ``x`` ``(B, N, 3)`` with itself, ``exclude_self``, by a k-d tree per cloud."""
+    out = np.empty((x.shape[0], x.shape[1], k), dtype=np.int64)
+    for b, cloud in enumerate(x.detach().numpy().astype(np.float64)):
+        _, idx = cKDTree(cloud).query(cloud, k=k + 1)
+        # Drop each point itself (wherever a repeated point put it), else the farthest.
+        is_self = idx == np.arange(len(cloud))[:, None]
+        is_self[~is_self.any(axis=1), -1] = True
+        out[b] = idx[~is_self].reshape(len(cloud), k)
+    return torch.from_numpy(out)
+
+
 def knn(x: torch.Tensor, k: int, queries: torch.Tensor | None = None,
         exclude_self: bool = False) -> torch.Tensor:
     """Indices ``(B, Q, k)`` of the k nearest rows of ``x`` ``(B, N, C)``, nearest first.
@@ -36,6 +71,10 @@ def knn(x: torch.Tensor, k: int, queries: torch.Tensor | None = None,
     queries : ``(B, Q, C)``, default ``x``. With ``exclude_self`` (queries = x) a point is never its
     own neighbour, even when the cloud holds repeated points.
     """
+    if (_TREE_GRAPHS.get() and queries is None and exclude_self and x.shape[-1] == 3
+            and x.device.type == "cpu" and not (torch.is_grad_enabled() and x.requires_grad)
+            and k < x.shape[1]):
+        return _tree_knn(x, k)
     q = x if queries is None else queries
     # |q|^2 is the same along a row, so |x_j|^2 - 2 q.x_j orders the neighbours as well.
     d = torch.baddbmm((x * x).sum(-1)[:, None, :], q, x.transpose(1, 2), alpha=-2.0)
