@@ -138,7 +138,7 @@ evaluate:
 
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
-  objects_per_shape: 2         # test objects per shape for the four grasps
+  objects_per_shape: 5         # test objects per shape for the four grasps (medians over them)
   validity_grasps: 30          # keypoint pairs per shape, spread over the quantiles of S
   approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
   mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass
