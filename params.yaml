@@ -118,7 +118,8 @@ predict:                       # the physics check of the network's candidates (
                                # rounds an edge by about a voxel's diagonal (1.7 mm)
   antipodes: true              # also close on the line along each c1's normal (and an edge's other side)
   centroid_lines: 12           # also close on this many horizontal lines through the centre of mass (0: none)
-  ray_radius: 0.002            # m: cloud points this close to a line are where it meets the cloud
+  ray_radius: 0.004            # m: a pad's reach about the line it closes on (cloud points this close to it)
+  pad_depth: 0.001             # m: a pad pressed this far in touches a patch; the contact is its centre point
   check_pairs: 12              # the most nearly antipodal network pairs that get S (the centroid pairs all do)
   coarse_directions: 24        # directions of label's set that score every candidate
   normal_neighbours: 20        # cloud points of each contact's plane fit

@@ -190,3 +190,26 @@ def test_a_contact_on_a_cloud_edge_takes_the_grasp_axis():
     assert physics.stability([(edge, face)], 64)[0] > 0
 
 
+
+
+def test_a_pad_closing_beside_a_vertex_meets_the_vertex():
+    """A line 3 mm to the side of a triangular prism's vertical edge: a flat pad within reach of
+    the edge touches the edge first, so the contact is on it, not on the face the line crosses."""
+    import trimesh
+
+    from stablegrasp.shapes import canonical_mesh
+
+    prism = canonical_mesh("triangular_prism", {"side": 0.05, "height": 0.06}, 1, 3)
+    points, _ = trimesh.sample.sample_surface_even(prism, 4000, seed=3)
+    points = np.asarray(points, dtype=np.float64)
+    physics = CloudPhysics(points, CONFIG)
+    corner = prism.vertices[np.argmax(prism.vertices @ [1.0, 0.3, 0.0])]
+    outward = corner[:2] / np.linalg.norm(corner[:2])
+    direction = np.array([*outward, 0.0])
+    beside = np.array([0.0, 0.0, 0.03]) + 0.003 * np.array([-outward[1], outward[0], 0.0])
+    (i, j), = physics.close([beside], [direction])
+    to_edge = np.linalg.norm((points[i] - corner)[:2])
+    assert to_edge < 1.5e-3
+    # The far side is a face square to the line: the contact stays on the line.
+    offset = points[j] - beside
+    assert np.linalg.norm(offset - (offset @ direction) * direction) < 1.5e-3

@@ -13,10 +13,12 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
   normal is the pad rule of :func:`stablegrasp.surface.contact_normal` over the fitted normals
   within ``edge_tolerance`` (on a convex edge, the direction of its normal cone nearest the
   grasp axis), the same rule the evaluation applies on the mesh;
-* the pairs are closed along lines, as two pads closing along a line meet the object: a line
-  gives the pair of cloud points within ``ray_radius`` of it that lie farthest out along it on
-  either side (on a convex surface, where the line leaves the cloud; a line that grazes a face
-  closes on the face's boundary, a rim or an edge). The lines: through each c1 and the cloud
+* the pairs are closed along lines, as two pads closing along a line meet the object: on each
+  side the pad's first touch is the cloud point within ``ray_radius`` of the line farthest out
+  along it; pressed ``pad_depth`` in, it touches the patch of points within that depth, and the
+  contact is the patch's point nearest its centre (on a convex surface, where the line leaves
+  the cloud; on a vertex, the vertex; a line that grazes a face closes on the face's boundary,
+  a rim or an edge). The lines: through each c1 and the cloud
   point nearest its regressed c2; (``antipodes``) through each c1 along its normal, and a c1 on
   an edge also along the edge's other side; and ``centroid_lines`` horizontal lines through the
   centre of mass, evenly spread in azimuth (the intuitive grasps of the paper, which the fingers
@@ -69,7 +71,8 @@ class RefinementConfig:
     edge_tolerance: float = 0.002
     antipodes: bool = True
     centroid_lines: int = 12
-    ray_radius: float = 0.002
+    ray_radius: float = 0.004
+    pad_depth: float = 0.001
     check_pairs: int = 12
     coarse_directions: int = 24
     normal_neighbours: int = 20
@@ -201,20 +204,35 @@ class CloudPhysics:
 
     def close(self, through: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """``(k, 2)`` int: the pair each line closes on, for lines through ``through`` ``(k, 3)``
-        along ``directions`` ``(k, 3)`` (unit): of the cloud points within ``ray_radius`` of the
-        line, the one farthest along the direction, then the one farthest against it (the
-        module docstring); both the same point where the line touches the cloud at one point
-        only, and ``-1`` where no cloud point is that close to it."""
+        along ``directions`` ``(k, 3)`` (unit). On each side a pad moving along the line first
+        touches the cloud point within ``ray_radius`` of the line that lies farthest out; pressed
+        ``pad_depth`` in, it touches the patch of those points within that depth of the first,
+        and the contact is the patch's point nearest the patch's centre (first the far end along
+        the direction, then the one against it). On a face square to the line that is the point
+        on the line, on a vertex the vertex. Both ends are the same point where the line touches
+        the cloud at one point only, and ``-1`` where no cloud point is within reach."""
         through = np.asarray(through, dtype=np.float64).reshape(-1, 3)
         directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
         # Along the line, and the squared distance from it |p - t|^2 - along^2, both (k, n).
         along = directions @ self.points.T - np.einsum("ki,ki->k", directions, through)[:, None]
         squared = ((self.points ** 2).sum(axis=1)[None, :] - 2.0 * through @ self.points.T
                    + (through ** 2).sum(axis=1)[:, None])
-        near = squared - along ** 2 <= self.config.ray_radius ** 2
-        pairs = np.column_stack([np.argmax(np.where(near, along, -np.inf), axis=1),
-                                 np.argmin(np.where(near, along, np.inf), axis=1)])
-        pairs[~near.any(axis=1)] = -1
+        # The few points within reach of each line, as flat runs, one run per line reached.
+        line, point = np.nonzero(squared - along ** 2 <= self.config.ray_radius ** 2)
+        pairs = np.full((len(through), 2), -1, dtype=np.int64)
+        if not len(line):
+            return pairs
+        reached, starts = np.unique(line, return_index=True)
+        run = np.repeat(np.arange(len(reached)), np.diff(np.append(starts, len(line))))
+        for side, sign in enumerate((1.0, -1.0)):
+            depth = sign * along[line, point]
+            patch = depth >= np.maximum.reduceat(depth, starts)[run] - self.config.pad_depth
+            weights = patch.astype(np.float64)
+            centre = (np.add.reduceat(self.points[point] * weights[:, None], starts)
+                      / np.add.reduceat(weights, starts)[:, None])
+            gap = np.where(patch, ((self.points[point] - centre[run]) ** 2).sum(axis=1), np.inf)
+            first = np.lexsort((gap, run))[starts]  # each run's nearest patch point to its centre
+            pairs[reached, side] = point[first]
         return pairs
 
     def settle(self, pairs) -> np.ndarray:
@@ -310,14 +328,20 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
         level = np.column_stack([np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)])
         lines.append((np.tile(physics.center, (len(level), 1)), level,
                       np.full(len(level), order[0]), True))
+    # Every line closed at once, then each pair once more along its own axis.
+    direction = np.concatenate([d for _, d, _, _ in lines])
+    length = np.linalg.norm(direction, axis=1)
+    valid = length > DEGENERATE
+    closed = np.full((len(direction), 2), -1, dtype=np.int64)
+    closed[valid] = physics.settle(physics.close(
+        np.concatenate([t for t, _, _, _ in lines])[valid], direction[valid] / length[valid, None]))
+    group = np.repeat(np.arange(len(lines)), [len(d) for _, d, _, _ in lines])
     seen: dict[tuple[int, int], CheckedPair] = {}
     always: set[tuple[int, int]] = set()
-    for through, direction, origin, forced in lines:
-        length = np.linalg.norm(direction, axis=1)
-        valid = length > DEGENERATE
-        closed = physics.settle(physics.close(through[valid], direction[valid] / length[valid, None]))
-        for i, j, k in sorted(zip(closed[:, 0].tolist(), closed[:, 1].tolist(),
-                                  origin[valid].tolist()), key=lambda t: rank[t[2]]):
+    for g, (_, _, origin, forced) in enumerate(lines):
+        mine = closed[group == g]
+        for i, j, k in sorted(zip(mine[:, 0].tolist(), mine[:, 1].tolist(), origin.tolist()),
+                              key=lambda t: rank[t[2]]):
             key = (min(i, j), max(i, j))
             if i < 0 or np.linalg.norm(points[i] - points[j]) <= DEGENERATE:
                 continue
