@@ -113,6 +113,7 @@ train:
 
 predict:                       # the physics check of the network's candidates (stablegrasp.refinement)
   refine: true                 # false: the network's own order (its classifier's score)
+  network_candidates: true     # false: check the centroid lines alone (evaluate scores both anyway)
   edge_tolerance: 0.002        # m: a contact this close to a sharp edge is on it (stablegrasp.surface), on
                                # clouds here and on meshes in evaluate and simulate; the stitched cloud
                                # rounds an edge by about a voxel's diagonal (1.7 mm)

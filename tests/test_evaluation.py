@@ -157,7 +157,8 @@ def test_evaluate_writes_the_contract_files_deterministically(tmp_path):
     for kind in ("rectangular_prism", "cylinder"):
         figures = written[kind]
         assert {"stability_ratio", "success_at_0.9", "rule_success", "coverage",
-                "stability_ratio_network", "success_at_0.9_network"} <= set(figures)
+                "stability_ratio_network", "success_at_0.9_network",
+                "stability_ratio_centroid", "success_at_0.9_centroid"} <= set(figures)
         assert figures["stability_ratio"] >= 0 and 0 <= figures["coverage"] <= 1
     assert written["sphere"]["objects"] == 0
     first = (paths.figures / "objects.csv").read_bytes()

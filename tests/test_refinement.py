@@ -213,3 +213,19 @@ def test_a_pad_closing_beside_a_vertex_meets_the_vertex():
     # The far side is a face square to the line: the contact stays on the line.
     offset = points[j] - beside
     assert np.linalg.norm(offset - (offset @ direction) * direction) < 1.5e-3
+
+
+def test_without_network_candidates_only_the_centroid_lines_are_checked(cloud):
+    centre = cloud.mean(axis=0)
+    first = np.array([_index_near(cloud, centre + [SIZE[0] / 2, 0.0, 0.02])])
+    second = cloud[[_index_near(cloud, centre - [SIZE[0] / 2, 0.0, -0.02])]]
+    config = dataclasses.replace(CONFIG, network_candidates=False, search_pairs=0)
+    pairs = check_candidates(cloud, first, second, np.array([1.0]), config)
+    heights = np.array([[cloud[p.i, 2], cloud[p.j, 2]] for p in pairs])
+    # Every pair lies on a horizontal line through the centre of mass (within a pad's reach of
+    # it, then of its own axis).
+    physics = CloudPhysics(cloud, config)
+    assert len(pairs) > 0 and np.abs(heights - physics.center[2]).max() <= 2 * config.ray_radius
+    assert all(p.origin == 0 for p in pairs)
+    assert check_candidates(cloud, first, second, np.array([1.0]),
+                            dataclasses.replace(config, centroid_lines=0)) == []

@@ -12,8 +12,9 @@ quotient is the object's **stability ratio** (where no reference pair holds on t
 the prediction holds, else 0, with a warning); per shape we report its mean and the fraction of
 objects at or above ``success_threshold``. The predictor's top grasp is that of its default
 order (``predict.refine``: the physics check of :mod:`stablegrasp.refinement`); the network's
-own top grasp (its classifier's order) is scored beside it (``*_network``), so the report shows
-what each part contributes.
+own top grasp (its classifier's order) is scored beside it (``*_network``), and so is the check
+on the horizontal lines through the centre of mass alone, without the network's candidates
+(``*_centroid``), so the report shows what each part contributes.
 
 Beside it, L2G's rule-based figures: a predicted grasp succeeds when its centre lies within
 ``rule_distance`` of a positive ground-truth grasp's centre and its hand frame within
@@ -62,9 +63,12 @@ log = logging.getLogger(__name__)
 #: Grasps drawn per object in the examples figure.
 EXAMPLE_GRASPS = 5
 #: The per-object table's columns (``dvc plots``), in order.
-OBJECT_COLUMNS = ("object", "kind", "s_predicted", "s_network", "s_reference", "s_label_best",
-                  "stability_ratio", "stability_ratio_network", "rule_success", "coverage",
-                  "candidates")
+OBJECT_COLUMNS = ("object", "kind", "s_predicted", "s_network", "s_centroid", "s_reference",
+                  "s_label_best", "stability_ratio", "stability_ratio_network",
+                  "stability_ratio_centroid", "rule_success", "coverage", "candidates")
+#: The three orders the evaluation scores: the predictor's (as configured), the network's own
+#: (its classifier's, no check) and the check on the centroid lines alone (no network).
+MODES = ("", "_network", "_centroid")
 
 
 @dataclass(frozen=True)
@@ -203,14 +207,16 @@ def _load_mesh(path: Path) -> trimesh.Trimesh:
     return mesh
 
 
-def evaluate_object(oid: str, predictor: Predictor, paths: Paths, config: EvaluationConfig,
-                    stability_config: StabilityConfig
+def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths: Paths,
+                    config: EvaluationConfig, stability_config: StabilityConfig
                     ) -> tuple[dict, list[Grasp], np.ndarray, tuple[float, float]]:
     """One test object: ``(record, grasps best first, cloud (n, 3), predict seconds)``.
 
     The grasps are the predictor's as configured (``predict.refine``); the record also holds the
-    network's own top grasp (``refine=False``), and the seconds are those of both calls. The
-    object radius of the torque length is taken over the keypoints, as the labels take it.
+    network's own top grasp (``refine=False``) and the top grasp of ``lines_only`` (the same
+    model with ``predict.network_candidates`` off), and the seconds are those of the first two
+    calls. The object radius of the torque length is taken over the keypoints, as the labels
+    take it.
     """
     meta = load_json(paths.objects / oid / "meta.json")
     mesh = _load_mesh(paths.objects / oid / "mesh.obj")
@@ -227,6 +233,7 @@ def evaluate_object(oid: str, predictor: Predictor, paths: Paths, config: Evalua
     middle = time.perf_counter()
     network = predictor.predict(cloud, top=1, refine=False)
     seconds = (middle - start, time.perf_counter() - middle)
+    centroid = lines_only.predict(cloud, top=1, refine=True)
 
     def s_of(c1, c2):
         return mesh_pair_stability(mesh, c1, c2, center=center, mass=mass,
@@ -239,12 +246,15 @@ def evaluate_object(oid: str, predictor: Predictor, paths: Paths, config: Evalua
                     "the prediction holds, else 0", oid, config.reference_pairs)
     s_predicted = s_of(grasps[0].c1, grasps[0].c2) if grasps else 0.0
     s_network = s_of(network[0].c1, network[0].c2) if network else 0.0
+    s_centroid = s_of(centroid[0].c1, centroid[0].c2) if centroid else 0.0
     positives = positive_grasps(S, points, cloud, config.positive_ratio)
     success, coverage = rule_scores(grasps, positives, config.top, config)
     record = {"object": oid, "kind": meta["kind"], "s_predicted": s_predicted,
-              "s_network": s_network, "s_reference": s_reference, "s_label_best": float(S.max()),
+              "s_network": s_network, "s_centroid": s_centroid, "s_reference": s_reference,
+              "s_label_best": float(S.max()),
               "stability_ratio": stability_ratio(s_predicted, s_reference),
               "stability_ratio_network": stability_ratio(s_network, s_reference),
+              "stability_ratio_centroid": stability_ratio(s_centroid, s_reference),
               "rule_success": success, "coverage": coverage, "candidates": len(grasps)}
     return record, grasps, cloud, seconds
 
@@ -256,19 +266,17 @@ def summarise(records: list[dict], latencies: list[tuple[float, float]],
     metrics: dict = {}
     for kind in KINDS:
         rows = [r for r in records if r["kind"] == kind]
-        ratios = np.array([r["stability_ratio"] for r in rows], dtype=np.float64)
-        network = np.array([r["stability_ratio_network"] for r in rows], dtype=np.float64)
-        metrics[kind] = {
-            "objects": len(rows),
-            "stability_ratio": float(ratios.mean()) if len(rows) else None,
-            "stability_ratio_median": float(np.median(ratios)) if len(rows) else None,
-            config.success_key: float((ratios >= config.success_threshold).mean()) if len(rows) else None,
-            "stability_ratio_network": float(network.mean()) if len(rows) else None,
-            f"{config.success_key}_network":
-                float((network >= config.success_threshold).mean()) if len(rows) else None,
-            "rule_success": float(np.mean([r["rule_success"] for r in rows])) if rows else None,
-            "coverage": float(np.mean([r["coverage"] for r in rows])) if rows else None,
-        }
+        entry: dict = {"objects": len(rows)}
+        for mode in MODES:
+            ratios = np.array([r[f"stability_ratio{mode}"] for r in rows], dtype=np.float64)
+            entry[f"stability_ratio{mode}"] = float(ratios.mean()) if len(rows) else None
+            if not mode:
+                entry["stability_ratio_median"] = float(np.median(ratios)) if len(rows) else None
+            entry[f"{config.success_key}{mode}"] = \
+                float((ratios >= config.success_threshold).mean()) if len(rows) else None
+        entry["rule_success"] = float(np.mean([r["rule_success"] for r in rows])) if rows else None
+        entry["coverage"] = float(np.mean([r["coverage"] for r in rows])) if rows else None
+        metrics[kind] = entry
     metrics["latency_ms"] = float(np.median([a for a, _ in latencies]) * 1e3) if latencies else None
     metrics["latency_network_ms"] = float(np.median([b for _, b in latencies]) * 1e3) if latencies else None
     return metrics
@@ -299,11 +307,13 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     if not test_ids:
         raise InputError(paths.models / "split.json", "no 'test' list of object ids")
     predictor = Predictor.load(model or paths.models / "l2g.pt", params=params)
+    no_network = {**params, "predict": {**(params.get("predict") or {}), "network_candidates": False}}
+    lines_only = Predictor.load(model or paths.models / "l2g.pt", params=no_network)
     records, latencies, examples = [], [], {}
     with one_thread():
         for oid in tqdm(test_ids, desc="evaluate", unit="object", disable=None):
-            record, grasps, cloud, seconds = evaluate_object(oid, predictor, paths, config,
-                                                             stability_config)
+            record, grasps, cloud, seconds = evaluate_object(oid, predictor, lines_only, paths,
+                                                             config, stability_config)
             records.append(record)
             latencies.append(seconds)
             examples.setdefault(record["kind"], (oid, cloud, grasps[:EXAMPLE_GRASPS]))
@@ -314,6 +324,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     series = {name: {k: [r[key] for r in records if r["kind"] == k] for k in KINDS
                      if any(r["kind"] == k for r in records)}
               for name, key in (("network alone", "stability_ratio_network"),
+                                ("centroid lines + check, no network", "stability_ratio_centroid"),
                                 ("network + physics check", "stability_ratio"))}
     save_figure(draw_stability_ratios(series, config.success_threshold),
                 paths.figures / "stability_ratio.png")

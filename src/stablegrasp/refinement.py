@@ -22,7 +22,7 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
   point nearest its regressed c2; (``antipodes``) through each c1 along its normal, and a c1 on
   an edge also along the edge's other side; and ``centroid_lines`` horizontal lines through the
   centre of mass, evenly spread in azimuth (the intuitive grasps of the paper, which the fingers
-  can close on from above). Each pair found then closes once more along its own axis, the line
+  can close on from above; with ``network_candidates`` off, these alone). Each pair found then closes once more along its own axis, the line
   its two fingers close on;
 * the ``check_pairs`` most nearly antipodal of the network's pairs (the larger of the two
   angles between a contact normal and the grasp axis, a cheap filter) and every centroid pair
@@ -64,10 +64,13 @@ class RefinementConfig:
     ``params.yaml``), with the physics of ``label``.
 
     refine : check and re-rank the network's candidates (False: the network's own order).
+    network_candidates : close lines through the network's candidates (False: the centroid lines
+        alone, which shows what the network adds; the evaluation measures both).
     density : kg/m^3, the mass from the hull's volume (``generate.density``).
     """
 
     refine: bool = True
+    network_candidates: bool = True
     edge_tolerance: float = 0.002
     antipodes: bool = True
     centroid_lines: int = 12
@@ -316,8 +319,10 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
     _, nearest = physics.tree.query(np.asarray(second, dtype=np.float64))
     candidates = np.arange(len(first))
     # Lines (through, direction, origin candidate, checked whatever the filter says).
-    lines = [(points[first], points[first] - points[nearest], candidates, False)]
-    if config.antipodes:
+    lines = []
+    if config.network_candidates:
+        lines.append((points[first], points[first] - points[nearest], candidates, False))
+    if config.network_candidates and config.antipodes:
         lines.append((points[first], physics.normals(first), candidates, False))
         candidate_of = {int(i): k for k, i in reversed(list(enumerate(first)))}
         on_edge, far = physics.edge_rays(first)
@@ -328,6 +333,8 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
         level = np.column_stack([np.cos(azimuth), np.sin(azimuth), np.zeros_like(azimuth)])
         lines.append((np.tile(physics.center, (len(level), 1)), level,
                       np.full(len(level), order[0]), True))
+    if not lines:
+        return []
     # Every line closed at once, then each pair once more along its own axis.
     direction = np.concatenate([d for _, d, _, _ in lines])
     length = np.linalg.norm(direction, axis=1)

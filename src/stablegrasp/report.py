@@ -165,14 +165,21 @@ def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "contacts snapped to the mesh, with the contact normals of the mesh: a face's, or "
             "on an edge the direction of its normal cone nearest the grasp axis) over the best "
             "keypoint pair's S; success@0.9 is the share of objects at 0.9 or more. The "
-            "predictor's grasp is the network's candidates checked by the analytic S on the "
-            "cloud and a short local search (`predict.refine`, `stablegrasp.refinement`); the "
-            "network's own top grasp (its classifier's order) is beside it. L2G's rule-based "
-            "success and coverage (within 25 mm and 30 degrees of a positive) follow:", ""]
+            "predictor's grasp comes from the physics check of the network's candidates "
+            "(`predict.refine`, `stablegrasp.refinement`): pairs closed along lines as finger "
+            "pads would meet the cloud, through the candidates and along horizontal lines "
+            "through the centre of mass, scored by the analytic S on the cloud, with a short "
+            "local search. Beside it, the network's own top grasp (its classifier's order, no "
+            "check) and the check on the centroid lines alone (no network), so that the table "
+            "shows what each part adds. L2G's rule-based success and coverage (within 25 mm and "
+            "30 degrees of a positive) follow:", ""]
     keys = ("stability_ratio", "success_at_0.9", "stability_ratio_network",
-            "success_at_0.9_network", "rule_success", "coverage", "objects")
+            "success_at_0.9_network", "stability_ratio_centroid", "success_at_0.9_centroid",
+            "rule_success", "coverage", "objects")
     out += table(["shape", "mean stability ratio", "success@0.9", "network alone: ratio",
-                  "network alone: success@0.9", "rule success", "coverage", "test objects"],
+                  "network alone: success@0.9", "centroid lines alone: ratio",
+                  "centroid lines alone: success@0.9", "rule success", "coverage",
+                  "test objects"],
                  [[k] + [_get(pred, k, key) for key in keys] for k in KINDS])
     out += [f"Inference: median {fmt(pred.get('latency_ms'))} ms a cloud on one core with the "
             f"physics check, {fmt(pred.get('latency_network_ms'))} ms for the network alone.", ""]

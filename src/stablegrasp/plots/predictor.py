@@ -73,7 +73,7 @@ def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
     dots, ``threshold`` dashed.
 
     series : ``{name: {kind: per-object ratios}}`` (e.g. the network alone, and with the physics
-        check), for the kinds of :data:`KINDS` present.
+        check), for the kinds of :data:`KINDS` present; drawn light to dark in their order.
     """
     kinds = [k for k in KINDS if any(k in by_kind for by_kind in series.values())]
     width = 0.8 / max(len(series), 1)
@@ -83,7 +83,7 @@ def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
             values = np.asarray(by_kind.get(kind, []), dtype=np.float64)
             mean = values.mean() if len(values) else 0.0
             at = x - 0.4 + width * (s + 0.5)
-            ax.bar(at, mean, width=width * 0.9, color=SHAPE_COLOURS[kind], alpha=0.35 + 0.5 * s,
+            ax.bar(at, mean, width=width * 0.9, color=SHAPE_COLOURS[kind], alpha=0.3 + 0.6 * s / max(len(series) - 1, 1),
                    label=name if x == 0 else None, edgecolor="k", lw=0.5)
             ax.annotate(f"{mean:.2f}", (at, mean), ha="center", va="bottom", fontsize=7,
                         xytext=(0, 2), textcoords="offset points")
@@ -93,5 +93,6 @@ def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
     ax.legend(loc="lower right", fontsize=8)
     ax.set_xticks(range(len(kinds)), [k.replace("_", "\n") for k in kinds], fontsize=8)
     ax.set_ylabel("S(predicted top grasp) / S(best keypoint pair)")
-    ax.set_title("Stability ratio on the test objects (light: network alone; dark: with the check)")
+    ax.set_title("Stability ratio on the test objects (bars light to dark: " + "; ".join(series) + ")",
+                 fontsize=9)
     return fig
