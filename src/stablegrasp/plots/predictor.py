@@ -77,7 +77,7 @@ def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
     """
     kinds = [k for k in KINDS if any(k in by_kind for by_kind in series.values())]
     width = 0.8 / max(len(series), 1)
-    fig, ax = plt.subplots(figsize=(8.5, 4))
+    fig, ax = plt.subplots(figsize=(9, 4.6))
     for s, (name, by_kind) in enumerate(series.items()):
         for x, kind in enumerate(kinds):
             values = np.asarray(by_kind.get(kind, []), dtype=np.float64)
@@ -85,14 +85,14 @@ def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
             at = x - 0.4 + width * (s + 0.5)
             ax.bar(at, mean, width=width * 0.9, color=SHAPE_COLOURS[kind], alpha=0.3 + 0.6 * s / max(len(series) - 1, 1),
                    label=name if x == 0 else None, edgecolor="k", lw=0.5)
-            ax.annotate(f"{mean:.2f}", (at, mean), ha="center", va="bottom", fontsize=7,
+            ax.annotate(f"{mean:.2f}", (at, mean), ha="center", va="bottom", fontsize=6,
                         xytext=(0, 2), textcoords="offset points")
             ax.scatter(np.full(len(values), at) + np.linspace(-width / 3, width / 3, len(values)),
                        values, s=5, color="k", zorder=3)
     ax.axhline(threshold, color="k", ls="--", lw=1, label=f"success threshold {threshold:g}")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=len(series) + 1, fontsize=8,
+              frameon=False)
     ax.set_xticks(range(len(kinds)), [k.replace("_", "\n") for k in kinds], fontsize=8)
     ax.set_ylabel("S(predicted top grasp) / S(best keypoint pair)")
-    ax.set_title("Stability ratio on the test objects (bars light to dark: " + "; ".join(series) + ")",
-                 fontsize=9)
+    ax.set_title("Stability ratio on the test objects, mean per shape and each object")
     return fig
