@@ -93,8 +93,12 @@ def test_train_tracks_exports_and_is_deterministic(tmp_path):
 def test_pretrain_writes_loadable_branches(tmp_path):
     paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
     params = tiny_params(tmp_path)
+    params["train"]["threads"] = 2
     losses = pretrain(params, paths.objects, tmp_path / "deco.pt")
     assert np.isfinite(losses["denoising"]) and np.isfinite(losses["contrast"])
+    # Two threads, and the same bytes again (seeded, no per-thread denormal flushing).
+    assert pretrain(params, paths.objects, tmp_path / "again.pt") == losses
+    assert (tmp_path / "again.pt").read_bytes() == (tmp_path / "deco.pt").read_bytes()
     net = L2G(**params["train"]["model"])
     before = net.encoder.fuse_local.weight.clone()
     load_pretrained_encoder(net, tmp_path / "deco.pt")

@@ -88,7 +88,9 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
     """Run both pretext tasks for ``pretrain.epochs``; save the branches; returns the last losses."""
     tp, pp = params["train"], params["pretrain"]
     torch.set_num_threads(int(tp["threads"]) or os.cpu_count() or 1)
-    torch.set_flush_denormal(True)  # subnormal floats are many times slower on a CPU
+    # Subnormals are not flushed here: the flag is per thread, so with two threads a result
+    # depended on which thread computed which chunk, and two runs differed in the last bits.
+    torch.set_flush_denormal(False)
     torch.manual_seed(int_seed(params["base"]["seed"], "pretrain"))
     clouds = load_training_clouds(params, objects_dir)
     net = L2G(**tp["model"])
