@@ -222,9 +222,10 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     profile = next((r.get("params") or {} for r in rows if r.get("name") == "baseline"), {})
     out += ["Each experiment is the defaults with one change, on the reduced profile "
             f"{', '.join(f'`{k}={v}`' for k, v in profile.items()) or '(none)'} (the README's "
-            "Ablations section). On that profile the network trains on a few dozen objects, so "
-            "its column shows the pipeline running, not what the change does to the predictor; "
-            "the labels and the physics answer the questions. Each row ran on the code of the "
+            "Ablations section). On that profile the network trains on a few dozen objects: its "
+            "own ratio (network alone) shows the pipeline running, not what the change does to "
+            "a trained network, and the predictor's ratio (with the physics check) is mostly the "
+            "check's; the labels and the physics answer the questions. Each row ran on the code of the "
             "commit beside it (rows without one were collected before commits were recorded).",
             ""]
 
@@ -241,9 +242,10 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                            _mean(_get(metrics, "label", "holding_fraction")),
                            _mean(_get(metrics, "label", "mean_best_S")),
                            mean_over_shapes(metrics, "simulate", "spearman"),
-                           mean_over_shapes(metrics, "predictor", "stability_ratio")])
+                           mean_over_shapes(metrics, "predictor", "stability_ratio"),
+                           mean_over_shapes(metrics, "predictor", "stability_ratio_network")])
     return out + table(["experiment", "change", "state", "commit", "pairs that hold", "best S",
-                        "Spearman S", "stability ratio"],
+                        "Spearman S", "stability ratio", "network alone"],
                        table_rows) + ["(Means over the six shapes.)", ""]
 
 
