@@ -115,6 +115,9 @@ class _Oracle:
     def __init__(self, root):
         self.root = root
 
+    def with_refinement(self, **changes):
+        return self
+
     def predict(self, points, top=None, refine=None):
         from stablegrasp.grasp import Grasp
 

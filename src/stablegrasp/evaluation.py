@@ -307,8 +307,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     if not test_ids:
         raise InputError(paths.models / "split.json", "no 'test' list of object ids")
     predictor = Predictor.load(model or paths.models / "l2g.pt", params=params)
-    no_network = {**params, "predict": {**(params.get("predict") or {}), "network_candidates": False}}
-    lines_only = Predictor.load(model or paths.models / "l2g.pt", params=no_network)
+    lines_only = predictor.with_refinement(network_candidates=False)
     records, latencies, examples = [], [], {}
     with one_thread():
         for oid in tqdm(test_ids, desc="evaluate", unit="object", disable=None):

@@ -19,6 +19,7 @@ best first.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import pickle
 import zipfile
 from dataclasses import dataclass
@@ -72,6 +73,11 @@ class Predictor:
 
     def __post_init__(self) -> None:
         self.net.eval()
+
+    def with_refinement(self, **changes) -> "Predictor":
+        """The same network with its physics check changed (``RefinementConfig`` fields)."""
+        return dataclasses.replace(self, refinement=dataclasses.replace(
+            self.refinement or RefinementConfig(), **changes))
 
     @classmethod
     def load(cls, path: str | Path | None = None, seed: int | None = None,

@@ -18,17 +18,16 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
   along it; pressed ``pad_depth`` in, it touches the patch of points within that depth, and the
   contact is the patch's point nearest its centre (on a convex surface, where the line leaves
   the cloud; on a vertex, the vertex; a line that grazes a face closes on the face's boundary,
-  a rim or an edge). The lines: through each c1 and the cloud
-  point nearest its regressed c2; (``antipodes``) through each c1 along its normal, and a c1 on
-  an edge also along the edge's other side; and ``centroid_lines`` horizontal lines through the
-  centre of mass, evenly spread in azimuth (the intuitive grasps of the paper, which the fingers
-  can close on from above; with ``network_candidates`` off, these alone). Each pair found then closes once more along its own axis, the line
-  its two fingers close on;
+  a rim or an edge). The lines: through each c1 and the cloud point nearest its regressed c2;
+  (``antipodes``) through each c1 along its normal, and a c1 on an edge also along the edge's
+  other side; and ``centroid_lines`` horizontal lines through the centre of mass, evenly spread
+  in azimuth (the intuitive grasps of the paper, which the fingers can close on from above;
+  with ``network_candidates`` off, these alone). Each pair found then closes once more along
+  its own axis, the line its two fingers close on;
 * the ``check_pairs`` most nearly antipodal of the network's pairs (the larger of the two
   angles between a contact normal and the grasp axis, a cheap filter) and every centroid pair
-  get S on the first ``coarse_directions``
-  directions of the set (a prefix estimate: :mod:`stablegrasp.mechanics.stability` measures
-  its error);
+  get S on the first ``coarse_directions`` directions of the set (a prefix estimate:
+  :mod:`stablegrasp.mechanics.stability` measures its error);
 * the ``search_pairs`` best then climb: each step moves one contact at a time to each of its
   ``search_moves`` cloud points nearest to a step of ``search_step`` metres along the surface's
   tangent directions, and keeps the best pair, for at most ``search_steps`` steps;
@@ -38,9 +37,8 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
 The grasps come back ordered by S, best first; the network's score breaks ties and orders the
 pairs with S = 0 after those that hold, and the pairs the filter left unchecked (S = NaN) come
 last in the network's order. A pair keeps the approach angle of the candidate it came from (a
-centroid pair, that of the network's best-scored candidate). The
-cost is the network's forward pass plus some tens of pair evaluations
-(``benchmarks/bench_inference.py`` times both).
+centroid pair, that of the network's best-scored candidate). The cost is the network's forward
+pass plus some tens of pair evaluations (``benchmarks/bench_inference.py`` times both).
 """
 
 from __future__ import annotations
@@ -253,11 +251,12 @@ class CloudPhysics:
     def edge_rays(self, indices) -> tuple[np.ndarray, np.ndarray]:
         """The points of ``indices`` on an edge and, for each, its edge normal farthest from its
         own normal: ``(e,)`` int and ``(e, 3)``, the other side of the edge to push through."""
-        sharp = self._sharp_normals(np.asarray(indices, dtype=np.int64))
+        indices = np.asarray(indices, dtype=np.int64)
+        sharp = self._sharp_normals(indices)
         on_edge = [k for k, normals in enumerate(sharp) if len(normals)]
-        own = self.normals(np.asarray(indices, dtype=np.int64)[on_edge])
+        own = self.normals(indices[on_edge])
         far = [sharp[k][int(np.argmin(sharp[k] @ n))] for k, n in zip(on_edge, own)]
-        return np.asarray(indices, dtype=np.int64)[on_edge], np.array(far).reshape(-1, 3)
+        return indices[on_edge], np.array(far).reshape(-1, 3)
 
     def misalignment(self, pairs) -> np.ndarray:
         """``(m,)`` radians: for each pair ``(i, j)``, the larger angle between a contact's normal
@@ -361,9 +360,8 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
     # The cheap filter: the most nearly antipodal pairs are checked (stable: network order breaks
     # ties), and the centroid pairs all are.
     checked = np.argsort(physics.misalignment([(p.i, p.j) for p in pairs]), kind="stable")
-    checked = np.union1d(checked[:config.check_pairs],
-                         [k for k, p in enumerate(pairs) if (min(p.i, p.j), max(p.i, p.j)) in always])
-    checked = checked.astype(np.int64)
+    forced = np.array([k for k, key in enumerate(seen) if key in always], dtype=np.int64)
+    checked = np.union1d(checked[:config.check_pairs], forced)
     S = physics.stability([(pairs[k].i, pairs[k].j) for k in checked], config.coarse_directions)
     for k, value in zip(checked, S):
         pairs[k] = dataclasses.replace(pairs[k], S=float(value))

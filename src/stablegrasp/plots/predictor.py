@@ -83,7 +83,8 @@ def draw_stability_ratios(series: Mapping[str, Mapping[str, Sequence[float]]],
             values = np.asarray(by_kind.get(kind, []), dtype=np.float64)
             mean = values.mean() if len(values) else 0.0
             at = x - 0.4 + width * (s + 0.5)
-            ax.bar(at, mean, width=width * 0.9, color=SHAPE_COLOURS[kind], alpha=0.3 + 0.6 * s / max(len(series) - 1, 1),
+            ax.bar(at, mean, width=width * 0.9, color=SHAPE_COLOURS[kind],
+                   alpha=0.3 + 0.6 * s / max(len(series) - 1, 1),
                    label=name if x == 0 else None, edgecolor="k", lw=0.5)
             ax.annotate(f"{mean:.2f}", (at, mean), ha="center", va="bottom", fontsize=6,
                         xytext=(0, 2), textcoords="offset points")
