@@ -10,7 +10,7 @@ from helpers_model import box_cloud, write_dataset
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import grasp_rotation
 from stablegrasp.model import L2G, denormalise, normalise, resample, split_objects
-from stablegrasp.model.deco import DeCoEncoder, gather, knn, tree_neighbours
+from stablegrasp.model.deco import DeCoEncoder, GraphConv, gather, inference_kernels, knn
 from stablegrasp.model.losses import (hand_frames, prediction_loss, rotation_angle,
                                       simplification_loss)
 from stablegrasp.model.targets import approach_angle, grasp_targets
@@ -40,11 +40,11 @@ def test_knn_sorted_and_excludes_self_even_with_repeats():
     assert torch.allclose(d[..., 0], brute.min(-1).values, atol=1e-5)
 
 
-def test_tree_neighbours_are_the_dense_neighbours_and_leave_training_alone():
+def test_inference_kernels_give_the_dense_neighbours_and_leave_training_alone():
     x = unit_cloud(2, 300, seed=3)
     x[:, 1] = x[:, 0]  # a repeated point: the other copy is its nearest, never itself
     dense = knn(x, 8, exclude_self=True)
-    with tree_neighbours():
+    with inference_kernels():
         tree = knn(x, 8, exclude_self=True)
         assert not (tree == torch.arange(300)[None, :, None]).any()
         assert (tree[:, 0, 0] == 1).all()
@@ -57,10 +57,31 @@ def test_tree_neighbours_are_the_dense_neighbours_and_leave_training_alone():
     net = L2G(**TINY).eval()
     with torch.inference_mode():
         plain = net(x)
-        with tree_neighbours():
+        with inference_kernels():
             fast = net(x)
     assert torch.equal(plain["c1_index"], fast["c1_index"])
     assert torch.allclose(plain["score"], fast["score"], atol=1e-5)
+
+
+def test_compiled_graph_conv_is_the_dense_one_and_only_without_autograd():
+    torch.manual_seed(0)
+    layer = GraphConv(24, 6)
+    h = torch.randn(2, 120, 24)
+    idx = knn(h, 8, exclude_self=True)
+    with torch.no_grad():
+        dense = layer(h, idx)
+        with inference_kernels():
+            fast = layer(h, idx)
+    assert fast.shape == (2, 120, 24) and fast.dtype == torch.float32
+    assert torch.allclose(fast, dense, atol=1e-5, rtol=1e-5)
+    with torch.no_grad():  # the messages matter: without them the output moves well past 1e-5
+        layer.u.weight.zero_()
+        assert (layer(h, idx) - dense).abs().max() > 1e-2
+    # Where autograd records (training), the block changes nothing, bit for bit.
+    layer = GraphConv(24, 6)
+    with inference_kernels():
+        trained = layer(h, idx)
+    assert trained.requires_grad and torch.equal(trained.detach(), layer(h, idx).detach())
 
 
 @pytest.mark.parametrize("graph", ["static", "dynamic"])

@@ -32,7 +32,7 @@ import torch
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
 from stablegrasp.model import L2G, denormalise, normalise, resample
-from stablegrasp.model.deco import tree_neighbours
+from stablegrasp.model.deco import inference_kernels
 from stablegrasp.params import REPO_ROOT, load_params, rng
 from stablegrasp.refinement import RefinementConfig, check_candidates
 from stablegrasp.storage import load_json
@@ -132,7 +132,7 @@ class Predictor:
         sample = resample(cloud, count=self.points, rng=rng(self.seed, *RESAMPLE_STREAM))
         normalised, centre, scale = normalise(sample)
         normalised = np.ascontiguousarray(normalised, dtype=np.float32)
-        with torch.inference_mode(), flushed_denormals(), tree_neighbours():
+        with torch.inference_mode(), flushed_denormals(), inference_kernels():
             out = self.net(torch.from_numpy(normalised)[None])
         nearest = out["c1_index"][0].numpy()
         c2, cos_theta, score = (out[k][0].double().numpy() for k in ("c2", "cos_theta", "score"))

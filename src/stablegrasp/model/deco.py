@@ -24,6 +24,7 @@ from typing import Iterator
 
 import numpy as np
 import torch
+from numba import njit
 from scipy.spatial import cKDTree
 from torch import nn
 
@@ -35,21 +36,33 @@ EDGE_DAMPING = 10.0
 GRAPHS = ("static", "dynamic")
 
 
-#: Inside :func:`tree_neighbours`: the encoder's xyz graphs come from a k-d tree.
-_TREE_GRAPHS = contextvars.ContextVar("tree_graphs", default=False)
+#: Inside :func:`inference_kernels`: compiled paths for the encoder at inference.
+_INFERENCE_KERNELS = contextvars.ContextVar("inference_kernels", default=False)
 
 
 @contextlib.contextmanager
-def tree_neighbours() -> Iterator[None]:
-    """Inside the block, :func:`knn` of a CPU point set with itself (``exclude_self``, 3
-    channels, no autograd) uses scipy's k-d tree: the same neighbours, nearest first, up to ties
-    within float32 rounding, in a fifth of the time of the dense distance matrix on 2000 points
-    (inference only: training and validation keep the dense path, bit for bit)."""
-    token = _TREE_GRAPHS.set(True)
+def inference_kernels() -> Iterator[None]:
+    """Inside the block, and only where no autograd is recorded on a CPU tensor, the encoder takes
+    two compiled paths that compute the same function as the dense one up to float32 rounding
+    (inference only: training and validation keep the dense path, bit for bit):
+
+    * :func:`knn` of a point set with itself (``exclude_self``, 3 channels) uses scipy's k-d tree:
+      the same neighbours, nearest first, up to ties within float32 rounding, in a fifth of the
+      time of the dense distance matrix on 2000 points;
+    * :class:`GraphConv` sums its messages in one numba loop over the edges
+      (:func:`_graph_messages`) instead of building four ``(B, N, k, C)`` edge tensors.
+    """
+    token = _INFERENCE_KERNELS.set(True)
     try:
         yield
     finally:
-        _TREE_GRAPHS.reset(token)
+        _INFERENCE_KERNELS.reset(token)
+
+
+def _compiled(*tensors: torch.Tensor) -> bool:
+    """Whether :func:`inference_kernels` applies to these tensors here."""
+    return (_INFERENCE_KERNELS.get() and not torch.is_grad_enabled()
+            and all(t.device.type == "cpu" for t in tensors))
 
 
 def _tree_knn(x: torch.Tensor, k: int) -> torch.Tensor:
@@ -71,9 +84,8 @@ def knn(x: torch.Tensor, k: int, queries: torch.Tensor | None = None,
     queries : ``(B, Q, C)``, default ``x``. With ``exclude_self`` (queries = x) a point is never its
     own neighbour, even when the cloud holds repeated points.
     """
-    if (_TREE_GRAPHS.get() and queries is None and exclude_self and x.shape[-1] == 3
-            and x.device.type == "cpu" and not (torch.is_grad_enabled() and x.requires_grad)
-            and k < x.shape[1]):
+    if (queries is None and exclude_self and x.shape[-1] == 3 and k < x.shape[1]
+            and _compiled(x)):
         return _tree_knn(x, k)
     q = x if queries is None else queries
     # |q|^2 is the same along a row, so |x_j|^2 - 2 q.x_j orders the neighbours as well.
@@ -103,6 +115,35 @@ def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     return x.reshape(b * n, c).index_select(0, flat.reshape(-1)).view(*idx.shape, c)
 
 
+@njit(cache=True, fastmath={"reassoc", "contract"}, error_model="numpy")
+def _graph_messages(h, idx, ph, qh, damping):
+    """``sum_j exp(-|h_j - h_i|^2 / damping) (ph_j - ph_i) qh_j`` over the neighbours j of i.
+
+    h : (B, N, C), idx : (B, N, k), ph and qh : (B, N, r), float32; returns (B, N, r) float32.
+    The squared distances and the sums accumulate in float64.
+    """
+    b_count, n, c = h.shape
+    k = idx.shape[2]
+    r = ph.shape[2]
+    out = np.zeros((b_count, n, r), dtype=np.float32)
+    acc = np.empty(r, dtype=np.float64)
+    for b in range(b_count):
+        for i in range(n):
+            acc[:] = 0.0
+            for jj in range(k):
+                j = idx[b, i, jj]
+                e2 = 0.0
+                for ch in range(c):
+                    d = np.float64(h[b, j, ch]) - np.float64(h[b, i, ch])
+                    e2 += d * d
+                w = np.exp(-e2 / damping)
+                for q in range(r):
+                    acc[q] += w * (np.float64(ph[b, j, q]) - np.float64(ph[b, i, q])) * qh[b, j, q]
+            for q in range(r):
+                out[b, i, q] = acc[q]
+    return out
+
+
 class GraphConv(nn.Module):
     """One GPDNet-style graph convolution at width C with a rank-r edge-conditioned operator.
 
@@ -124,11 +165,16 @@ class GraphConv(nn.Module):
     def forward(self, h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """h : (B, N, C), idx : (B, N, k) neighbours; returns (B, N, C)."""
         k = idx.shape[-1]
-        with torch.no_grad():
-            e2 = ((gather(h, idx) - h[:, :, None, :]) ** 2).sum(-1, keepdim=True)
-        ph = self.p(h)
-        pe = gather(ph, idx) - ph[:, :, None, :]
-        messages = (torch.exp(-e2 / EDGE_DAMPING) * pe * gather(self.q(h), idx)).sum(2)
+        ph, qh = self.p(h), self.q(h)
+        if _compiled(h) and h.dtype == torch.float32:
+            messages = torch.from_numpy(_graph_messages(
+                h.contiguous().numpy(), idx.contiguous().numpy(), ph.contiguous().numpy(),
+                qh.contiguous().numpy(), EDGE_DAMPING))
+        else:
+            with torch.no_grad():
+                e2 = ((gather(h, idx) - h[:, :, None, :]) ** 2).sum(-1, keepdim=True)
+            pe = gather(ph, idx) - ph[:, :, None, :]
+            messages = (torch.exp(-e2 / EDGE_DAMPING) * pe * gather(qh, idx)).sum(2)
         return self.act((self.u(messages) + self.self_loop(h)) / (k + 1) + self.bias)
 
 
