@@ -141,7 +141,8 @@ evaluate:
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
   objects_per_shape: 5         # test objects per shape for the four grasps (medians over them)
-  validity_grasps: 30          # keypoint pairs per shape, spread over the quantiles of S
+  validity_grasps: 30          # keypoint pairs per shape, spread over the quantiles of S ...
+  validity_objects: 1          # ... of this many of its objects (1: many grasps of one object; S compares within one)
   approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
   mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass
   tolerance: 0.02              # kg

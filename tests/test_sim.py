@@ -205,6 +205,15 @@ def test_validity_pairs_span_the_range_of_S():
     assert values[0] == positive.min() and values[-1] == positive.max()
 
 
+def test_validity_grasps_go_to_the_first_objects():
+    from stablegrasp.sim.experiments import validity_shares
+
+    assert validity_shares(30, 5, 1) == [30, 0, 0, 0, 0]
+    assert validity_shares(30, 4, 4) == [8, 8, 7, 7]
+    assert validity_shares(7, 2, 9) == [4, 3]
+    assert validity_shares(5, 0, 1) == []
+
+
 def test_random_antipodal_pair_is_seeded_and_antipodal():
     from helpers_sim import box_keypoints
 
@@ -241,5 +250,6 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3
+    assert {"spearman", "spearman_epsilon", "spearman_literal"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}

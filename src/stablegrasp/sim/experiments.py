@@ -6,18 +6,24 @@ and Fig. 10 of the paper.
   from ``data/objects/index.json``, logged as such.
 * **Four grasps** per object (``grasps``): network (when a trained model loads; otherwise null),
   analytic best, intuitive, random antipodal. Per shape the medians over the objects.
-* **Validity.** ``validity_grasps`` keypoint pairs per shape, shared out over its objects,
-  spanning the range of S; Spearman's rho of S (and, beside it, of Ferrari-Canny epsilon) with the
-  critical mass over the feasible ones (a grasp the Panda cannot execute says nothing about S).
-  S and epsilon are the model's (``mechanics.pair_labels``) on the snapped contacts, with the
-  object radius taken over the keypoints as the labels take it.
+* **Validity.** ``validity_grasps`` keypoint pairs per shape, spanning the range of S, shared out
+  over the shape's first ``validity_objects`` objects (default 1: many grasps of one object, as
+  ``../shared/design/evaluation.md`` asks, since S compares grasps within one object and the
+  critical mass also follows the object's mass; an object with fewer distinct pairs than its
+  share passes the rest to the next test object); Spearman's rho with the critical mass over the
+  feasible ones (a grasp the Panda cannot execute says nothing about S) of S and, beside it, of
+  the Ferrari-Canny epsilon and of the paper's literal measure
+  (``mechanics.literal_pair_stability``), so the report shows which of the three predicts the
+  physics best. S and epsilon are the model's (``mechanics.pair_labels``) on the snapped
+  contacts, with the object radius taken over the keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
 * Every bisection runs in a joblib worker (``n_jobs``), results in input order, so the output is
   the same for any number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
-"random": kg (medians), "spearman", "spearman_epsilon", "validity_grasps", "infeasible", ...},
+"random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "validity_grasps",
+"infeasible", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S and critical mass).
 """
@@ -74,7 +80,7 @@ class Paths(StagePaths):
 class Job:
     """One grasp to bisect: its group ("grasp", "validity", "fig10"), kind, name, the object's
     id and index, contacts (3,) snapped with normals (3,), the angles to try, and the model's S
-    and epsilon of the pair."""
+    and epsilon of the pair (and for validity pairs the paper's literal measure, else None)."""
 
     group: str
     kind: str
@@ -88,6 +94,7 @@ class Job:
     angles: tuple[float, ...]
     S: float
     epsilon: float
+    literal: float | None = None
 
 
 def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple[float, ...],
@@ -156,20 +163,21 @@ class _Builder:
 
     def add(self, group: str, kind: str, name: str, index: int, mesh: trimesh.Trimesh,
             c1: np.ndarray, c2: np.ndarray, radius: float, first_angle: float | None = None) -> None:
-        from stablegrasp.mechanics import pair_labels
+        from stablegrasp.mechanics import literal_pair_stability, pair_labels
 
         obj = self.objects[index]
         p1, o1, p2, o2 = grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2),
                                                 self.edge_tolerance)
-        S, eps, _ = pair_labels(p1, o1, p2, o2, center=obj.center_of_mass, mass=obj.mass,
-                                config=self.stability, radius=radius)
+        model = dict(center=obj.center_of_mass, mass=obj.mass, config=self.stability, radius=radius)
+        S, eps, _ = pair_labels(p1, o1, p2, o2, **model)
+        literal = literal_pair_stability(p1, o1, p2, o2, **model) if group == "validity" else None
         angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
         self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles,
-                             float(S), float(eps)))
+                             float(S), float(eps), literal))
 
 
 def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
-                     predictor, validity_count: int) -> None:
+                     predictor, validity_count: int) -> int:
     source = params["train"]["cloud_source"]
     seed = int(params["base"]["seed"])
     mesh = load_mesh(paths.objects / oid / "mesh.obj")
@@ -194,8 +202,18 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
                                             rng(seed, "simulate", oid, "random"))
     if pair is not None:
         builder.add("grasp", kind, "random", index, mesh, points[pair[0]], points[pair[1]], radius)
-    for i, j in grasp_sets.validity_pairs(labels["S"], points, validity_count):
+    pairs = grasp_sets.validity_pairs(labels["S"], points, validity_count)
+    for i, j in pairs:
         builder.add("validity", kind, f"{i}-{j}", index, mesh, points[i], points[j], radius)
+    return len(pairs)
+
+
+def validity_shares(count: int, objects: int, spread: int) -> list[int]:
+    """How many of ``count`` validity grasps each of ``objects`` objects is asked for: shared out
+    as evenly as possible over the first ``spread`` of them (at least one), none for the rest.
+    (An object with fewer pairs than its share passes the shortfall on to the next one.)"""
+    spread = max(1, min(spread, objects))
+    return [count // spread + (k < count % spread) if k < spread else 0 for k in range(objects)]
 
 
 def fig10_pairs(size: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -237,6 +255,7 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
         masses = [r["critical_mass"] for _, r in valid]
         entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
         entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
+        entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
@@ -313,9 +332,11 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     predictor = _load_predictor(paths, params)
     for kind in KINDS:
         ids = chosen.get(kind, [])
-        for k, oid in enumerate(ids):
-            share = int(sim["validity_grasps"]) // len(ids) + (k < int(sim["validity_grasps"]) % len(ids))
-            _add_test_object(builder, oid, kind, paths, params, predictor, share)
+        shares = validity_shares(int(sim["validity_grasps"]), len(ids), int(sim["validity_objects"]))
+        shortfall = 0
+        for oid, share in zip(ids, shares):
+            asked = share + shortfall
+            shortfall = asked - _add_test_object(builder, oid, kind, paths, params, predictor, asked)
     density = float(params["generate"]["density"])
     for index, size, _, _ in FIG10:
         mesh = box_mesh(np.asarray(size), [0.0, 0.0, size[2] / 2])
