@@ -100,6 +100,26 @@ def test_ramp_and_ball_touch_nothing_but_each_other_before_the_roll(size, axis):
     assert touching["ramp"] == {ball}
 
 
+def test_ball_meets_the_object_at_the_fixed_offset_from_the_grasp_line():
+    size = (0.03, 0.02, 0.06)
+    height = 0.045  # the grasp line 15 mm above the centre of mass
+    seen = {}
+
+    def hook(world, phase, ball):
+        if phase == "impact":
+            seen["ball"] = np.array(p.getBasePositionAndOrientation(ball, physicsClientId=world.client)[0])
+            seen["com"] = world.object_pose()[:3, 3]
+            seen["line_z"] = robot.grasp_frame(world)[0][2]
+
+    config = SimConfig()
+    assert run_trial(box(size, 0.1), centre_grasp(size, 0, height=height), 0.05, config,
+                     snapshot=hook).impacted
+    # Along the grasp axis (x here): aim_along_axis from the centre of mass; vertically:
+    # aim_below under the grasp line, not under the centre of mass.
+    assert abs(seen["ball"][0] - seen["com"][0]) == pytest.approx(config.aim_along_axis, abs=2e-3)
+    assert seen["line_z"] - seen["ball"][2] == pytest.approx(config.aim_below, abs=2e-3)
+
+
 def test_heavier_ball_fails_where_lighter_survives():
     grasp = centre_grasp()
     assert run_trial(box(), grasp, 0.02, SimConfig()).survived

@@ -167,16 +167,23 @@ def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
     fc = bool(force_closure(points[0], outward[0], points[1], outward[1], config.mu))
     wrench = contact_wrench_matrices(points, outward, c)
     G, wg = pair_domain(wrench, span, radius, mass, config)
+    S, eps = _domain_stability(G, wg, config, dirs, domain.direction_weights(dirs), epsilon=True)
+    return S, eps, fc
+
+
+def _domain_stability(G: np.ndarray, wg: np.ndarray, config: StabilityConfig, dirs: np.ndarray,
+                      phi: np.ndarray, epsilon: bool) -> tuple[float, float]:
+    """(S, epsilon) of one pair's domain (``pair_domain``'s G (6, 8) and w_g (6,)) on the
+    directions ``dirs`` (K, 6) with their weights ``phi`` (K,); epsilon is 0 unless asked for
+    (the general-alpha path always computes it)."""
     if config.torsion_alpha != 2.0:
-        S, eps = torsion.pair_stability_general(G, wg, config, dirs)
-        return S, eps, fc
+        return torsion.pair_stability_general(G, wg, config, dirs)
     pair = _factor(G * np.tile(_scaled_columns(config), 2), wg, config.mu)
     if not pair.holds:
-        return 0.0, 0.0, fc
-    phi = domain.direction_weights(dirs)
+        return 0.0, 0.0
     total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)
-    S = SPHERE_AREA * total / len(dirs)
-    return S, _epsilon(pair, config.mu, dirs, rho_min, dirs[k_min]), fc
+    eps = _epsilon(pair, config.mu, dirs, rho_min, dirs[k_min]) if epsilon else 0.0
+    return SPHERE_AREA * total / len(dirs), eps
 
 
 def pair_stability(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
@@ -205,16 +212,10 @@ def pairs_stability(points, normals, pairs, *, center, mass: float, config: Stab
     wrench = contact_wrench_matrices(pts, nrm, c)
     spans = np.linalg.norm(pts[index[:, 1]] - pts[index[:, 0]], axis=1)
     phi = domain.direction_weights(dirs)
-    scale = np.tile(_scaled_columns(config), 2)
     out = np.zeros(len(index))
     for k, ((i, j), span) in enumerate(zip(index, spans)):
         G, wg = pair_domain(wrench[[i, j]], span, radius, mass, config)
-        if config.torsion_alpha != 2.0:
-            out[k] = torsion.pair_stability_general(G, wg, config, dirs)[0]
-            continue
-        pair = _factor(G * scale, wg, config.mu)
-        if pair.holds:
-            out[k] = SPHERE_AREA * _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)[0] / len(dirs)
+        out[k] = _domain_stability(G, wg, config, dirs, phi, epsilon=False)[0]
     return out
 
 
