@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_inference.py [--model models/l2g.pt] [--clouds 20] [--profile]
 
 Times :meth:`stablegrasp.inference.Predictor.predict` (resampling, normalisation, the network,
-snapping and the grasp frames) with ``torch.set_num_threads(1)``, after a warm-up, on the test
+snapping and the grasp frames) on one core (``inference.one_core``), after a warm-up, on the test
 clouds of the pipeline when they exist (else synthetic box clouds of 2000 points). Without a
 trained model it times a randomly initialised network of the default config: the cost is the same.
 Both orders are timed in the same run, interleaved cloud by cloud: the network's own
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from stablegrasp.inference import DEFAULT_MODEL, DEFAULT_POINTS, Predictor
+from stablegrasp.inference import DEFAULT_MODEL, DEFAULT_POINTS, Predictor, one_core
 from stablegrasp.params import REPO_ROOT, load_params, rng
 
 PAPER_SECONDS = 0.5
@@ -93,7 +93,12 @@ def main() -> None:
 
     params = load_params()
     seed = int(params["base"]["seed"])
-    torch.set_num_threads(1)
+    with one_core():
+        run(args, seed, params)
+
+
+def run(args: argparse.Namespace, seed: int, params: dict) -> None:
+    """Time and print (see the module docstring), inside :func:`one_core`."""
     predictor, what = _predictor(args.model, seed)
     clouds, where = _clouds(args.clouds, seed, params["train"]["cloud_source"])
     for cloud in clouds[:WARMUP]:
@@ -107,7 +112,8 @@ def main() -> None:
             predictor.predict(cloud, top=1, refine=refine)
             times[refine].append((time.perf_counter() - start) * 1e3)
             cpu[refine].append((time.thread_time() - start_cpu) * 1e3)
-    print(f"model: {what}; {len(clouds)} {where}; N = {predictor.points}; torch threads = 1")
+    print(f"model: {what}; {len(clouds)} {where}; N = {predictor.points}; one core "
+          "(torch and BLAS threads = 1)")
     for refine, name in ((False, "network only"), (True, "network + physics check")):
         median = statistics.median(times[refine])
         print(f"{name}: latency per cloud median {median:.1f} ms, min {min(times[refine]):.1f}, "

@@ -242,3 +242,15 @@ def test_repeated_points_of_a_small_cloud_give_one_grasp_each():
     grasps = Predictor(net=_EveryPoint(), points=64, seed=1).predict(cloud, top=None)
     assert len(grasps) == 30
     assert all(g.theta == pytest.approx(np.pi / 2) for g in grasps)
+
+
+def test_one_core_limits_torch_and_blas_and_restores_them():
+    from threadpoolctl import threadpool_info
+
+    from stablegrasp.inference import one_core
+
+    torch.set_num_threads(2)
+    with one_core():
+        assert torch.get_num_threads() == 1
+        assert all(pool["num_threads"] == 1 for pool in threadpool_info())
+    assert torch.get_num_threads() == 2

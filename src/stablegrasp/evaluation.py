@@ -23,13 +23,12 @@ c1 and c2 does not matter). The ground truth is the training's own
 (:func:`stablegrasp.model.targets.grasp_targets`: label S / S_max at least
 ``train.positive_ratio``, each with its collision-free approach closest to straight down). The
 rule success is that rate over the top grasps, the coverage the fraction of positives matched by
-some candidate. Latency is the median time of
-:meth:`Predictor.predict` over the test clouds on one torch thread, with and without the check.
+some candidate. Latency is the median time of :meth:`Predictor.predict` over the test clouds on
+one core (:func:`~stablegrasp.inference.one_core`), with and without the check.
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import io
@@ -37,7 +36,6 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import torch
@@ -46,7 +44,7 @@ from tqdm import tqdm
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
-from stablegrasp.inference import Predictor
+from stablegrasp.inference import Predictor, one_core
 from stablegrasp.layout import StagePaths
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
@@ -186,17 +184,6 @@ def positive_grasps(S: np.ndarray, keypoints: np.ndarray, cloud: np.ndarray,
             for (a, b), t in zip(targets.positives, targets.positive_theta)]
 
 
-@contextlib.contextmanager
-def one_thread() -> Iterator[None]:
-    """Run torch on one thread inside the block (the latency figure is for one core)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 def _load_mesh(path: Path) -> trimesh.Trimesh:
     try:
         mesh = trimesh.load(path, force="mesh")
@@ -309,7 +296,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     predictor = Predictor.load(model or paths.models / "l2g.pt", params=params)
     lines_only = predictor.with_refinement(network_candidates=False)
     records, latencies, examples = [], [], {}
-    with one_thread():
+    with one_core():
         for oid in tqdm(test_ids, desc="evaluate", unit="object", disable=None):
             record, grasps, cloud, seconds = evaluate_object(oid, predictor, lines_only, paths,
                                                              config, stability_config)

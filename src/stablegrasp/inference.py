@@ -173,6 +173,23 @@ def flushed_denormals() -> Iterator[None]:
         torch.set_flush_denormal(False)
 
 
+@contextlib.contextmanager
+def one_core() -> Iterator[None]:
+    """Run the predictor on one core inside the block, as its latency figure is stated: torch on
+    one thread, and numpy's and scipy's BLAS and OpenMP pools too (``threadpoolctl``; with a second
+    BLAS thread the check waits on whichever core is busy: 88 ms against 66 ms a cloud while
+    another process holds the other core)."""
+    from threadpoolctl import threadpool_limits
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def validate_cloud(points: np.ndarray) -> np.ndarray:
     """``points`` as ``(n, 3)`` float64, or an :class:`InputError` saying what is wrong."""
     cloud = np.asarray(points, dtype=np.float64)
