@@ -126,7 +126,6 @@ class CloudPhysics:
         self._normals = np.zeros_like(points)
         self._fitted = np.zeros(len(points), dtype=bool)
         self._sharp: dict[int, np.ndarray] = {}
-        self._balls: dict[int, np.ndarray] = {}
         self._scores: dict[tuple[int, int, int], float] = {}
 
     def normals(self, indices) -> np.ndarray:
@@ -147,21 +146,13 @@ class CloudPhysics:
             self._fitted[todo] = True
         return self._normals[indices]
 
-    def _reach(self, indices) -> list[np.ndarray]:
-        """For each point of ``indices``, the cloud points within ``edge_tolerance`` of it (the
-        pad's reach; itself included), cached."""
-        todo = [int(i) for i in np.unique(indices) if int(i) not in self._balls]
-        if todo:
-            balls = self.tree.query_ball_point(self.points[todo], self.config.edge_tolerance)
-            self._balls.update((i, np.asarray(b, dtype=np.int64)) for i, b in zip(todo, balls))
-        return [self._balls[int(i)] for i in indices]
-
     def _sharp_normals(self, indices: np.ndarray) -> list[np.ndarray]:
         """For each point of ``indices``, the :func:`~stablegrasp.surface.edge_normals` among the
         fitted normals within ``edge_tolerance`` of it (``(e, 3)``, often empty); cached."""
         todo = [int(i) for i in np.unique(indices) if int(i) not in self._sharp]
         if todo:
-            balls = self._reach(todo)
+            balls = [np.asarray(b, dtype=np.int64) for b in
+                     self.tree.query_ball_point(self.points[todo], self.config.edge_tolerance)]
             self.normals(np.unique(np.concatenate(balls)))
             for i, ball in zip(todo, balls):
                 self._sharp[i] = edge_normals(self._normals[i], self._normals[ball],
