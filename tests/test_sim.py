@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pybullet as p
@@ -273,3 +274,37 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert {"spearman", "spearman_epsilon", "spearman_literal"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
+
+
+def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):
+    """predict's whole --json output is accepted (its top grasp), and a mesh centred at the
+    origin is moved up with its grasp, the shift reported, instead of starting in the table."""
+    trimesh.creation.box(extents=BOX).export(tmp_path / "box.obj")
+    top = dict(zip(("c1", "c2"), ([BOX[0] / 2, 0.0, 0.0], [-BOX[0] / 2, 0.0, 0.0])), angle=np.pi / 2)
+    far = {**top, "c1": [0.3, 0.0, 0.0]}
+    (tmp_path / "pred.json").write_text(json.dumps({"grasps": [top, far]}), encoding="utf-8")
+    argv = ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "pred.json"),
+            "--json", "--mass", "0.025"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["table_shift"] == pytest.approx(BOX[2] / 2)
+    assert out["held"] is True and out["critical_mass"] > 0.0
+
+
+@pytest.mark.parametrize("grasp, problem", [
+    ({"c1": [0.3, 0.0, 0.0], "c2": [-BOX[0] / 2, 0.0, 0.0], "angle": 1.5}, "c1 lies 2.. mm from"),
+    ({"c1": [BOX[0] / 2, 0.0, 0.0], "c2": [-BOX[0] / 2, 0.0, 0.0], "angle": 4.0}, r"angle must be in \[0, pi\]"),
+    ({"grasps": []}, "non-empty list"),
+])
+def test_cli_refuses_grasps_off_the_mesh_or_from_below(tmp_path, capsys, grasp, problem):
+    trimesh.creation.box(extents=BOX).export(tmp_path / "box.obj")
+    (tmp_path / "g.json").write_text(json.dumps(grasp), encoding="utf-8")
+    assert main(["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "g.json")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and re.search(problem, captured.err)
+
+
+def test_mesh_in_millimetres_is_refused(tmp_path):
+    trimesh.creation.box(extents=np.asarray(BOX) * 1000).export(tmp_path / "mm.obj")
+    with pytest.raises(InputError, match="millimetres"):
+        load_mesh(tmp_path / "mm.obj")

@@ -106,26 +106,34 @@ def predict(
 @app.command("critical-mass")
 def critical_mass(
     mesh: Path = typer.Argument(..., help="A mesh file trimesh reads (.obj, .stl, .ply, ...)."),
-    grasp: Path = typer.Option(..., "--grasp", help="One grasp as JSON (at least c1, c2, angle)."),
+    grasp: Path = typer.Option(..., "--grasp", help="One grasp as JSON (at least c1, c2, angle), "
+                               "or predict's --json output (its top grasp)."),
     mass: Optional[float] = typer.Option(None, "--mass", help="Object mass in kg (default: from the mesh and density)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda."""
+    """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda.
+
+    MESH and grasp share one frame, in metres, z up; both are moved vertically together so that
+    the mesh rests on the table (z = 0), and the JSON reports that shift as table_shift."""
     from stablegrasp.params import load_params
     from stablegrasp.sim.critical_mass import critical_mass as bisect_mass
-    from stablegrasp.sim.inputs import load_grasp, load_mesh
+    from stablegrasp.sim.inputs import check_grasp_on_mesh, load_grasp, load_mesh, rest_on_table
     from stablegrasp.sim.scene import SimConfig, SimObject
 
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
+    check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
+    shape, the_grasp, shift = rest_on_table(shape, the_grasp)
     params = load_params()
     if mass is not None and not (mass > 0 and mass < float("inf")):
         raise InputError("--mass", f"must be a positive number of kg, got {mass}")
     object_mass = float(mass) if mass is not None else float(shape.volume * params["generate"]["density"])
     result = bisect_mass(SimObject.from_mesh(shape, object_mass), the_grasp, SimConfig.from_params(params))
-    payload = {**result.to_json(), "object_mass": object_mass}
+    payload = {**result.to_json(), "object_mass": object_mass, "table_shift": shift}
     held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
-    _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg (held before the ball: {held})")
+    moved = f"; mesh and grasp moved {shift * 1000:+.1f} mm in z to rest on the table" if shift else ""
+    _emit(payload, as_json,
+          f"critical mass: {result.critical_mass:.3f} kg (held before the ball: {held}){moved}")
 
 
 def main(argv: list[str] | None = None) -> int:

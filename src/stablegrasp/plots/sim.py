@@ -83,15 +83,18 @@ def critical_mass_bars(per_shape: dict[str, dict[str, float | None]], names: tup
     return save_figure(fig, path)
 
 
-def stability_scatter(points: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path) -> Path:
-    """Per shape, S (n,) against the critical mass (n,) kg, one panel each."""
+def stability_scatter(points: dict[str, tuple[np.ndarray, np.ndarray]],
+                      rho: dict[str, float | None], path: str | Path) -> Path:
+    """Per shape, S (n,) against the critical mass (n,) kg, one panel each, titled with its
+    Spearman ``rho`` (None: not defined)."""
     shapes = [k for k in KINDS if k in points]
     fig, axes = plt.subplots(1, max(1, len(shapes)), figsize=(2.8 * max(1, len(shapes)), 2.8),
                              squeeze=False)
     for ax, shape in zip(axes[0], shapes):
         s, m = points[shape]
         ax.scatter(s, m, s=10, color=SHAPE_COLOURS[shape])
-        ax.set_title(shape, fontsize=9)
+        r = rho.get(shape)
+        ax.set_title(f"{shape}\nSpearman rho = " + ("n/a" if r is None else f"{r:.2f}"), fontsize=9)
         ax.set_xlabel("S")
     axes[0][0].set_ylabel("critical ball mass (kg)")
     return save_figure(fig, path)

@@ -18,14 +18,15 @@ and Fig. 10 of the paper.
   contacts, with the object radius taken over the keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
-* Every bisection runs in a joblib worker (``n_jobs``), results in input order, so the output is
-  the same for any number of workers.
+* Every bisection, and the literal measure of every validity pair, runs in a joblib worker
+  (``n_jobs``), results in input order, so the output is the same for any number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "validity_grasps",
 "infeasible", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
-``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S and critical mass).
+``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
+literal measure, and its critical mass).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -79,8 +80,9 @@ class Paths(StagePaths):
 @dataclass(frozen=True)
 class Job:
     """One grasp to bisect: its group ("grasp", "validity", "fig10"), kind, name, the object's
-    id and index, contacts (3,) snapped with normals (3,), the angles to try, and the model's S
-    and epsilon of the pair (and for validity pairs the paper's literal measure, else None)."""
+    id and index, contacts (3,) snapped with normals (3,), the angles to try, the object radius
+    (m) the model takes, and the model's S and epsilon of the pair (and, once
+    :func:`literal_measures` has run, for validity pairs the paper's literal measure, else None)."""
 
     group: str
     kind: str
@@ -92,6 +94,7 @@ class Job:
     p2: np.ndarray
     o2: np.ndarray
     angles: tuple[float, ...]
+    radius: float
     S: float
     epsilon: float
     literal: float | None = None
@@ -107,12 +110,32 @@ def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple
     return {**critical_mass(obj, Grasp(p1, p2, theta), config).to_json(), "angle": theta}
 
 
+def _in_parallel(calls, total: int, desc: str, n_jobs: int) -> list[Any]:
+    """Run joblib ``calls`` on ``n_jobs`` workers with a progress bar; results in call order."""
+    results = Parallel(n_jobs=n_jobs, return_as="generator")(calls)
+    return list(tqdm(results, total=total, desc=desc, unit="grasp", disable=None))
+
+
 def run_jobs(jobs: list[Job], objects: list[SimObject], config: SimConfig, n_jobs: int
              ) -> list[dict[str, Any]]:
     """Bisect every job in parallel; results in ``jobs`` order."""
     calls = (delayed(simulate_grasp)(objects[j.obj], j.p1, j.p2, j.angles, config) for j in jobs)
-    results = Parallel(n_jobs=n_jobs, return_as="generator")(calls)
-    return list(tqdm(results, total=len(jobs), desc="simulate", unit="grasp", disable=None))
+    return _in_parallel(calls, len(jobs), "simulate", n_jobs)
+
+
+def literal_measures(jobs: list[Job], objects: list[SimObject], stability, n_jobs: int) -> list[Job]:
+    """``jobs`` with the paper's literal measure filled in for the validity ones (about 0.3 s a
+    pair, so in parallel); the measure is deterministic, so any number of workers agrees."""
+    from stablegrasp.mechanics import literal_pair_stability
+
+    todo = [k for k, j in enumerate(jobs) if j.group == "validity"]
+    calls = (delayed(literal_pair_stability)(
+        jobs[k].p1, jobs[k].o1, jobs[k].p2, jobs[k].o2, center=objects[jobs[k].obj].center_of_mass,
+        mass=objects[jobs[k].obj].mass, config=stability, radius=jobs[k].radius) for k in todo)
+    done = list(jobs)
+    for k, value in zip(todo, _in_parallel(calls, len(todo), "literal measure", n_jobs)):
+        done[k] = replace(jobs[k], literal=float(value))
+    return done
 
 
 def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]]:
@@ -163,17 +186,16 @@ class _Builder:
 
     def add(self, group: str, kind: str, name: str, index: int, mesh: trimesh.Trimesh,
             c1: np.ndarray, c2: np.ndarray, radius: float, first_angle: float | None = None) -> None:
-        from stablegrasp.mechanics import literal_pair_stability, pair_labels
+        from stablegrasp.mechanics import pair_labels
 
         obj = self.objects[index]
         p1, o1, p2, o2 = grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2),
                                                 self.edge_tolerance)
-        model = dict(center=obj.center_of_mass, mass=obj.mass, config=self.stability, radius=radius)
-        S, eps, _ = pair_labels(p1, o1, p2, o2, **model)
-        literal = literal_pair_stability(p1, o1, p2, o2, **model) if group == "validity" else None
+        S, eps, _ = pair_labels(p1, o1, p2, o2, center=obj.center_of_mass, mass=obj.mass,
+                                config=self.stability, radius=radius)
         angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
         self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles,
-                             float(S), float(eps), literal))
+                             radius, float(S), float(eps)))
 
 
 def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
@@ -281,8 +303,8 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
     return table
 
 
-GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "angle", "feasible", "held",
-                 "impacted", "critical_mass", "trials", "p1", "p2")
+GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
+                 "held", "impacted", "critical_mass", "trials", "p1", "p2")
 
 
 def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]]) -> None:
@@ -292,7 +314,8 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
     writer.writerow(GRASP_COLUMNS)
     for j, r in zip(jobs, results):
         angle = "" if r["angle"] is None else f"{r['angle']:.6g}"
-        writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}", angle,
+        literal = "" if j.literal is None else f"{j.literal:.6g}"
+        writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}", literal, angle,
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
                          r["trials"], " ".join(f"{v:.6g}" for v in j.p1),
                          " ".join(f"{v:.6g}" for v in j.p2)])
@@ -344,21 +367,23 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         radius = float(np.linalg.norm(np.asarray(size)) / 2)
         for span, (c1, c2) in fig10_pairs(np.asarray(size)).items():
             builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
-    results = run_jobs(builder.jobs, builder.objects, config, int(sim["n_jobs"]))
+    jobs = literal_measures(builder.jobs, builder.objects, builder.stability, int(sim["n_jobs"]))
+    results = run_jobs(jobs, builder.objects, config, int(sim["n_jobs"]))
 
-    metrics = summarise(builder.jobs, results)
-    metrics["fig10"] = _fig10_table(builder.jobs, results)
+    metrics = summarise(jobs, results)
+    metrics["fig10"] = _fig10_table(jobs, results)
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
-    write_grasps_csv(paths.figures / "grasps.csv", builder.jobs, results)
+    write_grasps_csv(paths.figures / "grasps.csv", jobs, results)
     critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS}, GRASP_NAMES,
                        paths.figures / "critical_mass.png")
     scatter = {}
     for kind in KINDS:
-        rows = [(j.S, r["critical_mass"]) for j, r in zip(builder.jobs, results)
+        rows = [(j.S, r["critical_mass"]) for j, r in zip(jobs, results)
                 if j.kind == kind and j.group == "validity" and r["feasible"]]
         if rows:
             scatter[kind] = tuple(np.asarray(v) for v in zip(*rows))
-    stability_scatter(scatter, paths.figures / "stability_vs_mass.png")
-    _film_strip(builder, builder.jobs, results, config, paths.figures / "film_strip.png")
+    stability_scatter(scatter, {k: metrics[k]["spearman"] for k in scatter},
+                      paths.figures / "stability_vs_mass.png")
+    _film_strip(builder, jobs, results, config, paths.figures / "film_strip.png")
     return metrics
