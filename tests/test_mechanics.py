@@ -13,7 +13,7 @@ from helpers_mechanics import (reference_grasp_matrix, reference_pair, reference
 
 from stablegrasp.mechanics import (StabilityConfig, direction_set, force_closure,
                                    literal_pair_stability, object_labels, object_stability,
-                                   pair_labels, pair_stability)
+                                   pair_labels, pair_stability, wrench_capacity)
 from stablegrasp.shapes import KINDS
 
 CFG = StabilityConfig()
@@ -289,3 +289,33 @@ def test_pairs_stability_is_pair_stability_of_each_pair_on_a_prefix():
             for i, j in pairs]
     assert np.count_nonzero(np.asarray(want) > 0) >= 2
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("alpha", [2.0, 2.5])
+def test_wrench_capacity_of_a_centred_pinch_is_the_friction_budget(alpha):
+    """Fingers on the x axis through the centre of mass, mass m: a push down is resisted up to
+    2 mu N_max - m g, up to 2 mu N_max + m g, sideways up to sqrt((2 mu N_max)^2 - (m g)^2), and
+    a twist about the grasp axis up to the two torsion limits (alpha = 2: 2 mu N_max / sqrt(k))."""
+    cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
+    m, c = 0.3, np.zeros(3)
+    pinch = ([0.02, 0.0, 0.0], [1, 0, 0], [-0.02, 0.0, 0.0], [-1, 0, 0])
+    budget, weight = 2 * cfg.mu * cfg.n_max, m * cfg.g
+
+    def capacity(wrench):
+        return wrench_capacity(*pinch, wrench, center=c, mass=m, config=cfg)
+
+    tol = dict(rel=1e-6) if alpha == 2.0 else dict(rel=1e-3)
+    assert capacity([0, 0, -1, 0, 0, 0]) == pytest.approx(budget - weight, **tol)
+    assert capacity([0, 0, 2, 0, 0, 0]) == pytest.approx((budget + weight) / 2, **tol)
+    assert capacity([0, 1, 0, 0, 0, 0]) == pytest.approx(math.sqrt(budget ** 2 - weight ** 2), **tol)
+    if alpha == 2.0:
+        twist = capacity([0, 0, 0, 1, 0, 0])
+        assert twist == pytest.approx(budget / math.sqrt(cfg.torsion_k) * math.sqrt(1 - (weight / budget) ** 2))
+
+
+def test_wrench_capacity_is_zero_where_the_pair_cannot_hold():
+    c = np.array([0.0, 0.0, 0.05])
+    edge = ([0.02, 0.0, 0.05], [1, 0, 0], [0.0, 0.02, 0.05], [0, 1, 0])
+    assert wrench_capacity(*edge, [1, 0, 0, 0, 0, 0], center=c, mass=0.1, config=CFG) == 0.0
+    with pytest.raises(ValueError, match="wrench"):
+        wrench_capacity(*edge, [0, 0, 0], center=c, mass=0.1, config=CFG)

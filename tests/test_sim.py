@@ -64,6 +64,13 @@ def test_same_inputs_same_trial_and_critical_mass():
     first = run_trial(box(), grasp, 0.3, SimConfig())
     assert first.impacted
     assert run_trial(box(), grasp, 0.3, SimConfig()) == first
+    # the ball strikes the +y face (it travels along -y here) where it was aimed, in the box's
+    # starting frame: aim_along_axis along x, aim_below under the grasp line (within Bullet's
+    # 1 mm convex margin, the ball's penetration and the grip's settling in the carry)
+    config = SimConfig()
+    assert np.dot(first.impact_normal, [0.0, 1.0, 0.0]) > 0.95
+    expected = [config.aim_along_axis, BOX[1] / 2, BOX[2] / 2 - config.aim_below]
+    assert np.allclose(first.impact_point, expected, atol=3e-3)
     config = coarse()
     assert critical_mass(box(), grasp, config) == critical_mass(box(), grasp, config)
 
@@ -271,7 +278,7 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3
-    assert {"spearman", "spearman_epsilon", "spearman_literal"} <= set(entry)
+    assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_knock"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
 

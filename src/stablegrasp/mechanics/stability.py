@@ -159,16 +159,46 @@ def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
     radius : the object radius for ``torque_length="object_radius"`` (default: the larger
     distance of the two contacts from the centre).
     """
-    points, outward, c = validate_pair(p1, o1, p2, o2, center, mass)
     dirs = direction_set(config.n_directions) if directions is None else check_directions(directions)
+    points, outward, G, wg, _ = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
+    fc = bool(force_closure(points[0], outward[0], points[1], outward[1], config.mu))
+    S, eps = _domain_stability(G, wg, config, dirs, domain.direction_weights(dirs), epsilon=True)
+    return S, eps, fc
+
+
+def _checked_domain(p1, o1, p2, o2, center, mass, config: StabilityConfig, radius: float | None):
+    """Checked points (2, 3) and outward normals (2, 3), ``pair_domain``'s G (6, 8) and w_g (6,),
+    and the torque length l (m) of one pair (``radius`` None: the farther contact's distance)."""
+    points, outward, c = validate_pair(p1, o1, p2, o2, center, mass)
     span = float(np.linalg.norm(points[1] - points[0]))
     if radius is None:
         radius = float(np.max(np.linalg.norm(points - c, axis=1)))
-    fc = bool(force_closure(points[0], outward[0], points[1], outward[1], config.mu))
-    wrench = contact_wrench_matrices(points, outward, c)
-    G, wg = pair_domain(wrench, span, radius, mass, config)
-    S, eps = _domain_stability(G, wg, config, dirs, domain.direction_weights(dirs), epsilon=True)
-    return S, eps, fc
+    G, wg = pair_domain(contact_wrench_matrices(points, outward, c), span, radius, mass, config)
+    return points, outward, G, wg, resolve_torque_length(config, span, radius)
+
+
+def wrench_capacity(p1, o1, p2, o2, wrench, *, center, mass: float, config: StabilityConfig,
+                    radius: float | None = None) -> float:
+    """How many times the external ``wrench`` the pair resists on top of the object's weight:
+    the largest t with t * wrench in the disturbance domain D (0 where the pair cannot hold
+    the object at all). One ray of the radial function that S integrates over all directions.
+
+    wrench : (6,) force (N) and moment (N m) about ``center``, as a disturbance acts on the
+    object; other arguments as :func:`pair_labels`.
+    """
+    wrench = np.asarray(wrench, dtype=np.float64).reshape(-1)
+    if wrench.shape != (6,) or not np.all(np.isfinite(wrench)) or not np.any(wrench):
+        raise ValueError("wrench must be 6 finite numbers, not all zero")
+    _, _, G, wg, length = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
+    x = normalise_wrenches(wrench[:, None], config.f_ref, length)[:, 0]
+    u = (x / np.linalg.norm(x))[None, :]
+    if config.torsion_alpha != 2.0:
+        return torsion.pair_stability_general(G, wg, config, u)[1] / float(np.linalg.norm(x))
+    pair = _factor(G * np.tile(_scaled_columns(config), 2), wg, config.mu)
+    if not pair.holds:
+        return 0.0
+    _, rho, _ = _pair_terms(pair, u, domain.direction_weights(u), 0, 1, config.mu)
+    return float(rho) / float(np.linalg.norm(x))
 
 
 def _domain_stability(G: np.ndarray, wg: np.ndarray, config: StabilityConfig, dirs: np.ndarray,

@@ -20,13 +20,17 @@ from stablegrasp.sim.trial import run_trial
 class CriticalMass:
     """``critical_mass`` kg; ``held``: the grasp held the object before any ball; ``feasible``:
     the robot could execute it; ``impacted``: the heaviest ball (the first trial) touched
-    the object; ``trials``: how many simulations it took."""
+    the object; ``trials``: how many simulations it took; ``impact_point``, ``impact_normal``:
+    where that ball first touched it (``trial.TrialResult``; the ball's path and the carry are
+    the same at every mass, so it is where every ball strikes), None when it did not."""
 
     critical_mass: float
     held: bool
     feasible: bool
     impacted: bool
     trials: int
+    impact_point: list[float] | None = None
+    impact_normal: list[float] | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -38,8 +42,9 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
     first = run_trial(obj, grasp, high, config)
     if not first.held:
         return CriticalMass(0.0, False, first.feasible, False, 1)
+    hit = (first.impact_point, first.impact_normal)
     if first.survived:
-        return CriticalMass(high, True, True, first.impacted, 1)
+        return CriticalMass(high, True, True, first.impacted, 1, *hit)
     trials = 1
     while high - low > config.tolerance:
         mid = 0.5 * (low + high)
@@ -49,4 +54,4 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
             low = mid
         else:
             high = mid
-    return CriticalMass(low, True, True, first.impacted, trials)
+    return CriticalMass(low, True, True, first.impacted, trials, *hit)

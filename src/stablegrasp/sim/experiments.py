@@ -14,7 +14,10 @@ and Fig. 10 of the paper.
   feasible ones (a grasp the Panda cannot execute says nothing about S) of S and, beside it, of
   the Ferrari-Canny epsilon and of the paper's literal measure
   (``mechanics.literal_pair_stability``), so the report shows which of the three predicts the
-  physics best. S and epsilon are the model's (``mechanics.pair_labels``) on the snapped
+  physics best; and of the model's capacity against the knock itself (``knock_capacity``: how
+  large a push the model says the pair resists along the wrench the ball applied, one ray of
+  the domain S integrates over), which shows how much of the gap is the single direction the
+  knock tests. S and epsilon are the model's (``mechanics.pair_labels``) on the snapped
   contacts, with the object radius taken over the keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
@@ -22,8 +25,8 @@ and Fig. 10 of the paper.
   (``n_jobs``), results in input order, so the output is the same for any number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
-"random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "validity_grasps",
-"infeasible", ...},
+"random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_knock",
+"validity_grasps", "infeasible", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
 literal measure, and its critical mass).
@@ -106,7 +109,7 @@ def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple
     theta = choose_approach(obj, p1, p2, list(angles), config)
     if theta is None:
         return {"critical_mass": 0.0, "held": False, "feasible": False, "impacted": False,
-                "trials": 0, "angle": None}
+                "trials": 0, "impact_point": None, "impact_normal": None, "angle": None}
     return {**critical_mass(obj, Grasp(p1, p2, theta), config).to_json(), "angle": theta}
 
 
@@ -230,6 +233,20 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     return len(pairs)
 
 
+def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability) -> float | None:
+    """The model's capacity (N) against the knock of ``result``: the largest push along the
+    impact's inward normal, at the impact point, that the pair resists (None: no impact)."""
+    from stablegrasp.mechanics import wrench_capacity
+
+    if result["impact_point"] is None:
+        return None
+    force = -np.asarray(result["impact_normal"])
+    moment = np.cross(np.asarray(result["impact_point"]) - obj.center_of_mass, force)
+    return wrench_capacity(job.p1, job.o1, job.p2, job.o2, np.concatenate([force, moment]),
+                           center=obj.center_of_mass, mass=obj.mass, config=stability,
+                           radius=job.radius)
+
+
 def validity_shares(count: int, objects: int, spread: int) -> list[int]:
     """How many of ``count`` validity grasps each of ``objects`` objects is asked for: shared out
     as evenly as possible over the first ``spread`` of them (at least one), none for the rest.
@@ -278,6 +295,9 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
         entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
         entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
         entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
+        knocked = [(r["knock_capacity"], r["critical_mass"]) for _, r in valid
+                   if r["knock_capacity"] is not None]
+        entry["spearman_knock"] = _spearman(*map(list, zip(*knocked))) if knocked else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
@@ -304,7 +324,11 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
-                 "held", "impacted", "critical_mass", "trials", "p1", "p2")
+                 "held", "impacted", "critical_mass", "trials", "knock_capacity", "p1", "p2")
+
+
+def _number(value: float | None) -> str:
+    return "" if value is None else f"{value:.6g}"
 
 
 def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]]) -> None:
@@ -313,11 +337,10 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(GRASP_COLUMNS)
     for j, r in zip(jobs, results):
-        angle = "" if r["angle"] is None else f"{r['angle']:.6g}"
-        literal = "" if j.literal is None else f"{j.literal:.6g}"
-        writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}", literal, angle,
+        writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}",
+                         _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
-                         r["trials"], " ".join(f"{v:.6g}" for v in j.p1),
+                         r["trials"], _number(r["knock_capacity"]), " ".join(f"{v:.6g}" for v in j.p1),
                          " ".join(f"{v:.6g}" for v in j.p2)])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
@@ -369,6 +392,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
             builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
     jobs = literal_measures(builder.jobs, builder.objects, builder.stability, int(sim["n_jobs"]))
     results = run_jobs(jobs, builder.objects, config, int(sim["n_jobs"]))
+    for j, r in zip(jobs, results):
+        r["knock_capacity"] = knock_capacity(j, r, builder.objects[j.obj], builder.stability)
 
     metrics = summarise(jobs, results)
     metrics["fig10"] = _fig10_table(jobs, results)

@@ -19,6 +19,10 @@ The rules, fixed before any result was seen (``../shared/design/evaluation.md``)
   hand frame moves more than ``slip_tolerance`` (m) or turns more than ``turn_tolerance_deg``. If
   the ball never touches the object within ``roll_timeout`` the trial is survived but marked as
   not impacted (the same rule for every grasp; the stage reports how often).
+* **Impact.** Where the ball first touches the object and the surface normal there (outward),
+  from pybullet's contact, in the object's starting frame (the mesh's coordinates): the push on
+  the object is along minus that normal, so the model can be asked what it predicts for this
+  very disturbance (``mechanics.wrench_capacity``).
 * **Infeasible** grasps (see ``robot``) are never executed and are not held.
 """
 
@@ -45,7 +49,9 @@ Snapshot = Callable[[World, str, int], None]
 
 @dataclass(frozen=True)
 class TrialResult:
-    """What one trial found. ``slip`` m and ``turn`` degrees are the largest after the impact."""
+    """What one trial found. ``slip`` m and ``turn`` degrees are the largest after the impact;
+    ``impact_point`` (m) and ``impact_normal`` (outward), 3 numbers each in the object's starting
+    frame, where the ball first touched it (None when it did not)."""
 
     ball_mass: float | None
     feasible: bool
@@ -55,6 +61,8 @@ class TrialResult:
     slip: float
     turn: float
     retreat: float
+    impact_point: list[float] | None = None
+    impact_normal: list[float] | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -121,11 +129,12 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     if snapshot:
         snapshot(world, "before", ball)
     steps = int(round(config.roll_timeout / config.time_step))
-    impacted = False
+    impacted, impact = False, (None, None)
     for _ in range(steps):
         p.stepSimulation(physicsClientId=c)
-        if p.getContactPoints(ball, world.obj, physicsClientId=c):
-            impacted = True
+        contacts = p.getContactPoints(ball, world.obj, physicsClientId=c)
+        if contacts:
+            impacted, impact = True, _impact(world, obj, contacts)
             break
     slip = turn = 0.0
     if impacted:
@@ -142,7 +151,17 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
         snapshot(world, "after", ball)
     survived = slip <= config.slip_tolerance and turn <= np.radians(config.turn_tolerance_deg)
     return TrialResult(ball_mass, True, True, impacted, bool(survived), float(slip),
-                       float(np.degrees(turn)), plan.retreat)
+                       float(np.degrees(turn)), plan.retreat, *impact)
+
+
+def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[float]]:
+    """The deepest ball-object contact of ``contacts`` (pybullet's, ball as body A): its point on
+    the object and the outward normal there, both in the object's starting frame."""
+    deepest = min(contacts, key=lambda cp: cp[8])
+    pose = world.object_pose()
+    point = pose[:3, :3].T @ (np.asarray(deepest[6]) - pose[:3, 3]) + obj.center_of_mass
+    normal = pose[:3, :3].T @ np.asarray(deepest[7])  # on B (the object), towards A (the ball)
+    return point.tolist(), (normal / np.linalg.norm(normal)).tolist()
 
 
 def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPlan",
