@@ -71,6 +71,13 @@ def test_same_inputs_same_trial_and_critical_mass():
     assert np.dot(first.impact_normal, [0.0, 1.0, 0.0]) > 0.95
     expected = [config.aim_along_axis, BOX[1] / 2, BOX[2] / 2 - config.aim_below]
     assert np.allclose(first.impact_point, expected, atol=3e-3)
+    # the pads hold the two x faces, normals outward, each centre of pressure on the pad's 18 mm
+    # of height about the planned contact (pybullet puts most of the force near the fingertips)
+    pads, normals = np.asarray(first.pad_points), np.asarray(first.pad_normals)
+    order = np.argsort(pads[:, 0])[::-1]
+    assert np.allclose(pads[order, 0], [BOX[0] / 2, -BOX[0] / 2], atol=2e-3)
+    assert np.all(np.abs(pads[:, 1]) < 5e-3) and np.all(np.abs(pads[:, 2] - grasp.c1[2]) < 9e-3)
+    assert np.allclose(normals[order], [[1, 0, 0], [-1, 0, 0]], atol=0.05)
     config = coarse()
     assert critical_mass(box(), grasp, config) == critical_mass(box(), grasp, config)
 
@@ -278,7 +285,8 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3
-    assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_knock"} <= set(entry)
+    assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_knock",
+            "spearman_knock_gripped"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
 

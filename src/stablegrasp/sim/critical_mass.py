@@ -22,7 +22,8 @@ class CriticalMass:
     the robot could execute it; ``impacted``: the heaviest ball (the first trial) touched
     the object; ``trials``: how many simulations it took; ``impact_point``, ``impact_normal``:
     where that ball first touched it (``trial.TrialResult``; the ball's path and the carry are
-    the same at every mass, so it is where every ball strikes), None when it did not."""
+    the same at every mass, so it is where every ball strikes), None when it did not;
+    ``pad_points``, ``pad_normals``: the contacts the pads made (the same in every trial)."""
 
     critical_mass: float
     held: bool
@@ -31,6 +32,8 @@ class CriticalMass:
     trials: int
     impact_point: list[float] | None = None
     impact_normal: list[float] | None = None
+    pad_points: list[list[float]] | None = None
+    pad_normals: list[list[float]] | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -42,9 +45,9 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
     first = run_trial(obj, grasp, high, config)
     if not first.held:
         return CriticalMass(0.0, False, first.feasible, False, 1)
-    hit = (first.impact_point, first.impact_normal)
+    seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals)
     if first.survived:
-        return CriticalMass(high, True, True, first.impacted, 1, *hit)
+        return CriticalMass(high, True, True, first.impacted, 1, *seen)
     trials = 1
     while high - low > config.tolerance:
         mid = 0.5 * (low + high)
@@ -54,4 +57,4 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
             low = mid
         else:
             high = mid
-    return CriticalMass(low, True, True, first.impacted, trials, *hit)
+    return CriticalMass(low, True, True, first.impacted, trials, *seen)

@@ -17,8 +17,10 @@ and Fig. 10 of the paper.
   physics best; and of the model's capacity against the knock itself (``knock_capacity``: how
   large a push the model says the pair resists along the wrench the ball applied, one ray of
   the domain S integrates over), which shows how much of the gap is the single direction the
-  knock tests. S and epsilon are the model's (``mechanics.pair_labels``) on the snapped
-  contacts, with the object radius taken over the keypoints as the labels take it.
+  knock tests; and of that capacity at the contacts the pads actually made
+  (``knock_capacity_gripped``), which shows how much is where flat pads meet the object. S and
+  epsilon are the model's (``mechanics.pair_labels``) on the snapped contacts, with the object
+  radius taken over the keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
 * Every bisection, and the literal measure of every validity pair, runs in a joblib worker
@@ -26,7 +28,7 @@ and Fig. 10 of the paper.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_knock",
-"validity_grasps", "infeasible", ...},
+"spearman_knock_gripped", "validity_grasps", "infeasible", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
 literal measure, and its critical mass).
@@ -68,6 +70,8 @@ FIG10 = (
     (4, (0.05, 0.07, 0.06), 1.57, 3.55),
     (5, (0.03, 0.02, 0.10), 2.43, 2.60),
 )
+#: The knock capacities of every grasp (``knock_capacity``): column -> at the pads' contacts.
+KNOCK_COLUMNS = {"knock_capacity": False, "knock_capacity_gripped": True}
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
 
@@ -109,7 +113,8 @@ def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple
     theta = choose_approach(obj, p1, p2, list(angles), config)
     if theta is None:
         return {"critical_mass": 0.0, "held": False, "feasible": False, "impacted": False,
-                "trials": 0, "impact_point": None, "impact_normal": None, "angle": None}
+                "trials": 0, "impact_point": None, "impact_normal": None, "pad_points": None,
+                "pad_normals": None, "angle": None}
     return {**critical_mass(obj, Grasp(p1, p2, theta), config).to_json(), "angle": theta}
 
 
@@ -233,16 +238,22 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     return len(pairs)
 
 
-def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability) -> float | None:
+def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability,
+                   gripped: bool = False) -> float | None:
     """The model's capacity (N) against the knock of ``result``: the largest push along the
-    impact's inward normal, at the impact point, that the pair resists (None: no impact)."""
+    impact's inward normal, at the impact point, that the pair resists, at the planned contacts
+    of ``job`` or (``gripped``) at those the pads made (None: no impact)."""
     from stablegrasp.mechanics import wrench_capacity
 
     if result["impact_point"] is None:
         return None
+    if gripped:
+        (p1, p2), (o1, o2) = result["pad_points"], result["pad_normals"]
+    else:
+        p1, o1, p2, o2 = job.p1, job.o1, job.p2, job.o2
     force = -np.asarray(result["impact_normal"])
     moment = np.cross(np.asarray(result["impact_point"]) - obj.center_of_mass, force)
-    return wrench_capacity(job.p1, job.o1, job.p2, job.o2, np.concatenate([force, moment]),
+    return wrench_capacity(p1, o1, p2, o2, np.concatenate([force, moment]),
                            center=obj.center_of_mass, mass=obj.mass, config=stability,
                            radius=job.radius)
 
@@ -295,9 +306,10 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
         entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
         entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
         entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
-        knocked = [(r["knock_capacity"], r["critical_mass"]) for _, r in valid
-                   if r["knock_capacity"] is not None]
-        entry["spearman_knock"] = _spearman(*map(list, zip(*knocked))) if knocked else None
+        for column, gripped in KNOCK_COLUMNS.items():
+            pairs = [(r[column], r["critical_mass"]) for _, r in valid if r[column] is not None]
+            key = "spearman_knock_gripped" if gripped else "spearman_knock"
+            entry[key] = _spearman(*map(list, zip(*pairs))) if pairs else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
@@ -324,7 +336,8 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
-                 "held", "impacted", "critical_mass", "trials", "knock_capacity", "p1", "p2")
+                 "held", "impacted", "critical_mass", "trials", "knock_capacity",
+                 "knock_capacity_gripped", "p1", "p2")
 
 
 def _number(value: float | None) -> str:
@@ -340,7 +353,8 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
         writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}",
                          _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
-                         r["trials"], _number(r["knock_capacity"]), " ".join(f"{v:.6g}" for v in j.p1),
+                         r["trials"], _number(r["knock_capacity"]),
+                         _number(r["knock_capacity_gripped"]), " ".join(f"{v:.6g}" for v in j.p1),
                          " ".join(f"{v:.6g}" for v in j.p2)])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
@@ -393,7 +407,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     jobs = literal_measures(builder.jobs, builder.objects, builder.stability, int(sim["n_jobs"]))
     results = run_jobs(jobs, builder.objects, config, int(sim["n_jobs"]))
     for j, r in zip(jobs, results):
-        r["knock_capacity"] = knock_capacity(j, r, builder.objects[j.obj], builder.stability)
+        for column, gripped in KNOCK_COLUMNS.items():
+            r[column] = knock_capacity(j, r, builder.objects[j.obj], builder.stability, gripped)
 
     metrics = summarise(jobs, results)
     metrics["fig10"] = _fig10_table(jobs, results)

@@ -23,6 +23,10 @@ The rules, fixed before any result was seen (``../shared/design/evaluation.md``)
   from pybullet's contact, in the object's starting frame (the mesh's coordinates): the push on
   the object is along minus that normal, so the model can be asked what it predicts for this
   very disturbance (``mechanics.wrench_capacity``).
+* **Pad contacts.** Once held, where each finger pad touches the object: the normal-force
+  weighted centroid of its pybullet contact points and the weighted mean outward normal, in the
+  same frame. Flat pads meet a curved surface where its normal lies along the closing axis, not
+  necessarily at the planned contacts; these are the contacts the grasp actually has.
 * **Infeasible** grasps (see ``robot``) are never executed and are not held.
 """
 
@@ -51,7 +55,9 @@ Snapshot = Callable[[World, str, int], None]
 class TrialResult:
     """What one trial found. ``slip`` m and ``turn`` degrees are the largest after the impact;
     ``impact_point`` (m) and ``impact_normal`` (outward), 3 numbers each in the object's starting
-    frame, where the ball first touched it (None when it did not)."""
+    frame, where the ball first touched it (None when it did not); ``pad_points`` (m) and
+    ``pad_normals`` (outward), two rows of 3 in that frame, the contacts the pads made once the
+    object was held (None when it was not)."""
 
     ball_mass: float | None
     feasible: bool
@@ -63,6 +69,8 @@ class TrialResult:
     retreat: float
     impact_point: list[float] | None = None
     impact_normal: list[float] | None = None
+    pad_points: list[list[float]] | None = None
+    pad_normals: list[list[float]] | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -120,8 +128,10 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     pads = all(p.getContactPoints(world.robot, world.obj, linkIndexA=j, physicsClientId=c)
                for j in FINGER_JOINTS)
     held = bool(pads and lifted > 0.5 * (config.carry_height - grasp.center[2]))
+    pad_contacts = _pad_contacts(world, obj) if held else (None, None)
     if ball_mass is None or not held:
-        return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat)
+        return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None, None,
+                           *pad_contacts)
 
     reference = _object_in_hand(world)
     aim, direction, end = knock_path(world, obj, grasp, plan, config)
@@ -151,17 +161,43 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
         snapshot(world, "after", ball)
     survived = slip <= config.slip_tolerance and turn <= np.radians(config.turn_tolerance_deg)
     return TrialResult(ball_mass, True, True, impacted, bool(survived), float(slip),
-                       float(np.degrees(turn)), plan.retreat, *impact)
+                       float(np.degrees(turn)), plan.retreat, *impact, *pad_contacts)
 
 
 def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[float]]:
     """The deepest ball-object contact of ``contacts`` (pybullet's, ball as body A): its point on
     the object and the outward normal there, both in the object's starting frame."""
     deepest = min(contacts, key=lambda cp: cp[8])
+    point, normal = _in_mesh_frame(world, obj, np.asarray(deepest[6]), np.asarray(deepest[7]))
+    return point.tolist(), normal.tolist()
+
+
+def _pad_contacts(world: World, obj: SimObject) -> tuple[list[list[float]], list[list[float]]]:
+    """Per finger pad (``FINGER_JOINTS`` order), the normal-force weighted centroid of its
+    contact points on the object and the weighted mean outward normal, in the mesh's frame."""
+    import pybullet as p
+
+    points, normals = [], []
+    for joint in FINGER_JOINTS:
+        contacts = p.getContactPoints(world.robot, world.obj, linkIndexA=joint,
+                                      physicsClientId=world.client)
+        force = np.array([max(cp[9], 0.0) for cp in contacts])
+        weight = force / force.sum() if force.sum() > 0 else np.full(len(contacts), 1 / len(contacts))
+        point = weight @ np.array([cp[6] for cp in contacts])
+        normal = weight @ np.array([cp[7] for cp in contacts])  # on B (the object), towards A
+        point, normal = _in_mesh_frame(world, obj, point, normal)
+        points.append(point.tolist())
+        normals.append(normal.tolist())
+    return points, normals
+
+
+def _in_mesh_frame(world: World, obj: SimObject, point: np.ndarray, normal: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """A world point (3,) and direction (3,) on the object, in its starting frame (the unit
+    direction)."""
     pose = world.object_pose()
-    point = pose[:3, :3].T @ (np.asarray(deepest[6]) - pose[:3, 3]) + obj.center_of_mass
-    normal = pose[:3, :3].T @ np.asarray(deepest[7])  # on B (the object), towards A (the ball)
-    return point.tolist(), (normal / np.linalg.norm(normal)).tolist()
+    normal = pose[:3, :3].T @ normal
+    return pose[:3, :3].T @ (point - pose[:3, 3]) + obj.center_of_mass, normal / np.linalg.norm(normal)
 
 
 def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPlan",
