@@ -303,6 +303,10 @@ def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, caps
     assert main(argv) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["table_shift"] == pytest.approx(BOX[2] / 2)
+    # points come back in the user's frame: the box spans z in [-3, 3] cm, pads at x = +-1.5 cm
+    assert abs(out["impact_point"][2]) < BOX[2] / 2
+    assert all(abs(z) < BOX[2] / 2 and abs(abs(x) - BOX[0] / 2) < 2e-3
+               for x, _, z in out["pad_points"])
     assert out["held"] is True and out["critical_mass"] > 0.0
 
 
