@@ -128,24 +128,13 @@ def critical_mass(
     if mass is not None and not (mass > 0 and mass < float("inf")):
         raise InputError("--mass", f"must be a positive number of kg, got {mass}")
     object_mass = float(mass) if mass is not None else float(shape.volume * params["generate"]["density"])
-    result = bisect_mass(SimObject.from_mesh(shape, object_mass), the_grasp, SimConfig.from_params(params))
-    payload = {**_unshifted(result.to_json(), shift), "object_mass": object_mass,
-               "table_shift": shift}
+    result = bisect_mass(SimObject.from_mesh(shape, object_mass), the_grasp,
+                         SimConfig.from_params(params)).translated([0.0, 0.0, -shift])
+    payload = {**result.to_json(), "object_mass": object_mass, "table_shift": shift}
     held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
     moved = f"; mesh and grasp moved {shift * 1000:+.1f} mm in z to rest on the table" if shift else ""
     _emit(payload, as_json,
           f"critical mass: {result.critical_mass:.3f} kg (held before the ball: {held}){moved}")
-
-
-def _unshifted(result: dict, shift: float) -> dict:
-    """``result`` with its points (impact, pads) moved back by the table ``shift`` in z, so that
-    they are in the frame of the user's mesh."""
-    out = dict(result)
-    if out.get("impact_point") is not None:
-        out["impact_point"] = [*out["impact_point"][:2], out["impact_point"][2] - shift]
-    if out.get("pad_points") is not None:
-        out["pad_points"] = [[x, y, z - shift] for x, y, z in out["pad_points"]]
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

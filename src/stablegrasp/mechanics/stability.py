@@ -162,7 +162,7 @@ def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
     dirs = direction_set(config.n_directions) if directions is None else check_directions(directions)
     points, outward, G, wg, _ = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
     fc = bool(force_closure(points[0], outward[0], points[1], outward[1], config.mu))
-    S, eps = _domain_stability(G, wg, config, dirs, domain.direction_weights(dirs), epsilon=True)
+    S, eps, _ = _domain_stability(G, wg, config, dirs, domain.direction_weights(dirs), epsilon=True)
     return S, eps, fc
 
 
@@ -192,28 +192,25 @@ def wrench_capacity(p1, o1, p2, o2, wrench, *, center, mass: float, config: Stab
     _, _, G, wg, length = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
     x = normalise_wrenches(wrench[:, None], config.f_ref, length)[:, 0]
     u = (x / np.linalg.norm(x))[None, :]
-    if config.torsion_alpha != 2.0:
-        return torsion.pair_stability_general(G, wg, config, u)[1] / float(np.linalg.norm(x))
-    pair = _factor(G * np.tile(_scaled_columns(config), 2), wg, config.mu)
-    if not pair.holds:
-        return 0.0
-    _, rho, _ = _pair_terms(pair, u, domain.direction_weights(u), 0, 1, config.mu)
+    rho = _domain_stability(G, wg, config, u, domain.direction_weights(u), epsilon=False)[2]
     return float(rho) / float(np.linalg.norm(x))
 
 
 def _domain_stability(G: np.ndarray, wg: np.ndarray, config: StabilityConfig, dirs: np.ndarray,
-                      phi: np.ndarray, epsilon: bool) -> tuple[float, float]:
-    """(S, epsilon) of one pair's domain (``pair_domain``'s G (6, 8) and w_g (6,)) on the
-    directions ``dirs`` (K, 6) with their weights ``phi`` (K,); epsilon is 0 unless asked for
-    (the general-alpha path always computes it)."""
+                      phi: np.ndarray, epsilon: bool) -> tuple[float, float, float]:
+    """(S, epsilon, the smallest rho(u) over ``dirs``) of one pair's domain (``pair_domain``'s
+    G (6, 8) and w_g (6,)) on the directions ``dirs`` (K, 6) with their weights ``phi`` (K,);
+    epsilon is 0 unless asked for (the general-alpha path always takes it as that smallest rho);
+    all three are 0 where the pair cannot hold the object."""
     if config.torsion_alpha != 2.0:
-        return torsion.pair_stability_general(G, wg, config, dirs)
+        S, rho_min = torsion.pair_stability_general(G, wg, config, dirs)
+        return S, rho_min, rho_min
     pair = _factor(G * np.tile(_scaled_columns(config), 2), wg, config.mu)
     if not pair.holds:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)
     eps = _epsilon(pair, config.mu, dirs, rho_min, dirs[k_min]) if epsilon else 0.0
-    return SPHERE_AREA * total / len(dirs), eps
+    return SPHERE_AREA * total / len(dirs), eps, float(rho_min)
 
 
 def pair_stability(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,

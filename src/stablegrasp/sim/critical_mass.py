@@ -9,7 +9,9 @@ is deterministic, so the same inputs give the same number.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
 
 from stablegrasp.grasp import Grasp
 from stablegrasp.sim.scene import SimConfig, SimObject
@@ -37,6 +39,17 @@ class CriticalMass:
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    def translated(self, offset) -> "CriticalMass":
+        """The same result with its points (impact, pads) moved by ``offset`` (3,) m: into the
+        frame of a mesh that was moved by minus ``offset`` before the simulation."""
+        offset = np.asarray(offset, dtype=np.float64)
+
+        def moved(point):
+            return (np.asarray(point) + offset).tolist()
+
+        return replace(self, impact_point=None if self.impact_point is None else moved(self.impact_point),
+                       pad_points=None if self.pad_points is None else [moved(q) for q in self.pad_points])
 
 
 def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMass:

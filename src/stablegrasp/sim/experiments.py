@@ -53,7 +53,7 @@ from stablegrasp.layout import StagePaths
 from stablegrasp.params import rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import grasps as grasp_sets
-from stablegrasp.sim.critical_mass import critical_mass
+from stablegrasp.sim.critical_mass import CriticalMass, critical_mass
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
 from stablegrasp.sim.trial import choose_approach, run_trial
@@ -70,8 +70,10 @@ FIG10 = (
     (4, (0.05, 0.07, 0.06), 1.57, 3.55),
     (5, (0.03, 0.02, 0.10), 2.43, 2.60),
 )
-#: The knock capacities of every grasp (``knock_capacity``): column -> at the pads' contacts.
-KNOCK_COLUMNS = {"knock_capacity": False, "knock_capacity_gripped": True}
+#: The knock capacities of every grasp (``knock_capacity``): its column, the metric of its
+#: Spearman rho, and whether it is taken at the contacts the pads made.
+KNOCK_COLUMNS = (("knock_capacity", "spearman_knock", False),
+                 ("knock_capacity_gripped", "spearman_knock_gripped", True))
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
 
@@ -112,9 +114,7 @@ def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple
     """The critical mass of the pair at the first feasible approach angle (JSON-ready dict)."""
     theta = choose_approach(obj, p1, p2, list(angles), config)
     if theta is None:
-        return {"critical_mass": 0.0, "held": False, "feasible": False, "impacted": False,
-                "trials": 0, "impact_point": None, "impact_normal": None, "pad_points": None,
-                "pad_normals": None, "angle": None}
+        return {**CriticalMass(0.0, False, False, False, 0).to_json(), "angle": None}
     return {**critical_mass(obj, Grasp(p1, p2, theta), config).to_json(), "angle": theta}
 
 
@@ -306,9 +306,8 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
         entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
         entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
         entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
-        for column, gripped in KNOCK_COLUMNS.items():
+        for column, key, _ in KNOCK_COLUMNS:
             pairs = [(r[column], r["critical_mass"]) for _, r in valid if r[column] is not None]
-            key = "spearman_knock_gripped" if gripped else "spearman_knock"
             entry[key] = _spearman(*map(list, zip(*pairs))) if pairs else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
@@ -407,7 +406,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     jobs = literal_measures(builder.jobs, builder.objects, builder.stability, int(sim["n_jobs"]))
     results = run_jobs(jobs, builder.objects, config, int(sim["n_jobs"]))
     for j, r in zip(jobs, results):
-        for column, gripped in KNOCK_COLUMNS.items():
+        for column, _, gripped in KNOCK_COLUMNS:
             r[column] = knock_capacity(j, r, builder.objects[j.obj], builder.stability, gripped)
 
     metrics = summarise(jobs, results)

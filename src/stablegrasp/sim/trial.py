@@ -125,10 +125,10 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     robot.hold(world, plan.carry[-1], config.settle_time, config)
 
     lifted = world.object_pose()[2, 3] - obj.center_of_mass[2]
-    pads = all(p.getContactPoints(world.robot, world.obj, linkIndexA=j, physicsClientId=c)
-               for j in FINGER_JOINTS)
-    held = bool(pads and lifted > 0.5 * (config.carry_height - grasp.center[2]))
-    pad_contacts = _pad_contacts(world, obj) if held else (None, None)
+    touches = [p.getContactPoints(world.robot, world.obj, linkIndexA=j, physicsClientId=c)
+               for j in FINGER_JOINTS]
+    held = bool(all(touches) and lifted > 0.5 * (config.carry_height - grasp.center[2]))
+    pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None)
     if ball_mass is None or not held:
         return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None, None,
                            *pad_contacts)
@@ -168,34 +168,33 @@ def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[f
     """The deepest ball-object contact of ``contacts`` (pybullet's, ball as body A): its point on
     the object and the outward normal there, both in the object's starting frame."""
     deepest = min(contacts, key=lambda cp: cp[8])
-    point, normal = _in_mesh_frame(world, obj, np.asarray(deepest[6]), np.asarray(deepest[7]))
+    point, normal = _in_mesh_frame(world.object_pose(), obj, np.asarray(deepest[6]),
+                                   np.asarray(deepest[7]))
     return point.tolist(), normal.tolist()
 
 
-def _pad_contacts(world: World, obj: SimObject) -> tuple[list[list[float]], list[list[float]]]:
-    """Per finger pad (``FINGER_JOINTS`` order), the normal-force weighted centroid of its
-    contact points on the object and the weighted mean outward normal, in the mesh's frame."""
-    import pybullet as p
-
+def _pad_contacts(world: World, obj: SimObject, touches: list
+                  ) -> tuple[list[list[float]], list[list[float]]]:
+    """Per finger pad, from its pybullet contacts with the object (``touches``, in
+    ``FINGER_JOINTS`` order, none empty), the normal-force weighted centroid of the points and
+    the weighted mean outward normal, in the mesh's frame."""
+    pose = world.object_pose()
     points, normals = [], []
-    for joint in FINGER_JOINTS:
-        contacts = p.getContactPoints(world.robot, world.obj, linkIndexA=joint,
-                                      physicsClientId=world.client)
+    for contacts in touches:
         force = np.array([max(cp[9], 0.0) for cp in contacts])
         weight = force / force.sum() if force.sum() > 0 else np.full(len(contacts), 1 / len(contacts))
         point = weight @ np.array([cp[6] for cp in contacts])
         normal = weight @ np.array([cp[7] for cp in contacts])  # on B (the object), towards A
-        point, normal = _in_mesh_frame(world, obj, point, normal)
+        point, normal = _in_mesh_frame(pose, obj, point, normal)
         points.append(point.tolist())
         normals.append(normal.tolist())
     return points, normals
 
 
-def _in_mesh_frame(world: World, obj: SimObject, point: np.ndarray, normal: np.ndarray
+def _in_mesh_frame(pose: np.ndarray, obj: SimObject, point: np.ndarray, normal: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """A world point (3,) and direction (3,) on the object, in its starting frame (the unit
-    direction)."""
-    pose = world.object_pose()
+    """A world point (3,) and direction (3,) on the object at ``pose`` (``World.object_pose``),
+    in its starting frame (the direction made unit)."""
     normal = pose[:3, :3].T @ normal
     return pose[:3, :3].T @ (point - pose[:3, 3]) + obj.center_of_mass, normal / np.linalg.norm(normal)
 
