@@ -226,18 +226,40 @@ def test_intuitive_grasp_is_the_narrowest_chord_through_the_centre():
     assert np.allclose((c1 + c2) / 2, 0.0, atol=1e-3)
 
 
-def test_validity_pairs_span_the_range_of_S():
+def test_validity_candidates_span_the_range_of_S_and_fall_back_to_near_ranks():
     rng = np.random.default_rng(0)
     S = rng.random((12, 12))
     S = np.triu(S, 1) + np.triu(S, 1).T
     S[0, 1] = S[1, 0] = 0.0
     points = rng.random((12, 3)) * 0.05
-    pairs = grasp_sets.validity_pairs(S, points, 5)
-    values = [S[i, j] for i, j in pairs]
-    positive = S[np.triu_indices(12, 1)]
+    candidates = grasp_sets.validity_candidates(S, points, 5, tries=4)
+    positive = np.sort(S[np.triu_indices(12, 1)])
     positive = positive[positive > 0]
-    assert len(pairs) == 5 and values == sorted(values)
-    assert values[0] == positive.min() and values[-1] == positive.max()
+    firsts = [S[ranked[0]] for ranked in candidates]
+    assert len(candidates) == 5 and firsts == sorted(firsts)
+    assert firsts[0] == positive.min() and firsts[-1] == positive.max()
+    # each rank's fallbacks are the nearest ranks of its own share: no pair twice
+    every = [pair for ranked in candidates for pair in ranked]
+    assert len(set(every)) == len(every) and all(1 <= len(r) <= 4 for r in candidates)
+    rank = {value: k for k, value in enumerate(positive)}
+    for ranked in candidates:
+        distance = [abs(rank[S[pair]] - rank[S[ranked[0]]]) for pair in ranked]
+        assert distance == sorted(distance)
+    # every fitting pair is someone's candidate when the tries allow
+    assert sum(map(len, grasp_sets.validity_candidates(S, points, 5, tries=100))) == len(positive)
+
+
+def test_validity_grasps_are_executable(monkeypatch):
+    """A rank whose pair the Panda cannot execute is taken by the nearest one it can."""
+    from stablegrasp.sim import experiments
+
+    reachable = {1}
+    monkeypatch.setattr(experiments, "choose_approach",
+                        lambda obj, p1, p2, angles, config: 0.5 if p1[0] in reachable else None)
+    pairs = [(np.array([float(k), 0, 0]), np.zeros(3)) for k in range(3)]
+    assert experiments.first_feasible(None, pairs, (0.5,), SimConfig()) == (1, 0.5)
+    reachable.clear()
+    assert experiments.first_feasible(None, pairs, (0.5,), SimConfig()) is None
 
 
 def test_validity_grasps_go_to_the_first_objects():
@@ -256,6 +278,35 @@ def test_random_antipodal_pair_is_seeded_and_antipodal():
     a = grasp_sets.random_antipodal_pair(keypoints, 0.5, np.random.default_rng(3))
     assert a == grasp_sets.random_antipodal_pair(keypoints, 0.5, np.random.default_rng(3))
     assert np.dot(keypoints[3:, a[0]], keypoints[3:, a[1]]) < -0.99
+
+
+def test_measures_at_the_pads_are_the_model_at_the_contacts_the_hand_made():
+    """S and the knock capacity at the pads are the model's at the pads' contacts: the planned S
+    where the pads held the planned contacts, lower where they held off the centre of mass, and
+    none where nothing was held or struck."""
+    from stablegrasp.mechanics import StabilityConfig, pair_labels
+    from stablegrasp.sim import experiments
+
+    obj, stability, grasp = box(), StabilityConfig(), centre_grasp()
+    normals = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
+    radius = float(np.linalg.norm(BOX) / 2)
+    S, eps, _ = pair_labels(grasp.c1, normals[0], grasp.c2, normals[1], center=obj.center_of_mass,
+                            mass=obj.mass, config=stability, radius=radius)
+    job = experiments.Job("validity", "rectangular_prism", "0-1", "box", 0, grasp.c1,
+                          np.asarray(normals[0]), grasp.c2, np.asarray(normals[1]), (np.pi / 2,),
+                          radius, S, eps)
+    push = {"impact_point": [0.0, BOX[1] / 2, BOX[2] / 2 - 0.01], "impact_normal": [0.0, 1.0, 0.0]}
+    held = {**push, "pad_points": [grasp.c1.tolist(), grasp.c2.tolist()], "pad_normals": normals}
+    assert experiments.gripped_stability(job, held, obj, stability) == pytest.approx(S)
+    assert (experiments.knock_capacity(job, held, obj, stability, gripped=True)
+            == pytest.approx(experiments.knock_capacity(job, held, obj, stability)))
+    low = {**held, "pad_points": [(grasp.c1 - [0, 0, 0.02]).tolist(),
+                                  (grasp.c2 - [0, 0, 0.02]).tolist()]}
+    assert 0 < experiments.gripped_stability(job, low, obj, stability) < S
+    dropped = {**push, "pad_points": None, "pad_normals": None}
+    assert experiments.gripped_stability(job, dropped, obj, stability) is None
+    assert experiments.knock_capacity(job, dropped, obj, stability, gripped=True) is None
+    assert experiments.knock_capacity(job, {**held, "impact_point": None}, obj, stability) is None
 
 
 @pytest.mark.slow
@@ -285,8 +336,8 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3
-    assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_knock",
-            "spearman_knock_gripped"} <= set(entry)
+    assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
+            "spearman_knock", "spearman_knock_gripped"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
 

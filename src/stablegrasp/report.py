@@ -124,7 +124,8 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
             "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon and "
             "the paper's literal measure) with the critical mass over grasps of one object "
-            "spanning the range of S (`simulate.validity_objects`); the last two columns are the "
+            "spanning the range of S (`simulate.validity_objects`); then S at the contacts the "
+            "flat pads actually made (the grasp the hand executed), and the "
             "model's capacity against the knock itself (the largest push along the wrench the "
             "ball applied that the pair resists: one ray of the domain that S averages over), "
             "at the planned contacts and at the contacts the flat pads actually made. "
@@ -133,11 +134,13 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "of `predict.refine`); the S of every grasp takes the mesh's contact normals (a "
             "face's, or on a convex edge its normal cone's nearest the grasp axis):", ""]
     out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
-                  "Spearman epsilon", "Spearman literal", "Spearman knock capacity",
+                  "Spearman epsilon", "Spearman literal", "Spearman S at the pads",
+                  "Spearman knock capacity",
                   "Spearman knock capacity at the pads"],
                  [[k] + [_get(sim, k, g) for g in ("network", "analytic_best", "intuitive",
                                                    "random", "spearman", "spearman_epsilon",
-                                                   "spearman_literal", "spearman_knock",
+                                                   "spearman_literal", "spearman_gripped",
+                                                   "spearman_knock",
                                                    "spearman_knock_gripped")]
                   for k in KINDS])
     rows = []

@@ -83,18 +83,23 @@ def critical_mass_bars(per_shape: dict[str, dict[str, float | None]], names: tup
     return save_figure(fig, path)
 
 
-def stability_scatter(points: dict[str, tuple[np.ndarray, np.ndarray]],
-                      rho: dict[str, float | None], path: str | Path) -> Path:
-    """Per shape, S (n,) against the critical mass (n,) kg, one panel each, titled with its
-    Spearman ``rho`` (None: not defined)."""
-    shapes = [k for k in KINDS if k in points]
-    fig, axes = plt.subplots(1, max(1, len(shapes)), figsize=(2.8 * max(1, len(shapes)), 2.8),
-                             squeeze=False)
-    for ax, shape in zip(axes[0], shapes):
-        s, m = points[shape]
-        ax.scatter(s, m, s=10, color=SHAPE_COLOURS[shape])
-        r = rho.get(shape)
-        ax.set_title(f"{shape}\nSpearman rho = " + ("n/a" if r is None else f"{r:.2f}"), fontsize=9)
-        ax.set_xlabel("S")
-    axes[0][0].set_ylabel("critical ball mass (kg)")
+def stability_scatter(rows: list[tuple[str, dict[str, tuple[np.ndarray, np.ndarray]],
+                                      dict[str, float | None]]], path: str | Path) -> Path:
+    """One row of panels per ``(label, points, rho)`` of ``rows``: per shape, the measure
+    ``label`` (n,) against the critical mass (n,) kg, each panel titled with its Spearman ``rho``
+    (None: not defined)."""
+    shapes = [k for k in KINDS if any(k in points for _, points, _ in rows)]
+    cols, nrows = max(1, len(shapes)), max(1, len(rows))
+    fig, axes = plt.subplots(nrows, cols, figsize=(2.8 * cols, 2.9 * nrows), squeeze=False)
+    for line, (label, points, rho) in zip(axes, rows):
+        for ax, shape in zip(line, shapes):
+            if shape in points:
+                s, m = points[shape]
+                ax.scatter(s, m, s=10, color=SHAPE_COLOURS[shape])
+            r = rho.get(shape)
+            ax.set_title(f"{shape}\nSpearman rho = " + ("n/a" if r is None else f"{r:.2f}"),
+                         fontsize=9)
+            ax.set_xlabel(label, fontsize=8)
+        line[0].set_ylabel("critical ball mass (kg)")
+    fig.tight_layout()
     return save_figure(fig, path)

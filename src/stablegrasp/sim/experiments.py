@@ -6,32 +6,36 @@ and Fig. 10 of the paper.
   from ``data/objects/index.json``, logged as such.
 * **Four grasps** per object (``grasps``): network (when a trained model loads; otherwise null),
   analytic best, intuitive, random antipodal. Per shape the medians over the objects.
-* **Validity.** ``validity_grasps`` keypoint pairs per shape, spanning the range of S, shared out
-  over the shape's first ``validity_objects`` objects (default 1: many grasps of one object, as
-  ``../shared/design/evaluation.md`` asks, since S compares grasps within one object and the
-  critical mass also follows the object's mass; an object with fewer distinct pairs than its
-  share passes the rest to the next test object); Spearman's rho with the critical mass over the
-  feasible ones (a grasp the Panda cannot execute says nothing about S) of S and, beside it, of
+* **Validity.** ``validity_grasps`` keypoint pairs per shape that the Panda can execute, at
+  evenly spaced ranks of S (a rank whose pair it cannot execute takes the nearest rank's that it
+  can, up to ``VALIDITY_TRIES`` pairs: a grasp the Panda cannot execute says nothing about S),
+  shared out over the shape's first ``validity_objects`` objects (default 1: many grasps of one
+  object, as ``../shared/design/evaluation.md`` asks, since S compares grasps within one object
+  and the critical mass also follows the object's mass; an object with fewer such pairs than
+  its share passes the rest to the next test object); Spearman's rho with the critical mass of
+  S and, beside it, of
   the Ferrari-Canny epsilon and of the paper's literal measure
   (``mechanics.literal_pair_stability``), so the report shows which of the three predicts the
-  physics best; and of the model's capacity against the knock itself (``knock_capacity``: how
-  large a push the model says the pair resists along the wrench the ball applied, one ray of
-  the domain S integrates over), which shows how much of the gap is the single direction the
-  knock tests; and of that capacity at the contacts the pads actually made
-  (``knock_capacity_gripped``), which shows how much is where flat pads meet the object. S and
-  epsilon are the model's (``mechanics.pair_labels``) on the snapped contacts, with the object
-  radius taken over the keypoints as the labels take it.
+  physics best. Beside them, measures that need the simulation: S at the contacts the pads
+  actually made (``S_gripped``: flat pads meet the object where its normal lies along the
+  closing axis, so this is S of the grasp the hand executed, not of the one planned); the
+  model's capacity against the knock itself (``knock_capacity``: how large a push the model says
+  the pair resists along the wrench the ball applied, one ray of the domain S integrates over),
+  which shows how much of the gap is the single direction the knock tests; and that capacity at
+  the pads' contacts (``knock_capacity_gripped``). S and epsilon are the model's
+  (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken over the
+  keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
 * Every bisection, and the literal measure of every validity pair, runs in a joblib worker
   (``n_jobs``), results in input order, so the output is the same for any number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
-"random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_knock",
-"spearman_knock_gripped", "validity_grasps", "infeasible", ...},
+"random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
+"spearman_knock", "spearman_knock_gripped", "validity_grasps", "infeasible", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
-literal measure, and its critical mass).
+literal measure, its critical mass, and where its pads held).
 """
 
 from __future__ import annotations
@@ -70,10 +74,12 @@ FIG10 = (
     (4, (0.05, 0.07, 0.06), 1.57, 3.55),
     (5, (0.03, 0.02, 0.10), 2.43, 2.60),
 )
-#: The knock capacities of every grasp (``knock_capacity``): its column, the metric of its
-#: Spearman rho, and whether it is taken at the contacts the pads made.
-KNOCK_COLUMNS = (("knock_capacity", "spearman_knock", False),
-                 ("knock_capacity_gripped", "spearman_knock_gripped", True))
+#: The model's measures that need the simulation (where the pads held, where the ball struck),
+#: per grasp: its column and the metric of its Spearman rho with the critical mass.
+AFTER_COLUMNS = (("S_gripped", "spearman_gripped"), ("knock_capacity", "spearman_knock"),
+                 ("knock_capacity_gripped", "spearman_knock_gripped"))
+#: Pairs tried per rank of S for a validity grasp the Panda can execute (``first_feasible``).
+VALIDITY_TRIES = 8
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
 
@@ -176,13 +182,27 @@ def _load_predictor(paths: Paths, params: dict[str, Any]):
         return None
 
 
+def first_feasible(obj: SimObject, candidates: list[tuple[np.ndarray, np.ndarray]],
+                   angles: tuple[float, ...], config: SimConfig) -> tuple[int, float] | None:
+    """The index of the first contact pair (each (3,), (3,)) of ``candidates`` that the Panda can
+    execute at one of ``angles`` (rad), with that angle; None if none can."""
+    for k, (p1, p2) in enumerate(candidates):
+        theta = choose_approach(obj, p1, p2, list(angles), config)
+        if theta is not None:
+            return k, theta
+    return None
+
+
 class _Builder:
     """Collects objects and jobs with their model S and epsilon."""
 
-    def __init__(self, stability, fan: tuple[float, ...], edge_tolerance: float):
+    def __init__(self, stability, fan: tuple[float, ...], edge_tolerance: float,
+                 config: SimConfig, n_jobs: int):
         self.stability = stability
         self.fan = fan
         self.edge_tolerance = edge_tolerance
+        self.config = config
+        self.n_jobs = n_jobs
         self.objects: list[SimObject] = []
         self.ids: list[str] = []
         self.jobs: list[Job] = []
@@ -204,6 +224,25 @@ class _Builder:
         angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
         self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles,
                              radius, float(S), float(eps)))
+
+    def add_validity(self, kind: str, index: int, mesh: trimesh.Trimesh, points: np.ndarray,
+                     candidates: list[list[tuple[int, int]]], radius: float) -> int:
+        """Per rank of ``candidates`` (``grasp_sets.validity_candidates`` over ``points`` (n, 3)),
+        the first keypoint pair the Panda can execute (checked in parallel), its feasible angle
+        tried first; returns how many ranks got one."""
+        snapped = [[grasp_sets.snapped_pair(mesh, points[i], points[j], self.edge_tolerance)
+                    for i, j in ranked] for ranked in candidates]
+        calls = (delayed(first_feasible)(self.objects[index], [(c[0], c[2]) for c in ranked],
+                                         self.fan, self.config) for ranked in snapped)
+        added = 0
+        for ranked, hit in zip(candidates, _in_parallel(calls, len(candidates), "validity pairs",
+                                                        self.n_jobs)):
+            if hit is not None:
+                i, j = ranked[hit[0]]
+                self.add("validity", kind, f"{i}-{j}", index, mesh, points[i], points[j], radius,
+                         first_angle=hit[1])
+                added += 1
+        return added
 
 
 def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
@@ -232,10 +271,32 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
                                             rng(seed, "simulate", oid, "random"))
     if pair is not None:
         builder.add("grasp", kind, "random", index, mesh, points[pair[0]], points[pair[1]], radius)
-    pairs = grasp_sets.validity_pairs(labels["S"], points, validity_count)
-    for i, j in pairs:
-        builder.add("validity", kind, f"{i}-{j}", index, mesh, points[i], points[j], radius)
-    return len(pairs)
+    candidates = grasp_sets.validity_candidates(labels["S"], points, validity_count, VALIDITY_TRIES)
+    return builder.add_validity(kind, index, mesh, points, candidates, radius)
+
+
+def _contacts(job: Job, result: dict[str, Any], gripped: bool) -> tuple | None:
+    """(p1, o1, p2, o2), each (3,): the planned contacts and outward normals of ``job`` or
+    (``gripped``) those the pads made in ``result`` (None: the object was not held)."""
+    if not gripped:
+        return job.p1, job.o1, job.p2, job.o2
+    if result["pad_points"] is None:
+        return None
+    (p1, p2), (o1, o2) = result["pad_points"], result["pad_normals"]
+    return p1, o1, p2, o2
+
+
+def gripped_stability(job: Job, result: dict[str, Any], obj: SimObject, stability) -> float | None:
+    """The model's S at the contacts the pads made in ``result`` (the grasp the hand actually
+    executed), with ``job``'s object radius; None when the object was not held."""
+    from stablegrasp.mechanics import pair_labels
+
+    contacts = _contacts(job, result, gripped=True)
+    if contacts is None:
+        return None
+    S, _, _ = pair_labels(*contacts, center=obj.center_of_mass, mass=obj.mass, config=stability,
+                          radius=job.radius)
+    return float(S)
 
 
 def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability,
@@ -245,17 +306,13 @@ def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability,
     of ``job`` or (``gripped``) at those the pads made (None: no impact)."""
     from stablegrasp.mechanics import wrench_capacity
 
-    if result["impact_point"] is None:
+    contacts = _contacts(job, result, gripped)
+    if result["impact_point"] is None or contacts is None:
         return None
-    if gripped:
-        (p1, p2), (o1, o2) = result["pad_points"], result["pad_normals"]
-    else:
-        p1, o1, p2, o2 = job.p1, job.o1, job.p2, job.o2
     force = -np.asarray(result["impact_normal"])
     moment = np.cross(np.asarray(result["impact_point"]) - obj.center_of_mass, force)
-    return wrench_capacity(p1, o1, p2, o2, np.concatenate([force, moment]),
-                           center=obj.center_of_mass, mass=obj.mass, config=stability,
-                           radius=job.radius)
+    return wrench_capacity(*contacts, np.concatenate([force, moment]), center=obj.center_of_mass,
+                           mass=obj.mass, config=stability, radius=job.radius)
 
 
 def validity_shares(count: int, objects: int, spread: int) -> list[int]:
@@ -306,7 +363,7 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
         entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
         entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
         entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
-        for column, key, _ in KNOCK_COLUMNS:
+        for column, key in AFTER_COLUMNS:
             pairs = [(r[column], r["critical_mass"]) for _, r in valid if r[column] is not None]
             entry[key] = _spearman(*map(list, zip(*pairs))) if pairs else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
@@ -335,8 +392,13 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
-                 "held", "impacted", "critical_mass", "trials", "knock_capacity",
-                 "knock_capacity_gripped", "p1", "p2")
+                 "held", "impacted", "critical_mass", "trials", "S_gripped", "knock_capacity",
+                 "knock_capacity_gripped", "p1", "p2", "pad1", "pad2")
+
+
+def _point(values) -> str:
+    """A point (3,) as ``x y z`` (empty for None)."""
+    return "" if values is None else " ".join(f"{v:.6g}" for v in values)
 
 
 def _number(value: float | None) -> str:
@@ -344,17 +406,18 @@ def _number(value: float | None) -> str:
 
 
 def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]]) -> None:
-    """Every simulated grasp, one row each (``GRASP_COLUMNS``; contacts as ``x y z``), atomically."""
+    """Every simulated grasp, one row each (``GRASP_COLUMNS``; the planned contacts and the
+    pads' centres of pressure once held as ``x y z``), atomically."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(GRASP_COLUMNS)
     for j, r in zip(jobs, results):
+        pads = r["pad_points"] or (None, None)
         writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}",
                          _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
-                         r["trials"], _number(r["knock_capacity"]),
-                         _number(r["knock_capacity_gripped"]), " ".join(f"{v:.6g}" for v in j.p1),
-                         " ".join(f"{v:.6g}" for v in j.p2)])
+                         r["trials"], *(_number(r[c]) for c, _ in AFTER_COLUMNS),
+                         _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1])])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
 
@@ -386,7 +449,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     config = SimConfig.from_params(params)
     builder = _Builder(StabilityConfig.from_params(params["label"]),
                        tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))),
-                       RefinementConfig.from_params(params).edge_tolerance)
+                       RefinementConfig.from_params(params).edge_tolerance, config,
+                       int(sim["n_jobs"]))
     chosen = test_objects(paths, int(sim["objects_per_shape"]), seed)
     predictor = _load_predictor(paths, params)
     for kind in KINDS:
@@ -406,8 +470,10 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     jobs = literal_measures(builder.jobs, builder.objects, builder.stability, int(sim["n_jobs"]))
     results = run_jobs(jobs, builder.objects, config, int(sim["n_jobs"]))
     for j, r in zip(jobs, results):
-        for column, _, gripped in KNOCK_COLUMNS:
-            r[column] = knock_capacity(j, r, builder.objects[j.obj], builder.stability, gripped)
+        obj = builder.objects[j.obj]
+        r["S_gripped"] = gripped_stability(j, r, obj, builder.stability)
+        r["knock_capacity"] = knock_capacity(j, r, obj, builder.stability)
+        r["knock_capacity_gripped"] = knock_capacity(j, r, obj, builder.stability, gripped=True)
 
     metrics = summarise(jobs, results)
     metrics["fig10"] = _fig10_table(jobs, results)
@@ -416,13 +482,18 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     write_grasps_csv(paths.figures / "grasps.csv", jobs, results)
     critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS}, GRASP_NAMES,
                        paths.figures / "critical_mass.png")
-    scatter = {}
-    for kind in KINDS:
-        rows = [(j.S, r["critical_mass"]) for j, r in zip(jobs, results)
-                if j.kind == kind and j.group == "validity" and r["feasible"]]
-        if rows:
-            scatter[kind] = tuple(np.asarray(v) for v in zip(*rows))
-    stability_scatter(scatter, {k: metrics[k]["spearman"] for k in scatter},
-                      paths.figures / "stability_vs_mass.png")
+    rows = []
+    for label, measure, key in (("S, planned contacts", lambda j, r: j.S, "spearman"),
+                                ("S, contacts the pads made", lambda j, r: r["S_gripped"],
+                                 "spearman_gripped")):
+        scatter = {}
+        for kind in KINDS:
+            pairs = [(measure(j, r), r["critical_mass"]) for j, r in zip(jobs, results)
+                     if j.kind == kind and j.group == "validity" and r["feasible"]
+                     and measure(j, r) is not None]
+            if pairs:
+                scatter[kind] = tuple(np.asarray(v) for v in zip(*pairs))
+        rows.append((label, scatter, {k: metrics[k][key] for k in scatter}))
+    stability_scatter(rows, paths.figures / "stability_vs_mass.png")
     _film_strip(builder, jobs, results, config, paths.figures / "film_strip.png")
     return metrics

@@ -9,7 +9,8 @@
 * **random**: a random antipodal keypoint pair (force closure at the model's mu, narrower than the
   open hand), drawn from ``rng(seed, "simulate", id, "random")``;
 * **validity**: keypoint pairs with S > 0 that fit the hand, at evenly spaced ranks of S (so they
-  span its range), for the rank correlation of S with the critical mass.
+  span its range; where the Panda cannot execute a rank's pair, the nearest rank's that it can),
+  for the rank correlation of S with the critical mass.
 
 Every pair's contacts are snapped to the mesh (closest point, the contact normal of
 :mod:`stablegrasp.surface`: the face's, or on an edge its normal cone's closest to the grasp axis) before
@@ -73,16 +74,28 @@ def random_antipodal_pair(keypoints: np.ndarray, mu: float, gen: np.random.Gener
     return None
 
 
-def validity_pairs(S: np.ndarray, points: np.ndarray, count: int) -> list[tuple[int, int]]:
-    """Up to ``count`` pairs (i, j) with S > 0 that fit the hand, at evenly spaced ranks of S.
+def validity_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: int
+                        ) -> list[list[tuple[int, int]]]:
+    """Per rank of ``count`` evenly spaced ranks of S (lowest and highest included) among the
+    pairs with S > 0 that fit the hand, up to ``tries`` pairs (i, j): that rank's, then the
+    nearest ranks on either side within its share of the ranks (halfway to the next chosen rank).
+    The first of each list that the hand can execute stands for its rank, so the grasps span the
+    range of S even where the Panda cannot reach some pairs.
 
     S : (n, n) the labels' stability; points : (n, 3) the keypoints.
     """
     i, j = np.triu_indices(len(S), k=1)
     fits = (S[i, j] > 0) & (np.linalg.norm(points[i] - points[j], axis=1) <= MAX_WIDTH)
     i, j = i[fits], j[fits]
-    if len(i) == 0:
+    n = len(i)
+    if n == 0:
         return []
     order = np.argsort(S[i, j], kind="stable")
-    ranks = np.unique(np.round(np.linspace(0, len(order) - 1, min(count, len(order)))).astype(int))
-    return [(int(i[order[r]]), int(j[order[r]])) for r in ranks]
+    ranks = np.unique(np.round(np.linspace(0, n - 1, min(count, n))).astype(int))
+    bounds = np.concatenate([[-1], (ranks[:-1] + ranks[1:]) // 2, [n - 1]])
+    out = []
+    for k, r in enumerate(ranks):
+        lo, hi = bounds[k] + 1, bounds[k + 1]
+        near = sorted(range(lo, hi + 1), key=lambda q: (abs(q - r), q))[:tries]
+        out.append([(int(i[order[q]]), int(j[order[q]])) for q in near])
+    return out
