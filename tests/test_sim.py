@@ -307,6 +307,14 @@ def test_measures_at_the_pads_are_the_model_at_the_contacts_the_hand_made():
     assert experiments.gripped_stability(job, dropped, obj, stability) is None
     assert experiments.knock_capacity(job, dropped, obj, stability, gripped=True) is None
     assert experiments.knock_capacity(job, {**held, "impact_point": None}, obj, stability) is None
+    # the box's centre of mass is on the centred grasp line; contacts 2 and 1 cm higher leave it
+    # hanging, 13.5 mm below the tilted line along its perpendicular (offset (-15, 0, -20) mm,
+    # 0.65 of the axis (-30, 0, -10) mm off it)
+    assert experiments.hang_depth(job, obj) == pytest.approx(0.0, abs=1e-12)
+    high = experiments.Job(**{**job.__dict__, "p1": grasp.c1 + [0, 0, 0.02],
+                              "p2": grasp.c2 + [0, 0, 0.01]})
+    assert experiments.hang_depth(high, obj) == pytest.approx(0.0135)
+    assert experiments.hang_depth(job, box(BOX * [1, 1, 2])) == pytest.approx(-BOX[2] / 2)
 
 
 @pytest.mark.slow
@@ -337,7 +345,7 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3
     assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
-            "spearman_knock", "spearman_knock_gripped"} <= set(entry)
+            "spearman_knock", "spearman_knock_gripped", "spearman_hang"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
 

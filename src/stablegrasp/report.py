@@ -128,7 +128,9 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "flat pads actually made (the grasp the hand executed), and the "
             "model's capacity against the knock itself (the largest push along the wrench the "
             "ball applied that the pair resists: one ray of the domain that S averages over), "
-            "at the planned contacts and at the contacts the flat pads actually made. "
+            "at the planned contacts and at the contacts the flat pads actually made; the last "
+            "is not the model's: how far the centre of mass hangs below the grasp line, which "
+            "S does not see (gravity rights a hanging object that the knock turns). "
             "The network's grasp is the "
             "predictor's top grasp as `stablegrasp predict` returns it (with the physics check "
             "of `predict.refine`); the S of every grasp takes the mesh's contact normals (a "
@@ -136,12 +138,12 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
                   "Spearman epsilon", "Spearman literal", "Spearman S at the pads",
                   "Spearman knock capacity",
-                  "Spearman knock capacity at the pads"],
+                  "Spearman knock capacity at the pads", "Spearman centre of mass below the line"],
                  [[k] + [_get(sim, k, g) for g in ("network", "analytic_best", "intuitive",
                                                    "random", "spearman", "spearman_epsilon",
                                                    "spearman_literal", "spearman_gripped",
                                                    "spearman_knock",
-                                                   "spearman_knock_gripped")]
+                                                   "spearman_knock_gripped", "spearman_hang")]
                   for k in KINDS])
     rows = []
     for row in sim.get("fig10", []):

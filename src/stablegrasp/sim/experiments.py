@@ -22,7 +22,9 @@ and Fig. 10 of the paper.
   model's capacity against the knock itself (``knock_capacity``: how large a push the model says
   the pair resists along the wrench the ball applied, one ray of the domain S integrates over),
   which shows how much of the gap is the single direction the knock tests; and that capacity at
-  the pads' contacts (``knock_capacity_gripped``). S and epsilon are the model's
+  the pads' contacts (``knock_capacity_gripped``); and, as a physical check on what S leaves
+  out, how far the centre of mass hangs below the grasp line (``hang_depth``). S and epsilon are
+  the model's
   (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken over the
   keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
@@ -32,7 +34,8 @@ and Fig. 10 of the paper.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
-"spearman_knock", "spearman_knock_gripped", "validity_grasps", "infeasible", ...},
+"spearman_knock", "spearman_knock_gripped", "spearman_hang", "validity_grasps", "infeasible",
+...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
 literal measure, its critical mass, and where its pads held).
@@ -74,10 +77,12 @@ FIG10 = (
     (4, (0.05, 0.07, 0.06), 1.57, 3.55),
     (5, (0.03, 0.02, 0.10), 2.43, 2.60),
 )
-#: The model's measures that need the simulation (where the pads held, where the ball struck),
-#: per grasp: its column and the metric of its Spearman rho with the critical mass.
-AFTER_COLUMNS = (("S_gripped", "spearman_gripped"), ("knock_capacity", "spearman_knock"),
-                 ("knock_capacity_gripped", "spearman_knock_gripped"))
+#: The measures of every grasp beside S, epsilon and the literal measure, filled in once it is
+#: simulated (most need where the pads held or where the ball struck): its column and the metric
+#: of its Spearman rho with the critical mass.
+MEASURE_COLUMNS = (("S_gripped", "spearman_gripped"), ("knock_capacity", "spearman_knock"),
+                   ("knock_capacity_gripped", "spearman_knock_gripped"),
+                   ("hang_depth", "spearman_hang"))
 #: Pairs tried per rank of S for a validity grasp the Panda can execute (``first_feasible``).
 VALIDITY_TRIES = 8
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
@@ -299,6 +304,19 @@ def gripped_stability(job: Job, result: dict[str, Any], obj: SimObject, stabilit
     return float(S)
 
 
+def hang_depth(job: Job, obj: SimObject) -> float:
+    """How far (m) the centre of mass of ``obj`` lies below the planned grasp line of ``job``
+    (negative: above it): the vertical part of the perpendicular from the line to it.
+
+    The knock turns the object about the grasp axis; gravity turns a hanging object back and a
+    standing one further, which S, a measure of the wrenches the grasp resists in its starting
+    pose, does not see.
+    """
+    axis = (job.p2 - job.p1) / np.linalg.norm(job.p2 - job.p1)
+    offset = obj.center_of_mass - job.p1
+    return float(-(offset - np.dot(offset, axis) * axis)[2])
+
+
 def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability,
                    gripped: bool = False) -> float | None:
     """The model's capacity (N) against the knock of ``result``: the largest push along the
@@ -363,7 +381,7 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
         entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
         entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
         entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
-        for column, key in AFTER_COLUMNS:
+        for column, key in MEASURE_COLUMNS:
             pairs = [(r[column], r["critical_mass"]) for _, r in valid if r[column] is not None]
             entry[key] = _spearman(*map(list, zip(*pairs))) if pairs else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
@@ -392,8 +410,8 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
-                 "held", "impacted", "critical_mass", "trials", "S_gripped", "knock_capacity",
-                 "knock_capacity_gripped", "p1", "p2", "pad1", "pad2")
+                 "held", "impacted", "critical_mass", "trials", *(c for c, _ in MEASURE_COLUMNS),
+                 "p1", "p2", "pad1", "pad2")
 
 
 def _point(values) -> str:
@@ -416,7 +434,7 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
         writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}",
                          _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
-                         r["trials"], *(_number(r[c]) for c, _ in AFTER_COLUMNS),
+                         r["trials"], *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
                          _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1])])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
@@ -474,6 +492,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         r["S_gripped"] = gripped_stability(j, r, obj, builder.stability)
         r["knock_capacity"] = knock_capacity(j, r, obj, builder.stability)
         r["knock_capacity_gripped"] = knock_capacity(j, r, obj, builder.stability, gripped=True)
+        r["hang_depth"] = hang_depth(j, obj)
 
     metrics = summarise(jobs, results)
     metrics["fig10"] = _fig10_table(jobs, results)
