@@ -4,7 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCHMARKS = ("bench_generate.py", "bench_stability.py", "bench_inference.py", "bench_sim.py")
+BENCHMARKS = ("bench_generate.py", "bench_stability.py", "bench_inference.py", "bench_sim.py",
+              "probe_torsion.py")
 
 if __name__ == "__main__":
     here = Path(__file__).resolve().parent

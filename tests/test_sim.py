@@ -386,3 +386,17 @@ def test_mesh_in_millimetres_is_refused(tmp_path):
     trimesh.creation.box(extents=np.asarray(BOX) * 1000).export(tmp_path / "mm.obj")
     with pytest.raises(InputError, match="millimetres"):
         load_mesh(tmp_path / "mm.obj")
+
+
+def test_torsion_probe_finds_where_the_pinch_gives_way():
+    """More pad spinning friction (smaller k) resists more torque about the grasp axis; a grasp
+    wider than the hand cannot be probed."""
+    from stablegrasp.sim.probe import torsion_capacity
+
+    size = np.array([0.06, 0.04, 0.06])
+    grasp = centre_grasp(size, axis=1)
+    weak = torsion_capacity(box(size, 0.1), grasp, SimConfig(torsion_k=1.0e6), max_torque=1.0)
+    strong = torsion_capacity(box(size, 0.1), grasp, SimConfig(torsion_k=1.0e4), max_torque=1.0)
+    assert weak is not None and strong is not None and 0 < weak < strong < 1.0
+    with pytest.raises(ValueError, match="infeasible"):
+        torsion_capacity(box([0.09, 0.02, 0.06]), centre_grasp([0.09, 0.02, 0.06]), SimConfig())

@@ -14,7 +14,12 @@ Choices, fixed before any result was seen (``../shared/design/evaluation.md``):
   model's mu and everything else 1, so pad-object friction is mu. Spinning friction combines as
   s_pad * mu_obj + s_obj * mu_pad: the pads carry mu / sqrt(k) and the object 0, so the torsion
   limit is the model's mu / sqrt(k) metres per newton (alpha = 2). ``frictionAnchor`` is on for
-  the pads and the object. The pads keep the URDF's contact stiffness and damping.
+  the pads and the object. The pads keep the URDF's contact stiffness and damping. What pybullet
+  makes of it is measured by ``benchmarks/probe_torsion.py`` (``probe.torsion_capacity``): a
+  pinch resists more torque about its axis than the model's limit (at the defaults 1.2 times on
+  a 70 g cylinder, 1.75 on a 100 g box, and a 25 g box never gives way up to 3 N m), since the
+  flat pads' contact patch adds its own torsion and spinning friction on a light object stops
+  limiting.
 * **Robot.** pybullet_data's ``franka_panda/panda.urdf`` (its inertias, efforts and finger contact
   stiffness); for trials without pictures its visual meshes are stripped (same physics, a tenth
   of the loading time).

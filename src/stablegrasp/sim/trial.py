@@ -109,31 +109,45 @@ def choose_approach(obj: SimObject, c1: np.ndarray, c2: np.ndarray, angles: list
         world.close()
 
 
-def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
-           config: SimConfig, snapshot: Snapshot | None) -> TrialResult:
+def grasp_and_carry(world: World, obj: SimObject, grasp: Grasp, config: SimConfig
+                    ) -> tuple["robot.GraspPlan | None", bool, list]:
+    """Plan ``grasp``, approach, close, carry the object to P and settle (before any ball).
+
+    Returns the plan (None: infeasible, nothing moved), whether the object is held (see the
+    module docstring) and the pads' pybullet contacts with it (``FINGER_JOINTS`` order).
+    """
     import pybullet as p
 
-    c = world.client
     plan = robot.plan_grasp(world, np.asarray(grasp.center), grasp.rotation, grasp.width,
                             carry_goal(obj, config), config)
     if plan is None:
-        return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
+        return None, False, []
     robot.set_arm(world, plan.q_pre, FINGER_OPEN)
     robot.drive(world, [plan.q_pre, plan.q_grasp], config.approach_time, config)
     robot.close_fingers(world, plan.q_grasp, config)
     robot.drive(world, plan.carry, config.carry_time, config)
     robot.hold(world, plan.carry[-1], config.settle_time, config)
-
     lifted = world.object_pose()[2, 3] - obj.center_of_mass[2]
-    touches = [p.getContactPoints(world.robot, world.obj, linkIndexA=j, physicsClientId=c)
-               for j in FINGER_JOINTS]
+    touches = [p.getContactPoints(world.robot, world.obj, linkIndexA=j,
+                                  physicsClientId=world.client) for j in FINGER_JOINTS]
     held = bool(all(touches) and lifted > 0.5 * (config.carry_height - grasp.center[2]))
+    return plan, held, touches
+
+
+def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
+           config: SimConfig, snapshot: Snapshot | None) -> TrialResult:
+    import pybullet as p
+
+    c = world.client
+    plan, held, touches = grasp_and_carry(world, obj, grasp, config)
+    if plan is None:
+        return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
     pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None)
     if ball_mass is None or not held:
         return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None, None,
                            *pad_contacts)
 
-    reference = _object_in_hand(world)
+    reference = object_in_hand(world)
     aim, direction, end = knock_path(world, obj, grasp, plan, config)
     ball = ramp_and_ball(world, aim, direction, end, ball_mass, config)
     if snapshot:
@@ -153,7 +167,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
         tol_turn = np.radians(config.turn_tolerance_deg)
         for _ in range(int(round(config.observe_time / config.time_step))):
             p.stepSimulation(physicsClientId=c)
-            moved, turned = _pose_change(reference, _object_in_hand(world))
+            moved, turned = pose_change(reference, object_in_hand(world))
             slip, turn = max(slip, moved), max(turn, turned)
             if slip > config.slip_tolerance or turn > tol_turn:
                 break
@@ -229,7 +243,7 @@ def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPla
     return aim, u, end
 
 
-def _object_in_hand(world: World) -> np.ndarray:
+def object_in_hand(world: World) -> np.ndarray:
     """The object's pose (4, 4) in the frame of ``panda_grasptarget``."""
     import pybullet as p
 
@@ -245,7 +259,7 @@ def _pose(pos, quat) -> np.ndarray:
     return out
 
 
-def _pose_change(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+def pose_change(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """Translation (m) and rotation angle (rad) between two poses (4, 4)."""
     delta = np.linalg.inv(a) @ b
     return float(np.linalg.norm(b[:3, 3] - a[:3, 3])), float(Rotation.from_matrix(delta[:3, :3]).magnitude())
