@@ -55,7 +55,6 @@ def main() -> None:
     parser.add_argument("--max-torque", type=float, default=3.0)
     args = parser.parse_args()
     params = load_params()
-    rows = []
     for name, obj, c1, c2, normal in _objects(float(params["generate"]["density"])):
         for k in TORSION_K:
             varied = copy.deepcopy(params)
@@ -65,11 +64,11 @@ def main() -> None:
                                     config=StabilityConfig.from_params(varied["label"]))
             config = SimConfig.from_params(varied)
             sim = torsion_capacity(obj, Grasp(c1, c2, np.pi / 2), config, args.max_torque)
-            rows.append({"object": name, "mass_kg": round(obj.mass, 4), "torsion_k": k,
-                         "pad_spinning_m": config.pad_spinning, "model_Nm": round(model, 4),
-                         "pybullet_Nm": None if sim is None else round(sim, 4),
-                         "ratio": None if sim is None else round(sim / model, 2)})
-            print(json.dumps(rows[-1]), flush=True)
+            print(json.dumps({"object": name, "mass_kg": round(obj.mass, 4), "torsion_k": k,
+                              "pad_spinning_m": config.pad_spinning, "model_Nm": round(model, 4),
+                              "pybullet_Nm": None if sim is None else round(sim, 4),
+                              "ratio": None if sim is None else round(sim / model, 2)}),
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,7 @@ and Fig. 10 of the paper.
   object, as ``../shared/design/evaluation.md`` asks, since S compares grasps within one object
   and the critical mass also follows the object's mass; an object with fewer such pairs than
   its share passes the rest to the next test object); Spearman's rho with the critical mass of
-  S and, beside it, of
-  the Ferrari-Canny epsilon and of the paper's literal measure
+  S and, beside it, of the Ferrari-Canny epsilon and of the paper's literal measure
   (``mechanics.literal_pair_stability``), so the report shows which of the three predicts the
   physics best. Beside them, measures that need the simulation: S at the contacts the pads
   actually made (``S_gripped``: flat pads meet the object where its normal lies along the
@@ -24,9 +23,8 @@ and Fig. 10 of the paper.
   which shows how much of the gap is the single direction the knock tests; and that capacity at
   the pads' contacts (``knock_capacity_gripped``); and, as a physical check on what S leaves
   out, how far the centre of mass hangs below the grasp line (``hang_depth``). S and epsilon are
-  the model's
-  (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken over the
-  keypoints as the labels take it.
+  the model's (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken
+  over the keypoints as the labels take it.
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
 * Every bisection, and the literal measure of every validity pair, runs in a joblib worker
@@ -219,11 +217,19 @@ class _Builder:
 
     def add(self, group: str, kind: str, name: str, index: int, mesh: trimesh.Trimesh,
             c1: np.ndarray, c2: np.ndarray, radius: float, first_angle: float | None = None) -> None:
+        self._add_snapped(group, kind, name, index, self._snap(mesh, c1, c2), radius, first_angle)
+
+    def _snap(self, mesh: trimesh.Trimesh, c1, c2) -> tuple[np.ndarray, ...]:
+        return grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2), self.edge_tolerance)
+
+    def _add_snapped(self, group: str, kind: str, name: str, index: int,
+                     contacts: tuple[np.ndarray, ...], radius: float,
+                     first_angle: float | None) -> None:
+        """Append the job of the snapped ``contacts`` (p1, o1, p2, o2) with its S and epsilon."""
         from stablegrasp.mechanics import pair_labels
 
         obj = self.objects[index]
-        p1, o1, p2, o2 = grasp_sets.snapped_pair(mesh, np.asarray(c1), np.asarray(c2),
-                                                self.edge_tolerance)
+        p1, o1, p2, o2 = contacts
         S, eps, _ = pair_labels(p1, o1, p2, o2, center=obj.center_of_mass, mass=obj.mass,
                                 config=self.stability, radius=radius)
         angles = self.fan if first_angle is None else (float(first_angle), *self.fan)
@@ -235,17 +241,17 @@ class _Builder:
         """Per rank of ``candidates`` (``grasp_sets.validity_candidates`` over ``points`` (n, 3)),
         the first keypoint pair the Panda can execute (checked in parallel), its feasible angle
         tried first; returns how many ranks got one."""
-        snapped = [[grasp_sets.snapped_pair(mesh, points[i], points[j], self.edge_tolerance)
-                    for i, j in ranked] for ranked in candidates]
+        snapped = [[self._snap(mesh, points[i], points[j]) for i, j in ranked]
+                   for ranked in candidates]
         calls = (delayed(first_feasible)(self.objects[index], [(c[0], c[2]) for c in ranked],
                                          self.fan, self.config) for ranked in snapped)
         added = 0
-        for ranked, hit in zip(candidates, _in_parallel(calls, len(candidates), "validity pairs",
-                                                        self.n_jobs)):
+        for ranked, contacts, hit in zip(candidates, snapped, _in_parallel(
+                calls, len(candidates), "validity pairs", self.n_jobs)):
             if hit is not None:
                 i, j = ranked[hit[0]]
-                self.add("validity", kind, f"{i}-{j}", index, mesh, points[i], points[j], radius,
-                         first_angle=hit[1])
+                self._add_snapped("validity", kind, f"{i}-{j}", index, contacts[hit[0]], radius,
+                                  first_angle=hit[1])
                 added += 1
         return added
 
@@ -502,14 +508,13 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     critical_mass_bars({k: v for k, v in metrics.items() if k in KINDS}, GRASP_NAMES,
                        paths.figures / "critical_mass.png")
     rows = []
-    for label, measure, key in (("S, planned contacts", lambda j, r: j.S, "spearman"),
-                                ("S, contacts the pads made", lambda j, r: r["S_gripped"],
-                                 "spearman_gripped")):
+    for label, values, key in (("S, planned contacts", [j.S for j in jobs], "spearman"),
+                               ("S, contacts the pads made", [r["S_gripped"] for r in results],
+                                "spearman_gripped")):
         scatter = {}
         for kind in KINDS:
-            pairs = [(measure(j, r), r["critical_mass"]) for j, r in zip(jobs, results)
-                     if j.kind == kind and j.group == "validity" and r["feasible"]
-                     and measure(j, r) is not None]
+            pairs = [(v, r["critical_mass"]) for j, r, v in zip(jobs, results, values)
+                     if j.kind == kind and j.group == "validity" and r["feasible"] and v is not None]
             if pairs:
                 scatter[kind] = tuple(np.asarray(v) for v in zip(*pairs))
         rows.append((label, scatter, {k: metrics[k][key] for k in scatter}))

@@ -15,7 +15,7 @@ import numpy as np
 from stablegrasp.grasp import Grasp
 from stablegrasp.sim import robot
 from stablegrasp.sim.scene import SimConfig, SimObject, build_world
-from stablegrasp.sim.trial import object_in_hand, pose_change, grasp_and_carry
+from stablegrasp.sim.trial import grasp_and_carry, object_in_hand, pose_change
 
 #: The object has given way once it turns this much (degrees) or moves this far (m) in the hand.
 PROBE_TURN_DEG = 2.0
