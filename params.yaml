@@ -169,6 +169,7 @@ simulate:
   observe_time: 0.5            # s after the impact
   slip_tolerance: 0.01         # m, object's displacement in the hand frame
   turn_tolerance_deg: 10.0     # object's rotation in the hand frame
+  cone_friction: true          # pybullet enableConeFriction (see stablegrasp.sim.scene: off unlocks light objects, ignores k)
 
 speed:                         # the analytic search per scene: fast traversal against the paper's method
   source: stitched

@@ -9,13 +9,15 @@ axis (:func:`stablegrasp.sim.probe.torsion_capacity`) and prints, as JSON, the t
 the object gave way beside the model's torsion capacity for the same pair
 (``mechanics.wrench_capacity`` of a unit moment about the grasp axis, on top of the weight), and
 their ratio. A ratio of 1 is a simulator that implements the model's k; ``null`` is an object
-that never gave way up to ``--max-torque``.
+that never gave way up to ``--max-torque``. Each pinch is probed with pybullet's cone friction on
+(``simulate.cone_friction``, the default) and off (see ``stablegrasp.sim.scene``).
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import itertools
 import json
 
 import numpy as np
@@ -56,16 +58,18 @@ def main() -> None:
     args = parser.parse_args()
     params = load_params()
     for name, obj, c1, c2, normal in _objects(float(params["generate"]["density"])):
-        for k in TORSION_K:
+        for cone, k in itertools.product((True, False), TORSION_K):
             varied = copy.deepcopy(params)
             varied["label"]["torsion_k"] = k
+            varied["simulate"]["cone_friction"] = cone
             model = wrench_capacity(c1, normal, c2, -normal, [0, 0, 0, *normal],
                                     center=obj.center_of_mass, mass=obj.mass,
                                     config=StabilityConfig.from_params(varied["label"]))
             config = SimConfig.from_params(varied)
             sim = torsion_capacity(obj, Grasp(c1, c2, np.pi / 2), config, args.max_torque)
-            print(json.dumps({"object": name, "mass_kg": round(obj.mass, 4), "torsion_k": k,
-                              "pad_spinning_m": config.pad_spinning, "model_Nm": round(model, 4),
+            print(json.dumps({"object": name, "mass_kg": round(obj.mass, 4), "cone_friction": cone,
+                              "torsion_k": k, "pad_spinning_m": config.pad_spinning,
+                              "model_Nm": round(model, 4),
                               "pybullet_Nm": None if sim is None else round(sim, 4),
                               "ratio": None if sim is None else round(sim / model, 2)}),
                   flush=True)

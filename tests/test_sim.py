@@ -400,3 +400,16 @@ def test_torsion_probe_finds_where_the_pinch_gives_way():
     assert weak is not None and strong is not None and 0 < weak < strong < 1.0
     with pytest.raises(ValueError, match="infeasible"):
         torsion_capacity(box([0.09, 0.02, 0.06]), centre_grasp([0.09, 0.02, 0.06]), SimConfig())
+
+
+def test_cone_friction_switch_reaches_pybullet():
+    """pybullet's cone friction (the default) locks a light pinch against torsion (a 25 g box of
+    Fig. 10 holds 1 N m, documented in ``scene``); with ``cone_friction`` off it gives way."""
+    from stablegrasp.sim.probe import torsion_capacity
+
+    size = np.array([0.03, 0.02, 0.06])
+    grasp = centre_grasp(size, axis=1)
+    light = box(size, 0.0252)
+    assert torsion_capacity(light, grasp, SimConfig(), max_torque=1.0) is None
+    unlocked = torsion_capacity(light, grasp, SimConfig(cone_friction=False), max_torque=1.0)
+    assert unlocked is not None and unlocked < 0.5

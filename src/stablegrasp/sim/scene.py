@@ -17,9 +17,17 @@ Choices, fixed before any result was seen (``../shared/design/evaluation.md``):
   the pads and the object. The pads keep the URDF's contact stiffness and damping. What pybullet
   makes of it is measured by ``benchmarks/probe_torsion.py`` (``probe.torsion_capacity``): a
   pinch resists more torque about its axis than the model's limit (at the defaults 1.2 times on
-  a 70 g cylinder, 1.75 on a 100 g box, and a 25 g box never gives way up to 3 N m), since the
-  flat pads' contact patch adds its own torsion and spinning friction on a light object stops
-  limiting.
+  a 70 g cylinder, 1.75 on a 100 g box), since the flat pads' contact patch adds its own torsion.
+* **Cone friction** (``cone_friction``, pybullet's ``enableConeFriction``; on, pybullet's own
+  default): friction limited by a circle of radius mu N, as the model's cone, and spinning
+  friction applied. Measured with the probe, it has a defect: below a moment of inertia of about
+  1.3e-5 kg m^2 about the grasp axis the pinch stops giving way at all (a 25 g box, 8.4e-6,
+  holds 3 N m; the same box at 1.5, 2 and 4 times its inertia gives way at 0.40, 0.35 and
+  0.34 N m), with the object still and the arm's torques unchanged. Off, that lock goes, but
+  pybullet then ignores spinning friction (the torque at which a pinch gives way no longer
+  changes with k) and limits each of the two friction directions separately (a square of
+  half-width mu N). Neither setting implements the model's torsion on every object; the
+  default keeps the one that follows k.
 * **Robot.** pybullet_data's ``franka_panda/panda.urdf`` (its inertias, efforts and finger contact
   stiffness); for trials without pictures its visual meshes are stripped (same physics, a tenth
   of the loading time).
@@ -97,6 +105,7 @@ class SimConfig:
     observe_time: float = 0.5
     slip_tolerance: float = 0.01
     turn_tolerance_deg: float = 10.0
+    cone_friction: bool = True
     mass_bounds: tuple[float, float] = (0.0, 2.0)
     tolerance: float = 0.02
 
@@ -272,6 +281,8 @@ def build_world(obj: SimObject, config: SimConfig, visual: bool = False) -> Worl
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=client)
         p.setTimeStep(config.time_step, physicsClientId=client)
+        p.setPhysicsEngineParameter(enableConeFriction=int(config.cone_friction),
+                                    physicsClientId=client)
         plane = p.loadURDF(PLANE_URDF, physicsClientId=client)
         base = np.array([obj.center_of_mass[0] + config.robot_offset[0],
                          obj.center_of_mass[1] + config.robot_offset[1], 0.0])
