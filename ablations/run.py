@@ -6,7 +6,7 @@ is reduced too and the comparison is fair): 10 objects per shape instead of 100 
 clouds), one simulated test object per shape and 10 validity grasps instead of 8 and 40; the
 label, network and training settings stay the paper's. Labelling measured 1.8 s a cloud at 50
 keypoints and 5.4 s at 100 on one core of this machine, so a relabelling experiment takes a few
-minutes on 2 workers, and the eight experiments fit in an afternoon (an estimate: the whole
+minutes on 2 workers, and the nine experiments fit in an afternoon (an estimate: the whole
 pipeline was not timed end to end at this profile). Stages an experiment does not change come
 from DVC's run cache.
 
@@ -49,7 +49,7 @@ PROFILE: dict[str, Any] = {
 }
 #: Each ablation: its name (a DVC experiment name) and what it changes against the defaults.
 #: The defaults themselves (object_radius, gravity on, 50 keypoints, stitched clouds, DeCo
-#: from scratch, mu 0.5) are the ``baseline``.
+#: from scratch, mu 0.5, cone friction on) are the ``baseline``.
 ABLATIONS: dict[str, dict[str, Any]] = {
     "baseline": {},
     "torque-grasp-span": {"label.torque_length": "grasp_span"},
@@ -59,10 +59,8 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "deco-pretrained": {"train.pretrained": True},
     "mu-0.3": {"label.mu": 0.3},
     "mu-0.8": {"label.mu": 0.8},
+    "cone-friction-off": {"simulate.cone_friction": False},
 }
-#: Which side of each question the baseline stands for (for the docs and the report's table).
-BASELINE_STANDS_FOR = ("torque length object_radius", "gravity on", "50 keypoints",
-                       "stitched training clouds", "DeCo from scratch", "mu 0.5")
 #: Metrics files left out of the collection: the report's merge of the per-stage files.
 SKIP_METRICS = ("reports/metrics.json",)
 #: Executor states of a finished experiment in ``dvc exp show --json``.
