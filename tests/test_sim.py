@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from types import SimpleNamespace
 
 import numpy as np
 import pybullet as p
@@ -251,15 +252,26 @@ def test_validity_candidates_span_the_range_of_S_and_fall_back_to_near_ranks():
 
 def test_validity_grasps_are_executable(monkeypatch):
     """A rank whose pair the Panda cannot execute is taken by the nearest one it can."""
-    from stablegrasp.sim import experiments
+    from stablegrasp.sim import trial
 
-    reachable = {1}
-    monkeypatch.setattr(experiments, "choose_approach",
-                        lambda obj, p1, p2, angles, config: 0.5 if p1[0] in reachable else None)
-    pairs = [(np.array([float(k), 0, 0]), np.zeros(3)) for k in range(3)]
-    assert experiments.first_feasible(None, pairs, (0.5,), SimConfig()) == (1, 0.5)
+    reachable, worlds = {(1.0, 0.7)}, []
+
+    class FakeWorld:
+        def close(self):
+            worlds.append("closed")
+
+    monkeypatch.setattr(trial, "build_world", lambda obj, config: FakeWorld())
+    monkeypatch.setattr(trial, "carry_goal", lambda obj, config: np.zeros(3))
+    # the fake grasp passes its angle on as its rotation, for the fake planner to check
+    monkeypatch.setattr(trial, "Grasp", lambda c1, c2, theta: SimpleNamespace(
+        center=(c1 + c2) / 2, rotation=theta, width=float(np.linalg.norm(c2 - c1))))
+    monkeypatch.setattr(trial.robot, "plan_grasp", lambda world, center, rotation, width, goal,
+                        config: (center[0], rotation) in reachable)
+    pairs = [(np.array([float(k), 0.02, 0.0]), np.array([float(k), -0.02, 0.0])) for k in range(3)]
+    assert trial.first_feasible(None, pairs, (0.5, 0.7), SimConfig()) == (1, 0.7)
     reachable.clear()
-    assert experiments.first_feasible(None, pairs, (0.5,), SimConfig()) is None
+    assert trial.first_feasible(None, pairs, (0.5, 0.7), SimConfig()) is None
+    assert worlds == ["closed", "closed"]  # one world per call, whatever it tries
 
 
 def test_validity_grasps_go_to_the_first_objects():

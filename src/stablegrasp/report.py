@@ -158,6 +158,13 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "ordering is what carries over.", ""]
     out += table(["box", "size (cm)", "paper short (kg)", "paper long (kg)", "ours short (kg)",
                   "ours long (kg)", "S short", "S long", "longer holds more", "S agrees"], rows)
+    out += ["The simulator's own fidelity is measured apart: `benchmarks/probe_torsion.py` ramps a "
+            "torque about the grasp axis of a held object and prints where pybullet's pinch gives "
+            "way beside the model's torsion limit, with pybullet's cone friction on (the default) "
+            "and off. Two defects it shows are documented in `stablegrasp.sim.scene`: the flat "
+            "pads' contact patch adds torsion of its own, and with cone friction on an object of "
+            "small inertia about the grasp axis does not turn in the hand at all; with it off, "
+            "pybullet ignores spinning friction (the `cone-friction-off` ablation below).", ""]
     for name, caption in (("film_strip.png", "One trial: before, at impact, after"),
                           ("critical_mass.png", "Critical mass by grasp and shape"),
                           ("stability_vs_mass.png", "S against critical mass, per shape")):

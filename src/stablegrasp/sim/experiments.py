@@ -61,7 +61,7 @@ from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import CriticalMass, critical_mass
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
-from stablegrasp.sim.trial import choose_approach, run_trial
+from stablegrasp.sim.trial import choose_approach, first_feasible, run_trial
 from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
 
 log = logging.getLogger(__name__)
@@ -183,17 +183,6 @@ def _load_predictor(paths: Paths, params: dict[str, Any]):
     except InputError as exc:
         log.warning("no network grasps: %s", exc)
         return None
-
-
-def first_feasible(obj: SimObject, candidates: list[tuple[np.ndarray, np.ndarray]],
-                   angles: tuple[float, ...], config: SimConfig) -> tuple[int, float] | None:
-    """The index of the first contact pair (each (3,), (3,)) of ``candidates`` that the Panda can
-    execute at one of ``angles`` (rad), with that angle; None if none can."""
-    for k, (p1, p2) in enumerate(candidates):
-        theta = choose_approach(obj, p1, p2, list(angles), config)
-        if theta is not None:
-            return k, theta
-    return None
 
 
 class _Builder:

@@ -91,22 +91,33 @@ def carry_goal(obj: SimObject, config: SimConfig) -> np.ndarray:
     return np.array([obj.center_of_mass[0], obj.center_of_mass[1], config.carry_height])
 
 
-def choose_approach(obj: SimObject, c1: np.ndarray, c2: np.ndarray, angles: list[float],
-                    config: SimConfig) -> float | None:
-    """The first of ``angles`` (rad) at which the grasp ``c1``, ``c2`` (3,) is feasible, or None.
+def first_feasible(obj: SimObject, pairs: list[tuple[np.ndarray, np.ndarray]],
+                   angles: tuple[float, ...] | list[float], config: SimConfig
+                   ) -> tuple[int, float] | None:
+    """The index of the first contact pair of ``pairs`` (each c1, c2 (3,)) that the Panda can
+    execute at one of ``angles`` (rad), with that angle; None if none can.
 
-    Only plans (IK and the pad-only collision check of ``robot.plan_grasp``); nothing moves.
+    Only plans (IK and the pad-only collision check of ``robot.plan_grasp``, which starts every
+    plan from the rest pose) in one world; nothing moves.
     """
     world = build_world(obj, config)
     try:
-        for theta in angles:
-            grasp = Grasp(np.asarray(c1), np.asarray(c2), float(theta))
-            if robot.plan_grasp(world, grasp.center, grasp.rotation, grasp.width,
-                                carry_goal(obj, config), config):
-                return float(theta)
+        goal = carry_goal(obj, config)
+        for k, (c1, c2) in enumerate(pairs):
+            for theta in angles:
+                grasp = Grasp(np.asarray(c1), np.asarray(c2), float(theta))
+                if robot.plan_grasp(world, grasp.center, grasp.rotation, grasp.width, goal, config):
+                    return k, float(theta)
         return None
     finally:
         world.close()
+
+
+def choose_approach(obj: SimObject, c1: np.ndarray, c2: np.ndarray, angles: list[float],
+                    config: SimConfig) -> float | None:
+    """The first of ``angles`` (rad) at which the grasp ``c1``, ``c2`` (3,) is feasible, or None."""
+    hit = first_feasible(obj, [(c1, c2)], angles, config)
+    return None if hit is None else hit[1]
 
 
 def grasp_and_carry(world: World, obj: SimObject, grasp: Grasp, config: SimConfig
