@@ -144,6 +144,7 @@ simulate:
   objects_per_shape: 8         # test objects per shape for the four grasps (medians over them)
   validity_grasps: 40          # keypoint pairs per shape, spread over the quantiles of S ...
   validity_objects: 1          # ... of this many of its objects (1: many grasps of one object; S compares within one)
+  zero_grasps: 10              # pairs per shape the labels score S = 0 (the model: cannot hold), at random, on those objects
   approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
   mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass
   tolerance: 0.02              # kg

@@ -342,8 +342,8 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "FIG10", experiments.FIG10[1:2])
     monkeypatch.setattr(experiments, "_load_predictor", lambda paths, seed: StubPredictor())
     params = load_params()
-    params["simulate"].update(objects_per_shape=1, validity_grasps=3, mass_bounds=[0.0, 1.0],
-                              tolerance=0.25, approach_angles=3)
+    params["simulate"].update(objects_per_shape=1, validity_grasps=3, zero_grasps=1,
+                              mass_bounds=[0.0, 1.0], tolerance=0.25, approach_angles=3)
     texts = []
     for run in ("a", "b"):
         paths = experiments.Paths.under(write_dataset(tmp_path / run))
@@ -351,11 +351,12 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
         texts.append(paths.metrics.read_text())
         assert (paths.figures / "film_strip.png").is_file()
         assert (paths.figures / "critical_mass.png").is_file()
-        assert len((paths.figures / "grasps.csv").read_text().splitlines()) == 1 + 4 + 3 + 2
+        assert len((paths.figures / "grasps.csv").read_text().splitlines()) == 1 + 4 + 3 + 1 + 2
     assert texts[0] == texts[1]
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
-    assert entry["validity_grasps"] == 3
+    assert entry["validity_grasps"] == 3 and entry["zero_grasps"] == 1
+    assert 0 <= entry["zero_held"] <= 1 and "spearman_with_zero" in entry
     assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
             "spearman_knock", "spearman_knock_gripped", "spearman_hang"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
@@ -425,3 +426,26 @@ def test_cone_friction_switch_reaches_pybullet():
     assert torsion_capacity(light, grasp, SimConfig(), max_torque=1.0) is None
     unlocked = torsion_capacity(light, grasp, SimConfig(cone_friction=False), max_torque=1.0)
     assert unlocked is not None and unlocked < 0.5
+
+
+def test_zero_candidates_draw_disjoint_pairs_the_model_says_cannot_hold():
+    """Only pairs with S = 0 that fit the hand and are two-contact wide, each used once, in a
+    seeded order."""
+    from stablegrasp.params import rng
+
+    gen = np.random.default_rng(0)
+    points = gen.uniform(-0.05, 0.05, size=(12, 3))
+    S = gen.uniform(0, 1, size=(12, 12)) * (gen.uniform(size=(12, 12)) < 0.3)
+    S = np.triu(S, 1) + np.triu(S, 1).T
+    lists = grasp_sets.zero_candidates(S, points, 4, 3, rng(1, "zero"))
+    pairs = [pair for ranked in lists for pair in ranked]
+    assert len(lists) == 4 and all(len(ranked) == 3 for ranked in lists)
+    assert len(set(pairs)) == len(pairs)
+    for i, j in pairs:
+        width = np.linalg.norm(points[i] - points[j])
+        assert S[i, j] == 0 and grasp_sets.ZERO_MIN_WIDTH <= width <= grasp_sets.MAX_WIDTH
+    assert lists == grasp_sets.zero_candidates(S, points, 4, 3, rng(1, "zero"))
+    qualifying = sum(1 for i in range(12) for j in range(i + 1, 12) if S[i, j] == 0
+                     and grasp_sets.ZERO_MIN_WIDTH <= np.linalg.norm(points[i] - points[j])
+                     <= grasp_sets.MAX_WIDTH)
+    assert sum(map(len, grasp_sets.zero_candidates(S, points, 100, 3, rng(1, "zero")))) == qualifying

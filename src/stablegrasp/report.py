@@ -145,6 +145,17 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                                                    "spearman_knock",
                                                    "spearman_knock_gripped", "spearman_hang")]
                   for k in KINDS])
+    out += ["The model's gate (S = 0: the pair cannot hold the object) against the physics: of "
+            "the validity grasps (S > 0) and of `simulate.zero_grasps` random pairs that the "
+            "labels score S = 0, on the same object, the fraction held after the lift and the "
+            "median critical mass (kg), and Spearman's rho over both sets together:", ""]
+    out += table(["shape", "S > 0 grasps", "held", "median critical mass", "S = 0 grasps", "held",
+                  "median critical mass", "Spearman S with the S = 0 grasps"],
+                 [[k] + [_get(sim, k, g) for g in ("validity_feasible", "validity_held",
+                                                   "validity_critical_mass", "zero_grasps",
+                                                   "zero_held", "zero_critical_mass",
+                                                   "spearman_with_zero")]
+                  for k in KINDS])
     rows = []
     for row in sim.get("fig10", []):
         paper = row.get("paper", {})

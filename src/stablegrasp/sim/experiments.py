@@ -25,6 +25,10 @@ and Fig. 10 of the paper.
   out, how far the centre of mass hangs below the grasp line (``hang_depth``). S and epsilon are
   the model's (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken
   over the keypoints as the labels take it.
+* **The model's gate.** ``zero_grasps`` keypoint pairs per shape that the labels score S = 0
+  (``grasp_sets.zero_candidates``, on the validity objects, shared out as the validity grasps
+  are): the fraction held after the lift and the median critical mass beside those of the
+  validity grasps (S > 0), and Spearman's rho over both sets together (``spearman_with_zero``).
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
 * Every bisection, and the literal measure of every validity pair, runs in a joblib worker
@@ -33,7 +37,8 @@ and Fig. 10 of the paper.
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
 "spearman_knock", "spearman_knock_gripped", "spearman_hang", "validity_grasps", "infeasible",
-...},
+"zero_grasps", "validity_held", "zero_held", "validity_critical_mass", "zero_critical_mass",
+"spearman_with_zero", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
 literal measure, its critical mass, and where its pads held).
@@ -226,10 +231,12 @@ class _Builder:
                              radius, float(S), float(eps)))
 
     def add_validity(self, kind: str, index: int, mesh: trimesh.Trimesh, points: np.ndarray,
-                     candidates: list[list[tuple[int, int]]], radius: float) -> int:
-        """Per rank of ``candidates`` (``grasp_sets.validity_candidates`` over ``points`` (n, 3)),
-        the first keypoint pair the Panda can execute (checked in parallel), its feasible angle
-        tried first; returns how many ranks got one."""
+                     candidates: list[list[tuple[int, int]]], radius: float,
+                     group: str = "validity") -> int:
+        """Per list of ``candidates`` (``grasp_sets.validity_candidates``' ranks, or
+        ``zero_candidates``' draws, over ``points`` (n, 3)), the first keypoint pair the Panda can
+        execute (checked in parallel), its feasible angle tried first, as a job of ``group``;
+        returns how many lists got one."""
         snapped = [[self._snap(mesh, points[i], points[j]) for i, j in ranked]
                    for ranked in candidates]
         calls = (delayed(first_feasible)(self.objects[index], [(c[0], c[2]) for c in ranked],
@@ -239,14 +246,16 @@ class _Builder:
                 calls, len(candidates), "validity pairs", self.n_jobs)):
             if hit is not None:
                 i, j = ranked[hit[0]]
-                self._add_snapped("validity", kind, f"{i}-{j}", index, contacts[hit[0]], radius,
+                self._add_snapped(group, kind, f"{i}-{j}", index, contacts[hit[0]], radius,
                                   first_angle=hit[1])
                 added += 1
         return added
 
 
 def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
-                     predictor, validity_count: int) -> int:
+                     predictor, validity_count: int, zero_count: int) -> int:
+    """Add the four grasps of object ``oid``, ``validity_count`` validity grasps and
+    ``zero_count`` pairs with S = 0; returns how many validity grasps it got."""
     source = params["train"]["cloud_source"]
     seed = int(params["base"]["seed"])
     mesh = load_mesh(paths.objects / oid / "mesh.obj")
@@ -272,7 +281,12 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     if pair is not None:
         builder.add("grasp", kind, "random", index, mesh, points[pair[0]], points[pair[1]], radius)
     candidates = grasp_sets.validity_candidates(labels["S"], points, validity_count, VALIDITY_TRIES)
-    return builder.add_validity(kind, index, mesh, points, candidates, radius)
+    added = builder.add_validity(kind, index, mesh, points, candidates, radius)
+    if zero_count > 0:
+        zeros = grasp_sets.zero_candidates(labels["S"], points, zero_count, VALIDITY_TRIES,
+                                           rng(seed, "simulate", oid, "zero"))
+        builder.add_validity(kind, index, mesh, points, zeros, radius, group="zero")
+    return added
 
 
 def _contacts(job: Job, result: dict[str, Any], gripped: bool) -> tuple | None:
@@ -381,6 +395,13 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
             entry[key] = _spearman(*map(list, zip(*pairs))) if pairs else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
+        zero = [(j, r) for j, r in rows if j.group == "zero" and r["feasible"]]
+        entry["zero_grasps"] = len(zero)
+        for group, pairs in (("validity", valid), ("zero", zero)):
+            entry[f"{group}_held"] = (sum(r["held"] for _, r in pairs) / len(pairs)) if pairs else None
+            entry[f"{group}_critical_mass"] = _median([r["critical_mass"] for _, r in pairs])
+        entry["spearman_with_zero"] = _spearman([j.S for j, _ in valid + zero],
+                                                [r["critical_mass"] for _, r in valid + zero])
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
         entry["not_impacted"] = sum(r["held"] and not r["impacted"] for _, r in rows)
         entry["objects"] = sorted({j.oid for j, _ in rows})
@@ -468,11 +489,14 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     predictor = _load_predictor(paths, params)
     for kind in KINDS:
         ids = chosen.get(kind, [])
-        shares = validity_shares(int(sim["validity_grasps"]), len(ids), int(sim["validity_objects"]))
+        spread = int(sim["validity_objects"])
+        shares = validity_shares(int(sim["validity_grasps"]), len(ids), spread)
+        zero_shares = validity_shares(int(sim["zero_grasps"]), len(ids), spread)
         shortfall = 0
-        for oid, share in zip(ids, shares):
+        for oid, share, zeros in zip(ids, shares, zero_shares):
             asked = share + shortfall
-            shortfall = asked - _add_test_object(builder, oid, kind, paths, params, predictor, asked)
+            shortfall = asked - _add_test_object(builder, oid, kind, paths, params, predictor,
+                                                 asked, zeros)
     density = float(params["generate"]["density"])
     for index, size, _, _ in FIG10:
         mesh = box_mesh(np.asarray(size), [0.0, 0.0, size[2] / 2])

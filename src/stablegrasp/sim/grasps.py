@@ -11,6 +11,10 @@
 * **validity**: keypoint pairs with S > 0 that fit the hand, at evenly spaced ranks of S (so they
   span its range; where the Panda cannot execute a rank's pair, the nearest rank's that it can),
   for the rank correlation of S with the critical mass.
+* **zero**: keypoint pairs that the labels score S = 0 (the model's "cannot hold the object"),
+  that fit the hand and are at least ``ZERO_MIN_WIDTH`` wide (a two-contact pinch, not one pad's
+  patch), drawn at random from ``rng(seed, "simulate", id, "zero")`` (where the Panda cannot
+  execute a draw, the next draw that it can), to check the model's gate against the physics.
 
 Every pair's contacts are snapped to the mesh (closest point, the contact normal of
 :mod:`stablegrasp.surface`: the face's, or on an edge its normal cone's closest to the grasp axis) before
@@ -32,6 +36,8 @@ from stablegrasp.sim.scene import FINGER_OPEN
 INTUITIVE_DIRECTIONS = 180
 #: The widest pair the hand can take, m.
 MAX_WIDTH = 2 * FINGER_OPEN - WIDTH_MARGIN
+#: The narrowest pair drawn as an S = 0 grasp, m: narrower, both contacts fall on one pad.
+ZERO_MIN_WIDTH = 0.01
 
 
 def snapped_pair(mesh: trimesh.Trimesh, c1: np.ndarray, c2: np.ndarray, edge_tolerance: float
@@ -99,3 +105,20 @@ def validity_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: in
         near = sorted(range(lo, hi + 1), key=lambda q: (abs(q - r), q))[:tries]
         out.append([(int(i[order[q]]), int(j[order[q]])) for q in near])
     return out
+
+
+def zero_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: int,
+                    gen: np.random.Generator) -> list[list[tuple[int, int]]]:
+    """``count`` disjoint lists of up to ``tries`` keypoint pairs (i, j) with S = 0 that fit the
+    hand and are at least ``ZERO_MIN_WIDTH`` wide, in a random order drawn from ``gen`` (fewer
+    lists when fewer pairs qualify). The first of each list that the hand can execute stands for
+    it, as for :func:`validity_candidates`.
+
+    S : (n, n) the labels' stability; points : (n, 3) the keypoints.
+    """
+    i, j = np.triu_indices(len(S), k=1)
+    width = np.linalg.norm(points[i] - points[j], axis=1)
+    keep = np.flatnonzero((S[i, j] == 0) & (width >= ZERO_MIN_WIDTH) & (width <= MAX_WIDTH))
+    order = keep[gen.permutation(len(keep))]
+    return [[(int(i[q]), int(j[q])) for q in order[k * tries:(k + 1) * tries]]
+            for k in range(min(count, -(-len(order) // tries) if tries else 0))]
