@@ -120,5 +120,5 @@ def zero_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: int,
     width = np.linalg.norm(points[i] - points[j], axis=1)
     keep = np.flatnonzero((S[i, j] == 0) & (width >= ZERO_MIN_WIDTH) & (width <= MAX_WIDTH))
     order = keep[gen.permutation(len(keep))]
-    return [[(int(i[q]), int(j[q])) for q in order[k * tries:(k + 1) * tries]]
-            for k in range(min(count, -(-len(order) // tries) if tries else 0))]
+    chunks = [order[k:k + tries] for k in range(0, len(order), tries)] if tries > 0 else []
+    return [[(int(i[q]), int(j[q])) for q in chunk] for chunk in chunks[:count]]
