@@ -64,6 +64,11 @@ def _get(metrics: Metrics, *keys: str, default: Any = None) -> Any:
     return node
 
 
+def _per_shape(by_kind: Metrics, keys: tuple[str, ...]) -> list[list[Any]]:
+    """One table row per shape: its name, then ``by_kind[shape][key]`` for each of ``keys``."""
+    return [[k] + [_get(by_kind, k, key) for key in keys] for k in KINDS]
+
+
 def dataset_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     gen, kp = m.get("generate", {}), m.get("keypoints", {})
     out = ["## The dataset", ""]
@@ -139,23 +144,18 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                   "Spearman epsilon", "Spearman literal", "Spearman S at the pads",
                   "Spearman knock capacity",
                   "Spearman knock capacity at the pads", "Spearman centre of mass below the line"],
-                 [[k] + [_get(sim, k, g) for g in ("network", "analytic_best", "intuitive",
-                                                   "random", "spearman", "spearman_epsilon",
-                                                   "spearman_literal", "spearman_gripped",
-                                                   "spearman_knock",
-                                                   "spearman_knock_gripped", "spearman_hang")]
-                  for k in KINDS])
+                 _per_shape(sim, ("network", "analytic_best", "intuitive", "random", "spearman",
+                                  "spearman_epsilon", "spearman_literal", "spearman_gripped",
+                                  "spearman_knock", "spearman_knock_gripped", "spearman_hang")))
     out += ["The model's gate (S = 0: the pair cannot hold the object) against the physics: of "
             "the validity grasps (S > 0) and of `simulate.zero_grasps` random pairs that the "
             "labels score S = 0, on the same object, the fraction held after the lift and the "
             "median critical mass (kg), and Spearman's rho over both sets together:", ""]
     out += table(["shape", "S > 0 grasps", "held", "median critical mass", "S = 0 grasps", "held",
                   "median critical mass", "Spearman S with the S = 0 grasps"],
-                 [[k] + [_get(sim, k, g) for g in ("validity_feasible", "validity_held",
-                                                   "validity_critical_mass", "zero_grasps",
-                                                   "zero_held", "zero_critical_mass",
-                                                   "spearman_with_zero")]
-                  for k in KINDS])
+                 _per_shape(sim, ("validity_feasible", "validity_held", "validity_critical_mass",
+                                  "zero_grasps", "zero_held", "zero_critical_mass",
+                                  "spearman_with_zero")))
     rows = []
     for row in sim.get("fig10", []):
         paper = row.get("paper", {})
@@ -211,7 +211,7 @@ def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                   "network alone: success@0.9", "centroid lines alone: ratio",
                   "centroid lines alone: success@0.9", "rule success", "coverage",
                   "test objects"],
-                 [[k] + [_get(pred, k, key) for key in keys] for k in KINDS])
+                 _per_shape(pred, keys))
     out += [f"Inference: median {fmt(pred.get('latency_ms'))} ms a cloud on one core with the "
             f"physics check, {fmt(pred.get('latency_network_ms'))} ms for the network alone.", ""]
     for name in sorted(p.name for p in (figures / "predictor").glob("*.png")):
@@ -237,9 +237,9 @@ def speed_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             f"method (CPU time: {fmt(speed.get('ratio_cpu'))} times). Labelling all "
             f"{fmt(lab.get('clouds'))} clouds is {fmt(_get(lab, 'seconds_per_cloud', 'total'))} s "
             f"of one core's work, spread over {fmt(lab.get('n_jobs'))} workers.", ""]
-    rows = [[k] + [_get(speed, "by_kind", k, key) for key in
-                   ("fast_wall_s", "literal_wall_s", "holding", "refined")] for k in KINDS]
-    out += table(["shape", "fast (s)", "literal (s)", "pairs that hold", "pairs refined"], rows)
+    out += table(["shape", "fast (s)", "literal (s)", "pairs that hold", "pairs refined"],
+                 _per_shape(speed.get("by_kind", {}),
+                            ("fast_wall_s", "literal_wall_s", "holding", "refined")))
     return out
 
 
