@@ -230,9 +230,9 @@ class _Builder:
         self.jobs.append(Job(group, kind, name, self.ids[index], index, p1, o1, p2, o2, angles,
                              radius, float(S), float(eps)))
 
-    def add_validity(self, kind: str, index: int, mesh: trimesh.Trimesh, points: np.ndarray,
-                     candidates: list[list[tuple[int, int]]], radius: float,
-                     group: str = "validity") -> int:
+    def add_executable(self, group: str, kind: str, index: int, mesh: trimesh.Trimesh,
+                       points: np.ndarray, candidates: list[list[tuple[int, int]]],
+                       radius: float) -> int:
         """Per list of ``candidates`` (``grasp_sets.validity_candidates``' ranks, or
         ``zero_candidates``' draws, over ``points`` (n, 3)), the first keypoint pair the Panda can
         execute (checked in parallel), its feasible angle tried first, as a job of ``group``;
@@ -243,7 +243,7 @@ class _Builder:
                                          self.fan, self.config) for ranked in snapped)
         added = 0
         for ranked, contacts, hit in zip(candidates, snapped, _in_parallel(
-                calls, len(candidates), "validity pairs", self.n_jobs)):
+                calls, len(candidates), f"{group} pairs", self.n_jobs)):
             if hit is not None:
                 i, j = ranked[hit[0]]
                 self._add_snapped(group, kind, f"{i}-{j}", index, contacts[hit[0]], radius,
@@ -281,11 +281,11 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     if pair is not None:
         builder.add("grasp", kind, "random", index, mesh, points[pair[0]], points[pair[1]], radius)
     candidates = grasp_sets.validity_candidates(labels["S"], points, validity_count, VALIDITY_TRIES)
-    added = builder.add_validity(kind, index, mesh, points, candidates, radius)
+    added = builder.add_executable("validity", kind, index, mesh, points, candidates, radius)
     if zero_count > 0:
         zeros = grasp_sets.zero_candidates(labels["S"], points, zero_count, VALIDITY_TRIES,
                                            rng(seed, "simulate", oid, "zero"))
-        builder.add_validity(kind, index, mesh, points, zeros, radius, group="zero")
+        builder.add_executable("zero", kind, index, mesh, points, zeros, radius)
     return added
 
 
