@@ -143,7 +143,7 @@ simulate:
   # Sized to the 10-minute budget with room for a busy machine (about 6 minutes on 2 cores).
   objects_per_shape: 8         # test objects per shape for the four grasps (medians over them)
   validity_grasps: 40          # keypoint pairs per shape, spread over the quantiles of S ...
-  validity_objects: 1          # ... of this many of its objects (1: many grasps of one object; S compares within one)
+  validity_objects: 1          # ... of this many of its objects (rho within each, pooled: S compares within one)
   zero_grasps: 10              # pairs per shape the labels score S = 0 (the model: cannot hold), at random, on those objects
   approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
   mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass

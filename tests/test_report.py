@@ -20,7 +20,13 @@ def _stage_metrics(root):
     (metrics / "simulate.json").write_text(json.dumps(
         {"fig10": [{"index": 1, "size": [0.03, 0.02, 0.06], "paper": {"short": 2.31, "long": 2.61},
                     "short": {"critical_mass": 0.4, "S": 37.6}, "long": {"critical_mass": 1.2, "S": 75.8},
-                    "longer_holds_more": True, "S_agrees": True}]}))
+                    "longer_holds_more": True, "S_agrees": True}],
+         "sphere": {"spearman": 0.63, "spearman_interval": [0.41, 0.79]},
+         "claims": {"resolution": 0.015625,
+                    "fig10": {"boxes": 1, "longer_holds_more": 1, "S_agrees": 1},
+                    "spearman": {"threshold": 0.7, "met": [], "interval_below": ["sphere"]},
+                    "network": {"of_best": 0.9, "met": ["sphere"],
+                                "within_resolution": ["two_hemispheres"]}}}))
     figures = root / "figures"
     (figures / "dataset").mkdir(parents=True)
     (figures / "dataset" / "contact_sheet.png").write_bytes(b"\x89PNG")
@@ -43,6 +49,12 @@ def test_report_merges_metrics_and_links_figures(tmp_path):
     assert "| two_hemispheres | 1 |" in text and "radius_ratio 0.50–0.70" in text
     assert "The ablation queue has not been run" in text
     assert "seed: 3" in text
+    assert "| sphere | – | – | – | – | 0.63 | 0.41 to 0.79 |" in text
+    assert ("the longer span holds the heavier ball in 1 of 1 boxes, and S agrees with the "
+            "ordering in 1." in text)
+    assert "on 0 of 6 shapes (none); the whole 95 % interval lies below it on 1 (sphere)." in text
+    assert "on 1 of 6 shapes (sphere); of the others, within the bisection's resolution" in text
+    assert "resolution of it on 1 (two hemispheres)." in text
 
 
 def test_ablation_rows_are_compared(tmp_path):
@@ -59,3 +71,4 @@ def test_ablation_rows_are_compared(tmp_path):
 def test_numbers_are_formatted_for_tables():
     assert fmt(None) == fmt(float("nan")) == "–"
     assert fmt(True) == "yes" and fmt(1234.5) == "1234" and fmt(0.123456) == "0.123" and fmt(3.0) == "3"
+    assert fmt([-0.1234, 0.5]) == "-0.123 to 0.5"

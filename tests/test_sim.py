@@ -283,6 +283,68 @@ def test_validity_grasps_go_to_the_first_objects():
     assert validity_shares(5, 0, 1) == []
 
 
+def test_validity_rho_ranks_within_each_object_with_a_seeded_interval():
+    """rho is scipy's Spearman within one object; over several objects the mean of theirs
+    weighted by their grasps, never one ranking across objects (a heavier object's grasps all
+    hold heavier balls); its bootstrap interval holds it, is repeatable from its seed, and
+    narrows with more grasps."""
+    from scipy.stats import spearmanr
+
+    from stablegrasp.sim.experiments import _spearman, _spearman_interval
+
+    gen = np.random.default_rng(5)
+    x = gen.random(40)
+    y = x + gen.normal(0.0, 0.3, 40)
+    one = ["a"] * 40
+    assert _spearman(list(x), list(y), one) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    # Two objects, each ranked perfectly, the second's masses all below the first's.
+    xs, ys = [1.0, 2.0, 3.0, 1.5, 2.5, 3.5], [0.5, 0.6, 0.7, 0.1, 0.2, 0.3]
+    objects = ["a"] * 3 + ["b"] * 3
+    assert _spearman(xs, ys, objects) == pytest.approx(1.0)
+    assert spearmanr(xs, ys).statistic < 0.5
+    assert _spearman([1.0, 2.0], [1.0, 2.0], ["a", "a"]) is None  # too few to rank
+    # Six grasps ranked perfectly and three ranked backwards: (6 * 1 + 3 * -1) / 9.
+    assert _spearman([*range(6), 1.0, 2.0, 3.0], [*range(6), 3.0, 2.0, 1.0],
+                     ["a"] * 6 + ["b"] * 3) == pytest.approx(1 / 3)
+    assert _spearman([1.0, 2.0, 3.0], [1.0, 1.0, 1.0], ["a"] * 3) is None  # masses all tied
+    low, high = _spearman_interval(list(x), list(y), one, np.random.default_rng(1))
+    assert low < _spearman(list(x), list(y), one) < high and -1 <= low and high <= 1
+    assert _spearman_interval(list(x), list(y), one, np.random.default_rng(1)) == [low, high]
+    x4 = gen.random(640)
+    low4, high4 = _spearman_interval(list(x4), list(x4 + gen.normal(0.0, 0.3, 640)), ["a"] * 640,
+                                     np.random.default_rng(1))
+    assert high4 - low4 < (high - low) / 2
+    ranked = np.arange(10.0)
+    both = _spearman_interval([*ranked, *ranked], [*ranked, *(ranked - 20)], ["a"] * 10 + ["b"] * 10,
+                              np.random.default_rng(1))
+    assert both == pytest.approx([1.0, 1.0])
+    assert _spearman_interval([1.0, 2.0], [1.0, 2.0], ["a", "a"], np.random.default_rng(1)) is None
+
+
+def test_claims_are_checked_on_the_figures_with_the_bisections_resolution():
+    from stablegrasp.sim.critical_mass import resolution
+    from stablegrasp.sim.experiments import claims
+
+    assert resolution(SimConfig(mass_bounds=(0.0, 2.0), tolerance=0.02)) == 2.0 / 128
+    assert resolution(SimConfig(mass_bounds=(0.0, 1.0), tolerance=0.25)) == 0.25
+
+    def shape(network, best, intuitive, rho, interval):
+        return {"network": network, "analytic_best": best, "intuitive": intuitive,
+                "spearman": rho, "spearman_interval": interval}
+
+    metrics = {"sphere": shape(0.75, 0.70, 0.72, 0.72, [0.5, 0.9]),
+               "cylinder": shape(0.40, 0.42, 0.40, 0.40, [0.1, 0.65]),  # ties the intuitive
+               "triangular_prism": shape(0.30, 0.60, 0.10, None, None),  # far below the best
+               "fig10": [{"longer_holds_more": True, "S_agrees": True},
+                         {"longer_holds_more": False, "S_agrees": True}]}
+    checked = claims(metrics, 0.015625)
+    assert checked["fig10"] == {"boxes": 2, "longer_holds_more": 1, "S_agrees": 2}
+    assert checked["spearman"]["met"] == ["sphere"]
+    assert checked["spearman"]["interval_below"] == ["cylinder"]
+    assert checked["network"]["met"] == ["sphere"]
+    assert checked["network"]["within_resolution"] == ["cylinder"]
+
+
 def test_random_antipodal_pair_is_seeded_and_antipodal():
     from helpers_sim import box_keypoints
 
@@ -357,8 +419,9 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert entry["network"] > 0 and entry["analytic_best"] is not None
     assert entry["validity_grasps"] == 3 and entry["zero_grasps"] == 1
     assert 0 <= entry["zero_held"] <= 1 and "spearman_with_zero" in entry
-    assert {"spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
-            "spearman_knock", "spearman_knock_gripped", "spearman_hang"} <= set(entry)
+    assert {"spearman", "spearman_interval", "spearman_epsilon", "spearman_literal",
+            "spearman_gripped", "spearman_knock", "spearman_knock_gripped",
+            "spearman_hang"} <= set(entry)
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
 

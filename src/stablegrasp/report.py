@@ -27,11 +27,14 @@ Metrics = Mapping[str, Any]
 
 
 def fmt(value: Any, digits: int = 3) -> str:
-    """A number for a table: ``digits`` significant figures, '–' for missing or NaN."""
+    """A number for a table: ``digits`` significant figures, '–' for missing or NaN; an interval
+    [low, high] as "low to high"."""
     if value is None:
         return "–"
     if isinstance(value, bool):
         return "yes" if value else "no"
+    if isinstance(value, (list, tuple)):
+        return " to ".join(fmt(v, digits) for v in value)
     if isinstance(value, (int, float)):
         if isinstance(value, float) and not math.isfinite(value):
             return "–"
@@ -123,13 +126,41 @@ def labels_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     return out
 
 
+def _shapes(names: Sequence[str]) -> str:
+    return ", ".join(n.replace("_", " ") for n in names) or "none"
+
+
+def claims_lines(claims: Metrics | None) -> list[str]:
+    """The issue's three claims as the simulate stage checked them (``sim.experiments.claims``)."""
+    if not claims:
+        return []
+    fig10, rho, net = claims["fig10"], claims["spearman"], claims["network"]
+    shapes = len(KINDS)
+    return [f"The claims of the paper that this experiment checks, on the figures below (the "
+            f"bisection tells critical masses apart to {fmt(claims['resolution'])} kg):", "",
+            f"* **Fig. 10:** the longer span holds the heavier ball in {fig10['longer_holds_more']}"
+            f" of {fig10['boxes']} boxes, and S agrees with the ordering in {fig10['S_agrees']}.",
+            f"* **rho(S, critical mass) at least {fmt(rho['threshold'])}:** on "
+            f"{len(rho['met'])} of {shapes} shapes ({_shapes(rho['met'])}); the whole 95 % "
+            f"interval lies below it on {len(rho['interval_below'])} "
+            f"({_shapes(rho['interval_below'])}).",
+            f"* **The network's grasp at least {fmt(net['of_best'])} of the analytic best's "
+            f"critical mass and above the intuitive grasp's:** on {len(net['met'])} of {shapes} "
+            f"shapes ({_shapes(net['met'])}); of the others, within the bisection's resolution "
+            f"of it on {len(net['within_resolution'])} ({_shapes(net['within_resolution'])}).", ""]
+
+
 def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     sim = m.get("simulate", {})
     out = ["## The physics: critical ball mass in pybullet", ""]
+    out += claims_lines(sim.get("claims"))
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
             "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon and "
             "the paper's literal measure) with the critical mass over grasps of one object "
-            "spanning the range of S (`simulate.validity_objects`); then S at the contacts the "
+            "spanning the range of S (`simulate.validity_objects`; where an object has too few "
+            "that the Panda can execute, the next test objects make up the rest, as the gate "
+            "table counts, and rho is taken within each object and pooled, weighted by their "
+            "grasps), with the 95 % bootstrap interval of S's; then S at the contacts the "
             "flat pads actually made (the grasp the hand executed), and the "
             "model's capacity against the knock itself (the largest push along the wrench the "
             "ball applied that the pair resists: one ray of the domain that S averages over), "
@@ -141,19 +172,20 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "of `predict.refine`); the S of every grasp takes the mesh's contact normals (a "
             "face's, or on a convex edge its normal cone's nearest the grasp axis):", ""]
     out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
-                  "Spearman epsilon", "Spearman literal", "Spearman S at the pads",
+                  "Spearman S, 95 % interval", "Spearman epsilon", "Spearman literal", "Spearman S at the pads",
                   "Spearman knock capacity",
                   "Spearman knock capacity at the pads", "Spearman centre of mass below the line"],
                  _per_shape(sim, ("network", "analytic_best", "intuitive", "random", "spearman",
-                                  "spearman_epsilon", "spearman_literal", "spearman_gripped",
+                                  "spearman_interval", "spearman_epsilon", "spearman_literal", "spearman_gripped",
                                   "spearman_knock", "spearman_knock_gripped", "spearman_hang")))
     out += ["The model's gate (S = 0: the pair cannot hold the object) against the physics: of "
             "the validity grasps (S > 0) and of `simulate.zero_grasps` random pairs that the "
             "labels score S = 0, on the same object, the fraction held after the lift and the "
             "median critical mass (kg), and Spearman's rho over both sets together:", ""]
-    out += table(["shape", "S > 0 grasps", "held", "median critical mass", "S = 0 grasps", "held",
-                  "median critical mass", "Spearman S with the S = 0 grasps"],
-                 _per_shape(sim, ("validity_feasible", "validity_held", "validity_critical_mass",
+    out += table(["shape", "S > 0 grasps", "on objects", "held", "median critical mass",
+                  "S = 0 grasps", "held", "median critical mass", "Spearman S with the S = 0 grasps"],
+                 _per_shape(sim, ("validity_feasible", "validity_on_objects", "validity_held",
+                                  "validity_critical_mass",
                                   "zero_grasps", "zero_held", "zero_critical_mass",
                                   "spearman_with_zero")))
     rows = []

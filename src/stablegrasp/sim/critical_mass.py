@@ -52,6 +52,16 @@ class CriticalMass:
                        pad_points=None if self.pad_points is None else [moved(q) for q in self.pad_points])
 
 
+def resolution(config: SimConfig) -> float:
+    """The width (kg) of the bracket the bisection ends on: a critical mass m below the upper
+    bound means the grasp survived m and failed at a ball less than this much heavier, so two
+    critical masses closer than this are not told apart."""
+    low, high = (float(b) for b in config.mass_bounds)
+    while high - low > config.tolerance:
+        high = 0.5 * (low + high)
+    return high - low
+
+
 def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMass:
     """Bisect the ball's mass for ``grasp`` on ``obj`` (see the module docstring)."""
     low, high = (float(b) for b in config.mass_bounds)

@@ -12,8 +12,10 @@ and Fig. 10 of the paper.
   shared out over the shape's first ``validity_objects`` objects (default 1: many grasps of one
   object, as ``../shared/design/evaluation.md`` asks, since S compares grasps within one object
   and the critical mass also follows the object's mass; an object with fewer such pairs than
-  its share passes the rest to the next test object); Spearman's rho with the critical mass of
-  S and, beside it, of the Ferrari-Canny epsilon and of the paper's literal measure
+  its share passes the rest to the next test object); Spearman's rho with the critical mass
+  (within each object, pooled over the objects weighted by their grasps) of S, with its 95 %
+  bootstrap interval (grasps resampled within each object: a few dozen grasps leave rho far
+  from exact), and, beside it, of the Ferrari-Canny epsilon and of the paper's literal measure
   (``mechanics.literal_pair_stability``), so the report shows which of the three predicts the
   physics best. Beside them, measures that need the simulation: S at the contacts the pads
   actually made (``S_gripped``: flat pads meet the object where its normal lies along the
@@ -31,15 +33,20 @@ and Fig. 10 of the paper.
   validity grasps (S > 0), and Spearman's rho over both sets together (``spearman_with_zero``).
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces.
+* **The issue's claims** checked on these figures (``claims``): Fig. 10's ordering, rho at least
+  ``SPEARMAN_CLAIM`` on every shape, the network at ``NETWORK_CLAIM`` of the analytic best and
+  above the intuitive grasp, with the bisection's resolution (``critical_mass.resolution``).
 * Every bisection, and the literal measure of every validity pair, runs in a joblib worker
   (``n_jobs``), results in input order, so the output is the same for any number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
-"random": kg (medians), "spearman", "spearman_epsilon", "spearman_literal", "spearman_gripped",
-"spearman_knock", "spearman_knock_gripped", "spearman_hang", "validity_grasps", "infeasible",
-"zero_grasps", "validity_held", "zero_held", "validity_critical_mass", "zero_critical_mass",
+"random": kg (medians), "spearman", "spearman_interval": [low, high], "spearman_epsilon",
+"spearman_literal", "spearman_gripped", "spearman_knock", "spearman_knock_gripped",
+"spearman_hang", "validity_grasps", "validity_on_objects", "infeasible", "zero_grasps",
+"validity_held", "zero_held", "validity_critical_mass", "zero_critical_mass",
 "spearman_with_zero", ...},
-"fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}]}``; figures under
+"fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}],
+"claims": {"resolution", "fig10", "spearman", "network"}}`` (``claims``); figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
 literal measure, its critical mass, and where its pads held).
 """
@@ -63,7 +70,7 @@ from stablegrasp.layout import StagePaths
 from stablegrasp.params import rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import grasps as grasp_sets
-from stablegrasp.sim.critical_mass import CriticalMass, critical_mass
+from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
 from stablegrasp.sim.trial import choose_approach, first_feasible, run_trial
@@ -88,6 +95,13 @@ MEASURE_COLUMNS = (("S_gripped", "spearman_gripped"), ("knock_capacity", "spearm
                    ("hang_depth", "spearman_hang"))
 #: Pairs tried per rank of S for a validity grasp the Panda can execute (``first_feasible``).
 VALIDITY_TRIES = 8
+#: The issue's claims (``claims``): rho(S, critical mass) at least this on every shape; the
+#: network's critical mass at least this share of the analytic best's (and above the intuitive).
+SPEARMAN_CLAIM = 0.7
+NETWORK_CLAIM = 0.9
+#: The bootstrap interval of the validity rho of S: its resamples and confidence level.
+BOOTSTRAP_RESAMPLES = 2000
+CONFIDENCE = 0.95
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
 
@@ -362,20 +376,88 @@ def fig10_pairs(size: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return pairs
 
 
-def _spearman(x: list[float], y: list[float]) -> float | None:
-    from scipy.stats import spearmanr
+def _rho(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Spearman's rho of ``x`` with ``y`` along their last axis (..., n): Pearson's r of their
+    ranks, ties averaged, as ``scipy.stats.spearmanr`` has it; NaN where either is constant."""
+    from scipy.stats import rankdata
 
-    if len(x) < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+    rx, ry = (rankdata(v, axis=-1) for v in (x, y))
+    rx, ry = rx - rx.mean(-1, keepdims=True), ry - ry.mean(-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (rx * ry).sum(-1) / np.sqrt((rx * rx).sum(-1) * (ry * ry).sum(-1))
+    return np.clip(r, -1.0, 1.0)
+
+
+def _by_object(x: list[float], y: list[float], objects: list[str]
+               ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``x`` and ``y`` (n,) cut by ``objects`` (n,), the object of each value, in the order the
+    objects first appear; only objects with three values or more and neither side constant."""
+    groups = []
+    for oid in dict.fromkeys(objects):
+        a, b = (np.array([v for v, o in zip(values, objects) if o == oid], dtype=np.float64)
+                for values in (x, y))
+        if len(a) >= 3 and np.ptp(a) > 0 and np.ptp(b) > 0:
+            groups.append((a, b))
+    return groups
+
+
+def _pooled(rhos: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """The mean of per-object ``rhos`` (objects, ...) weighted by the objects' grasp counts
+    ``sizes`` (objects,), Hunter and Schmidt's pooled correlation, over the finite ones."""
+    weights = np.where(np.isfinite(rhos), sizes.reshape(-1, *[1] * (rhos.ndim - 1)), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.nansum(weights * rhos, axis=0) / weights.sum(axis=0)
+
+
+def _spearman(x: list[float], y: list[float], objects: list[str]) -> float | None:
+    """Spearman's rho of ``x`` with ``y`` within each object of ``objects`` (n,), pooled over
+    the objects by :func:`_pooled` (S compares grasps within one object, so values of two
+    objects are never ranked together; an object of few grasps counts for few); None where no
+    object has three values that are not constant."""
+    groups = _by_object(x, y, objects)
+    if not groups:
         return None
-    return float(spearmanr(x, y).statistic)
+    return float(_pooled(np.array([_rho(a, b) for a, b in groups]),
+                         np.array([len(a) for a, _ in groups], dtype=np.float64)))
+
+
+def _spearman_interval(x: list[float], y: list[float], objects: list[str],
+                       gen: np.random.Generator) -> list[float] | None:
+    """The ``CONFIDENCE`` percentile bootstrap interval [low, high] of :func:`_spearman`: the
+    pairs (x, y) resampled with replacement within each object, ``BOOTSTRAP_RESAMPLES`` times
+    (``scipy.stats.bootstrap``, one sample of indices per object); None where it has no value
+    (too few grasps, or so few that some resample leaves every object's values constant)."""
+    import warnings
+
+    from scipy.stats import DegenerateDataWarning, bootstrap
+
+    groups = _by_object(x, y, objects)
+    if not groups:
+        return None
+
+    sizes = np.array([len(a) for a, _ in groups], dtype=np.float64)
+
+    def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
+        return _pooled(np.stack([_rho(a[i], b[i]) for (a, b), i in zip(groups, indices)]), sizes)
+
+    with warnings.catch_warnings():  # the degenerate resamples named above: None, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", DegenerateDataWarning)
+        result = bootstrap([np.arange(len(a)) for a, _ in groups], statistic, vectorized=True,
+                           n_resamples=BOOTSTRAP_RESAMPLES, confidence_level=CONFIDENCE,
+                           method="percentile", rng=gen)
+    low, high = result.confidence_interval
+    return [float(low), float(high)] if np.isfinite([low, high]).all() else None
 
 
 def _median(values: list[float]) -> float | None:
     return float(np.median(values)) if values else None
 
 
-def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per shape: medians of the four grasps, validity correlations and counts."""
+def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict[str, Any]:
+    """Per shape: medians of the four grasps, validity correlations (within each validity
+    object, pooled over them) with the interval of S's, and counts; the bootstrap of a
+    shape seeded by ``rng(seed, "simulate", kind, "bootstrap")``."""
     metrics: dict[str, Any] = {}
     for kind in KINDS:
         rows = [(j, r) for j, r in zip(jobs, results) if j.kind == kind]
@@ -387,21 +469,27 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]]) -> dict[str, Any]:
                                    if j.group == "grasp" and j.name == name])
         valid = [(j, r) for j, r in rows if j.group == "validity" and r["feasible"]]
         masses = [r["critical_mass"] for _, r in valid]
-        entry["spearman"] = _spearman([j.S for j, _ in valid], masses)
-        entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses)
-        entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses)
+        objects = [j.oid for j, _ in valid]
+        entry["spearman"] = _spearman([j.S for j, _ in valid], masses, objects)
+        entry["spearman_interval"] = _spearman_interval(
+            [j.S for j, _ in valid], masses, objects, rng(seed, "simulate", kind, "bootstrap"))
+        entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses, objects)
+        entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses, objects)
         for column, key in MEASURE_COLUMNS:
-            pairs = [(r[column], r["critical_mass"]) for _, r in valid if r[column] is not None]
-            entry[key] = _spearman(*map(list, zip(*pairs))) if pairs else None
+            triples = [(r[column], r["critical_mass"], j.oid) for j, r in valid
+                       if r[column] is not None]
+            entry[key] = _spearman(*map(list, zip(*triples))) if triples else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
+        entry["validity_on_objects"] = len(set(objects))
         zero = [(j, r) for j, r in rows if j.group == "zero" and r["feasible"]]
         entry["zero_grasps"] = len(zero)
         for group, pairs in (("validity", valid), ("zero", zero)):
             entry[f"{group}_held"] = (sum(r["held"] for _, r in pairs) / len(pairs)) if pairs else None
             entry[f"{group}_critical_mass"] = _median([r["critical_mass"] for _, r in pairs])
         entry["spearman_with_zero"] = _spearman([j.S for j, _ in valid + zero],
-                                                [r["critical_mass"] for _, r in valid + zero])
+                                                [r["critical_mass"] for _, r in valid + zero],
+                                                [j.oid for j, _ in valid + zero])
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
         entry["not_impacted"] = sum(r["held"] and not r["impacted"] for _, r in rows)
         entry["objects"] = sorted({j.oid for j, _ in rows})
@@ -423,6 +511,39 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
         row["S_agrees"] = (row["long"]["S"] > row["short"]["S"]) == row["longer_holds_more"]
         table.append(row)
     return table
+
+
+def claims(metrics: dict[str, Any], resolution: float) -> dict[str, Any]:
+    """The issue's three claims checked on ``metrics`` (``summarise``'s shapes and the Fig. 10
+    table), with the bisection's ``resolution`` (kg): the boxes where the longer span holds
+    more and where S agrees; the shapes whose rho reaches ``SPEARMAN_CLAIM`` and those whose
+    whole interval lies below it; the shapes where the network meets ``NETWORK_CLAIM``, and of
+    the others those it would meet were its critical mass ``resolution`` higher (a tie within
+    what the bisection tells apart)."""
+    shapes = [k for k in KINDS if k in metrics]
+
+    def network_meets(entry: dict[str, Any], extra: float) -> bool:
+        net, best, intuitive = (entry.get(n) for n in ("network", "analytic_best", "intuitive"))
+        if net is None or best is None or intuitive is None:
+            return False
+        return net + extra >= NETWORK_CLAIM * best and net + extra > intuitive
+
+    met = [k for k in shapes if network_meets(metrics[k], 0.0)]
+    interval = {k: metrics[k].get("spearman_interval") for k in shapes}
+    return {
+        "resolution": resolution,
+        "fig10": {"boxes": len(metrics["fig10"]),
+                  "longer_holds_more": sum(r["longer_holds_more"] for r in metrics["fig10"]),
+                  "S_agrees": sum(r["S_agrees"] for r in metrics["fig10"])},
+        "spearman": {"threshold": SPEARMAN_CLAIM,
+                     "met": [k for k in shapes if metrics[k]["spearman"] is not None
+                             and metrics[k]["spearman"] >= SPEARMAN_CLAIM],
+                     "interval_below": [k for k in shapes
+                                        if interval[k] and interval[k][1] < SPEARMAN_CLAIM]},
+        "network": {"of_best": NETWORK_CLAIM, "met": met,
+                    "within_resolution": [k for k in shapes if k not in met
+                                          and network_meets(metrics[k], resolution)]},
+    }
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
@@ -513,8 +634,9 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         r["knock_capacity_gripped"] = knock_capacity(j, r, obj, builder.stability, gripped=True)
         r["hang_depth"] = hang_depth(j, obj)
 
-    metrics = summarise(jobs, results)
+    metrics = summarise(jobs, results, seed)
     metrics["fig10"] = _fig10_table(jobs, results)
+    metrics["claims"] = claims(metrics, resolution(config))
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
     write_grasps_csv(paths.figures / "grasps.csv", jobs, results)
