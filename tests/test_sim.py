@@ -478,6 +478,29 @@ def test_torsion_probe_finds_where_the_pinch_gives_way():
         torsion_capacity(box([0.09, 0.02, 0.06]), centre_grasp([0.09, 0.02, 0.06]), SimConfig())
 
 
+def test_a_hull_reaches_pybullet_as_one_list_however_many_worlds(monkeypatch):
+    """pybullet keeps a reference to the vertex list of every collision shape after its world is
+    closed, so each world of the same object must get the same list (one leak per hull and
+    process, not one per trial) with the same vertices."""
+    given = []
+    create = p.createCollisionShape
+
+    def recording(*args, **kwargs):
+        if "vertices" in kwargs:
+            given.append(kwargs["vertices"])
+        return create(*args, **kwargs)
+
+    monkeypatch.setattr(p, "createCollisionShape", recording)
+    obj = box(BOX)
+    for _ in range(3):
+        build_world(obj, SimConfig()).close()
+    assert len(given) == 3 and given[0] is given[1] is given[2]
+    assert np.array_equal(given[0], obj.hulls[0] - obj.center_of_mass)
+    other = box(BOX * 2)
+    build_world(other, SimConfig()).close()
+    assert given[3] is not given[0] and len(given[3]) == len(other.hulls[0])
+
+
 def test_cone_friction_switch_reaches_pybullet():
     """pybullet's cone friction (the default) locks a light pinch against torsion (a 25 g box of
     Fig. 10 holds 1 N m, documented in ``scene``); with ``cone_friction`` off it gives way."""

@@ -302,13 +302,23 @@ def build_world(obj: SimObject, config: SimConfig, visual: bool = False) -> Worl
     return World(client, robot, plane, body, base, tmpdir)
 
 
+@functools.lru_cache(maxsize=64)
+def _vertex_list(data: bytes) -> list[list[float]]:
+    """The vertices (k, 3) packed in ``data`` as the list pybullet takes, the same list object for
+    the same vertices: pybullet's ``createCollisionShape`` keeps a reference to the list it is
+    given, and to each of its vertices, after the world is closed (half a megabyte a world for a
+    sphere's hull of 2 562 vertices, until joblib restarted the worker); one list per hull and
+    process keeps it to once."""
+    return np.frombuffer(data, dtype=np.float64).reshape(-1, 3).tolist()
+
+
 def _object_body(obj: SimObject, tmp: str, client: int, visual: bool) -> int:
     import pybullet as p
 
     com = obj.center_of_mass
     if obj.convex:
-        col = p.createCollisionShape(p.GEOM_MESH, vertices=(obj.hulls[0] - com).tolist(),
-                                     physicsClientId=client)
+        vertices = _vertex_list((obj.hulls[0] - com).tobytes())
+        col = p.createCollisionShape(p.GEOM_MESH, vertices=vertices, physicsClientId=client)
     else:
         path = os.path.join(tmp, "pieces.obj")
         _write_pieces(path, [h - com for h in obj.hulls])
