@@ -21,7 +21,8 @@ def _stage_metrics(root):
         {"fig10": [{"index": 1, "size": [0.03, 0.02, 0.06], "paper": {"short": 2.31, "long": 2.61},
                     "short": {"critical_mass": 0.4, "S": 37.6}, "long": {"critical_mass": 1.2, "S": 75.8},
                     "longer_holds_more": True, "S_agrees": True}],
-         "sphere": {"spearman": 0.63, "spearman_interval": [0.41, 0.79]},
+         "sphere": {"spearman": 0.63, "spearman_interval": [0.41, 0.79], "network_S": 305.4,
+                    "analytic_best_S": 303.9, "intuitive_S": 305.9, "random_S": 175.5},
          "claims": {"resolution": 0.015625,
                     "fig10": {"boxes": 1, "longer_holds_more": 1, "S_agrees": 1},
                     "spearman": {"threshold": 0.7, "met": [], "interval_below": ["sphere"]},
@@ -50,6 +51,7 @@ def test_report_merges_metrics_and_links_figures(tmp_path):
     assert "The ablation queue has not been run" in text
     assert "seed: 3" in text
     assert "| sphere | – | – | – | – | 0.63 | 0.41 to 0.79 |" in text
+    assert "| sphere | 305 | 304 | 306 | 176 |" in text  # the four grasps' S
     assert ("the longer span holds the heavier ball in 1 of 1 boxes, and S agrees with the "
             "ordering in 1." in text)
     assert "on 0 of 6 shapes (none); the whole 95 % interval lies below it on 1 (sphere)." in text

@@ -417,6 +417,7 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert texts[0] == texts[1]
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
+    assert entry["analytic_best_S"] > 0 and "intuitive_S" in entry
     assert entry["validity_grasps"] == 3 and entry["zero_grasps"] == 1
     assert 0 <= entry["zero_held"] <= 1 and "spearman_with_zero" in entry
     assert {"spearman", "spearman_interval", "spearman_epsilon", "spearman_literal",

@@ -5,7 +5,9 @@ and Fig. 10 of the paper.
   (in its order); without a split, a seeded choice per shape (``rng(seed, "simulate", kind)``)
   from ``data/objects/index.json``, logged as such.
 * **Four grasps** per object (``grasps``): network (when a trained model loads; otherwise null),
-  analytic best, intuitive, random antipodal. Per shape the medians over the objects.
+  analytic best, intuitive, random antipodal. Per shape the medians over the objects, of the
+  critical mass and of S (the model's verdict on the same grasps: keypoint pairs are a sample
+  of the surface, so on a round object the intuitive pinch can score above the best pair).
 * **Validity.** ``validity_grasps`` keypoint pairs per shape that the Panda can execute, at
   evenly spaced ranks of S (a rank whose pair it cannot execute takes the nearest rank's that it
   can, up to ``VALIDITY_TRIES`` pairs: a grasp the Panda cannot execute says nothing about S),
@@ -40,11 +42,11 @@ and Fig. 10 of the paper.
   (``n_jobs``), results in input order, so the output is the same for any number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
-"random": kg (medians), "spearman", "spearman_interval": [low, high], "spearman_epsilon",
-"spearman_literal", "spearman_gripped", "spearman_knock", "spearman_knock_gripped",
-"spearman_hang", "validity_grasps", "validity_on_objects", "infeasible", "zero_grasps",
-"validity_held", "zero_held", "validity_critical_mass", "zero_critical_mass",
-"spearman_with_zero", ...},
+"random": kg (medians), "network_S", ... (their median S), "spearman",
+"spearman_interval": [low, high], "spearman_epsilon", "spearman_literal", "spearman_gripped",
+"spearman_knock", "spearman_knock_gripped", "spearman_hang", "validity_grasps",
+"validity_on_objects", "infeasible", "zero_grasps", "validity_held", "zero_held",
+"validity_critical_mass", "zero_critical_mass", "spearman_with_zero", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}],
 "claims": {"resolution", "fig10", "spearman", "network"}}`` (``claims``); figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
@@ -465,8 +467,9 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict
             continue
         entry: dict[str, Any] = {}
         for name in GRASP_NAMES:
-            entry[name] = _median([r["critical_mass"] for j, r in rows
-                                   if j.group == "grasp" and j.name == name])
+            four = [(j, r) for j, r in rows if j.group == "grasp" and j.name == name]
+            entry[name] = _median([r["critical_mass"] for _, r in four])
+            entry[f"{name}_S"] = _median([j.S for j, _ in four])
         valid = [(j, r) for j, r in rows if j.group == "validity" and r["feasible"]]
         masses = [r["critical_mass"] for _, r in valid]
         objects = [j.oid for j, _ in valid]
