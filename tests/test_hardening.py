@@ -294,6 +294,7 @@ def _flat_cloud(count: int = 500) -> np.ndarray:
     return flat
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a warning would reach stderr
 def test_predict_rejects_a_flat_cloud_naming_its_file(model_path, cwd, tmp_path, capfd):
     bad = tmp_path / "flat.npy"
     np.save(bad, _flat_cloud())
@@ -301,6 +302,7 @@ def test_predict_rejects_a_flat_cloud_naming_its_file(model_path, cwd, tmp_path,
     assert "flat" in line
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a warning would reach stderr
 def test_label_rejects_a_flat_cloud_naming_its_file(cwd, tmp_path, capfd):
     flat = _flat_cloud()
     with_normals = tmp_path / "flat_normals.npy"

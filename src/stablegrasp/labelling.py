@@ -326,11 +326,13 @@ def hull_mass_properties(points: np.ndarray, density: float, source: str | Path 
     import trimesh
     from scipy.spatial import QhullError
 
-    try:
-        hull = trimesh.convex.convex_hull(points)
-    except (QhullError, ValueError) as exc:
-        raise InputError(source, f"the cloud has no 3-D convex hull: {exc}") from None
-    with np.errstate(invalid="ignore", divide="ignore"):  # a flat hull: zero volume, checked next
+    # A flat hull has zero volume (checked below), and trimesh divides by it already while it
+    # builds the hull, to orient it.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        try:
+            hull = trimesh.convex.convex_hull(points)
+        except (QhullError, ValueError) as exc:
+            raise InputError(source, f"the cloud has no 3-D convex hull: {exc}") from None
         volume = float(hull.volume)
     if not (np.isfinite(volume) and volume > 0):
         raise InputError(source, "the cloud is flat: its convex hull has no volume")
