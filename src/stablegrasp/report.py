@@ -174,8 +174,8 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "of `predict.refine`); the S of every grasp takes the mesh's contact normals (a "
             "face's, or on a convex edge its normal cone's nearest the grasp axis):", ""]
     out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
-                  "Spearman S, 95 % interval", "Spearman epsilon", "Spearman literal", "Spearman S at the pads",
-                  "Spearman knock capacity",
+                  "Spearman S, 95 % interval", "Spearman epsilon", "Spearman literal",
+                  "Spearman S at the pads", "Spearman knock capacity",
                   "Spearman knock capacity at the pads", "Spearman centre of mass below the line"],
                  _per_shape(sim, (*FOUR_GRASPS, "spearman", "spearman_interval", "spearman_epsilon",
                                   "spearman_literal", "spearman_gripped", "spearman_knock",
@@ -192,9 +192,8 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out += table(["shape", "S > 0 grasps", "on objects", "held", "median critical mass",
                   "S = 0 grasps", "held", "median critical mass", "Spearman S with the S = 0 grasps"],
                  _per_shape(sim, ("validity_feasible", "validity_on_objects", "validity_held",
-                                  "validity_critical_mass",
-                                  "zero_grasps", "zero_held", "zero_critical_mass",
-                                  "spearman_with_zero")))
+                                  "validity_critical_mass", "zero_grasps", "zero_held",
+                                  "zero_critical_mass", "spearman_with_zero")))
     rows = []
     for row in sim.get("fig10", []):
         paper = row.get("paper", {})

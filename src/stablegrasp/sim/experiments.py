@@ -516,13 +516,13 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
     return table
 
 
-def claims(metrics: dict[str, Any], resolution: float) -> dict[str, Any]:
+def claims(metrics: dict[str, Any], resolution_kg: float) -> dict[str, Any]:
     """The issue's three claims checked on ``metrics`` (``summarise``'s shapes and the Fig. 10
-    table), with the bisection's ``resolution`` (kg): the boxes where the longer span holds
-    more and where S agrees; the shapes whose rho reaches ``SPEARMAN_CLAIM`` and those whose
-    whole interval lies below it; the shapes where the network meets ``NETWORK_CLAIM``, and of
-    the others those it would meet were its critical mass ``resolution`` higher (a tie within
-    what the bisection tells apart)."""
+    table), with the bisection's resolution ``resolution_kg``: the boxes where the longer span
+    holds more and where S agrees; the shapes whose rho reaches ``SPEARMAN_CLAIM`` and those
+    whose whole interval lies below it; the shapes where the network meets ``NETWORK_CLAIM``,
+    and of the others those it would meet were its critical mass ``resolution_kg`` higher (a
+    tie within what the bisection tells apart)."""
     shapes = [k for k in KINDS if k in metrics]
 
     def network_meets(entry: dict[str, Any], extra: float) -> bool:
@@ -534,7 +534,7 @@ def claims(metrics: dict[str, Any], resolution: float) -> dict[str, Any]:
     met = [k for k in shapes if network_meets(metrics[k], 0.0)]
     interval = {k: metrics[k].get("spearman_interval") for k in shapes}
     return {
-        "resolution": resolution,
+        "resolution": resolution_kg,
         "fig10": {"boxes": len(metrics["fig10"]),
                   "longer_holds_more": sum(r["longer_holds_more"] for r in metrics["fig10"]),
                   "S_agrees": sum(r["S_agrees"] for r in metrics["fig10"])},
@@ -545,7 +545,7 @@ def claims(metrics: dict[str, Any], resolution: float) -> dict[str, Any]:
                                         if interval[k] and interval[k][1] < SPEARMAN_CLAIM]},
         "network": {"of_best": NETWORK_CLAIM, "met": met,
                     "within_resolution": [k for k in shapes if k not in met
-                                          and network_meets(metrics[k], resolution)]},
+                                          and network_meets(metrics[k], resolution_kg)]},
     }
 
 
