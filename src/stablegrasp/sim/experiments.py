@@ -403,9 +403,12 @@ def _by_object(x: list[float], y: list[float], objects: list[str]
     return groups
 
 
-def _pooled(rhos: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    """The mean of per-object ``rhos`` (objects, ...) weighted by the objects' grasp counts
-    ``sizes`` (objects,), Hunter and Schmidt's pooled correlation, over the finite ones."""
+def _pooled_rho(groups: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Spearman's rho of each object's (x, y) of ``groups`` (each (..., n_object)), pooled as
+    the mean over the objects weighted by their grasp counts (Hunter and Schmidt's pooled
+    correlation), over the objects whose rho is finite."""
+    rhos = np.stack([_rho(a, b) for a, b in groups])
+    sizes = np.array([a.shape[-1] for a, _ in groups], dtype=np.float64)
     weights = np.where(np.isfinite(rhos), sizes.reshape(-1, *[1] * (rhos.ndim - 1)), 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.nansum(weights * rhos, axis=0) / weights.sum(axis=0)
@@ -413,14 +416,11 @@ def _pooled(rhos: np.ndarray, sizes: np.ndarray) -> np.ndarray:
 
 def _spearman(x: list[float], y: list[float], objects: list[str]) -> float | None:
     """Spearman's rho of ``x`` with ``y`` within each object of ``objects`` (n,), pooled over
-    the objects by :func:`_pooled` (S compares grasps within one object, so values of two
+    the objects by :func:`_pooled_rho` (S compares grasps within one object, so values of two
     objects are never ranked together; an object of few grasps counts for few); None where no
     object has three values that are not constant."""
     groups = _by_object(x, y, objects)
-    if not groups:
-        return None
-    return float(_pooled(np.array([_rho(a, b) for a, b in groups]),
-                         np.array([len(a) for a, _ in groups], dtype=np.float64)))
+    return float(_pooled_rho(groups)) if groups else None
 
 
 def _spearman_interval(x: list[float], y: list[float], objects: list[str],
@@ -437,10 +437,8 @@ def _spearman_interval(x: list[float], y: list[float], objects: list[str],
     if not groups:
         return None
 
-    sizes = np.array([len(a) for a, _ in groups], dtype=np.float64)
-
     def statistic(*indices: np.ndarray, axis: int = -1) -> np.ndarray:
-        return _pooled(np.stack([_rho(a[i], b[i]) for (a, b), i in zip(groups, indices)]), sizes)
+        return _pooled_rho([(a[i], b[i]) for (a, b), i in zip(groups, indices)])
 
     with warnings.catch_warnings():  # the degenerate resamples named above: None, not a warning
         warnings.simplefilter("ignore", RuntimeWarning)

@@ -80,6 +80,16 @@ def random_antipodal_pair(keypoints: np.ndarray, mu: float, gen: np.random.Gener
     return None
 
 
+def _pairs_in_hand(points: np.ndarray, min_width: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The keypoint pairs (i, j), i < j, as two index arrays in ``np.triu_indices`` order, whose
+    contacts among ``points`` (n, 3) are ``min_width`` to ``MAX_WIDTH`` apart: the hand fits
+    them."""
+    i, j = np.triu_indices(len(points), k=1)
+    width = np.linalg.norm(points[i] - points[j], axis=1)
+    fits = (width >= min_width) & (width <= MAX_WIDTH)
+    return i[fits], j[fits]
+
+
 def validity_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: int
                         ) -> list[list[tuple[int, int]]]:
     """Per rank of ``count`` evenly spaced ranks of S (lowest and highest included) among the
@@ -90,9 +100,9 @@ def validity_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: in
 
     S : (n, n) the labels' stability; points : (n, 3) the keypoints.
     """
-    i, j = np.triu_indices(len(S), k=1)
-    fits = (S[i, j] > 0) & (np.linalg.norm(points[i] - points[j], axis=1) <= MAX_WIDTH)
-    i, j = i[fits], j[fits]
+    i, j = _pairs_in_hand(points)
+    positive = S[i, j] > 0
+    i, j = i[positive], j[positive]
     n = len(i)
     if n == 0:
         return []
@@ -116,9 +126,8 @@ def zero_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: int,
 
     S : (n, n) the labels' stability; points : (n, 3) the keypoints.
     """
-    i, j = np.triu_indices(len(S), k=1)
-    width = np.linalg.norm(points[i] - points[j], axis=1)
-    keep = np.flatnonzero((S[i, j] == 0) & (width >= ZERO_MIN_WIDTH) & (width <= MAX_WIDTH))
+    i, j = _pairs_in_hand(points, ZERO_MIN_WIDTH)
+    keep = np.flatnonzero(S[i, j] == 0)
     order = keep[gen.permutation(len(keep))]
     chunks = [order[k:k + tries] for k in range(0, len(order), tries)] if tries > 0 else []
     return [[(int(i[q]), int(j[q])) for q in chunk] for chunk in chunks[:count]]
