@@ -19,7 +19,7 @@ from stablegrasp.sim import robot
 from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh
 from stablegrasp.sim.scene import FINGER_OPEN, HAND_LINK, SimConfig, SimObject, build_world
-from stablegrasp.sim.trial import carry_goal, run_trial
+from stablegrasp.sim.trial import FAILURES, carry_goal, failure_mode, run_trial
 
 
 @pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 3])
@@ -138,8 +138,43 @@ def test_ball_meets_the_object_at_the_fixed_offset_from_the_grasp_line():
 
 def test_heavier_ball_fails_where_lighter_survives():
     grasp = centre_grasp()
-    assert run_trial(box(), grasp, 0.02, SimConfig()).survived
-    assert not run_trial(box(), grasp, 2.0, SimConfig()).survived
+    light = run_trial(box(), grasp, 0.02, SimConfig())
+    assert light.survived and light.failure is None
+    heavy = run_trial(box(), grasp, 2.0, SimConfig())
+    assert not heavy.survived and heavy.failure in FAILURES
+    # the bisection reports how the lightest ball that broke the grasp did it; a grasp that
+    # survives the heaviest ball has no failure
+    assert critical_mass(box(), grasp, coarse(mass_bounds=(0.0, 2.0))).failure in FAILURES
+    assert critical_mass(box(), grasp, coarse(mass_bounds=(0.0, 0.02))).failure is None
+
+
+def _in_hand(rotvec=(0.0, 0.0, 0.0), move=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """A pose (4, 4) of the object in the hand frame: turned by ``rotvec`` (rad, hand axes) and
+    moved by ``move`` (m) from the identity."""
+    from scipy.spatial.transform import Rotation
+
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = Rotation.from_rotvec(rotvec).as_matrix(), move
+    return pose
+
+
+def test_failure_mode_names_the_motion_past_its_tolerance():
+    """In ``panda_grasptarget``'s frame the hand closes along y: a turn about y spins the object
+    about the grasp axis, one about x or z tilts it; whichever of move and turn is further past
+    its tolerance names the failure. The reference need not be the identity."""
+    config = SimConfig(slip_tolerance=0.01, turn_tolerance_deg=10.0)
+    ten = np.radians(10.0)
+    start = _in_hand((0.1, -0.2, 0.3), (0.01, 0.0, -0.02))
+    for rotvec, move, mode in [((0, 1.2 * ten, 0), (0, 0, 0), "spin"),
+                               ((1.2 * ten, 0, 0), (0, 0, 0), "tilt"),
+                               ((0, 0, -1.2 * ten), (0, 0, 0), "tilt"),
+                               ((0.5 * ten, 1.1 * ten, 0), (0, 0, 0), "spin"),
+                               ((1.1 * ten, 0.5 * ten, 0), (0, 0, 0), "tilt"),
+                               ((0, 1.2 * ten, 0), (0, 0, 0.013), "slip"),
+                               ((0, 1.2 * ten, 0), (0, 0, 0.011), "spin")]:
+        turned = _in_hand(rotvec) @ start
+        turned[:3, 3] = start[:3, 3] + move
+        assert failure_mode(start, turned, config) == mode, (rotvec, move)
 
 
 def test_too_wide_and_palm_collisions_are_never_executed():
@@ -389,6 +424,14 @@ def test_measures_at_the_pads_are_the_model_at_the_contacts_the_hand_made():
                               "p2": grasp.c2 + [0, 0, 0.01]})
     assert experiments.hang_depth(high, obj) == pytest.approx(0.0135)
     assert experiments.hang_depth(job, box(BOX * [1, 1, 2])) == pytest.approx(-BOX[2] / 2)
+    # about the centred grasp line (the x axis through the centre) the box's inertia is
+    # m (ly^2 + lz^2) / 12; a parallel line 10 mm across and 20 mm above it adds m d^2
+    along_x = obj.mass * (BOX[1] ** 2 + BOX[2] ** 2) / 12
+    assert experiments.spin_inertia(job, obj) == pytest.approx(along_x)
+    shifted = experiments.Job(**{**job.__dict__, "p1": grasp.c1 + [0, 0.01, 0.02],
+                                 "p2": grasp.c2 + [0, 0.01, 0.02]})
+    assert experiments.spin_inertia(shifted, obj) == pytest.approx(
+        along_x + obj.mass * (0.01 ** 2 + 0.02 ** 2))
 
 
 @pytest.mark.slow
@@ -422,9 +465,13 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert 0 <= entry["zero_held"] <= 1 and "spearman_with_zero" in entry
     assert {"spearman", "spearman_interval", "spearman_epsilon", "spearman_literal",
             "spearman_gripped", "spearman_knock", "spearman_knock_gripped",
-            "spearman_hang"} <= set(entry)
+            "spearman_hang", "spearman_spin_inertia"} <= set(entry)
+    assert set(entry["validity_failures"]) == set(FAILURES)
+    assert sum(entry["validity_failures"].values()) <= entry["validity_feasible"]
     assert [row["index"] for row in metrics["fig10"]] == [2]
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
+    assert all(metrics["fig10"][0][span]["failure"] in (None, *FAILURES) for span in ("short", "long"))
+    assert metrics["fig10"][0]["long"]["spin_inertia"] > 0
 
 
 def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):

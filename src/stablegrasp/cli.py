@@ -132,9 +132,10 @@ def critical_mass(
                          SimConfig.from_params(params)).translated([0.0, 0.0, -shift])
     payload = {**result.to_json(), "object_mass": object_mass, "table_shift": shift}
     held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
+    gave_way = f"; a heavier ball made it {result.failure}" if result.failure else ""
     moved = f"; mesh and grasp moved {shift * 1000:+.1f} mm in z to rest on the table" if shift else ""
-    _emit(payload, as_json,
-          f"critical mass: {result.critical_mass:.3f} kg (held before the ball: {held}){moved}")
+    _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg "
+                            f"(held before the ball: {held}{gave_way}){moved}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -21,6 +21,8 @@ from stablegrasp.storage import atomic_path, load_json, save_json
 
 #: The four grasps of every simulated test object (``sim.experiments.GRASP_NAMES``).
 FOUR_GRASPS = ("network", "analytic_best", "intuitive", "random")
+#: How a grasp gives way in the knock (``sim.trial.FAILURES``).
+FAILURES = ("slip", "spin", "tilt")
 #: The paper's timings: analytic search of one scene, and its network.
 PAPER_ANALYTIC_S = 600.0
 PAPER_NETWORK_S = 0.5
@@ -194,19 +196,33 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                  _per_shape(sim, ("validity_feasible", "validity_on_objects", "validity_held",
                                   "validity_critical_mass", "zero_grasps", "zero_held",
                                   "zero_critical_mass", "spearman_with_zero")))
+    out += ["How the validity grasps gave way, at the lightest ball that broke each: slip (the "
+            "object moved past `simulate.slip_tolerance` in the hand), spin (it turned about the "
+            "grasp axis: torsion at the pads, which the span between them does not change) or "
+            "tilt (it turned across the axis, against the pads' friction couple, which grows "
+            "with the span); beside them Spearman's rho of the object's moment of inertia about "
+            "the grasp line with the critical mass (a knock that spins the object meets that "
+            "inertia before the pads' torsion; S, a quasi-static measure, does not see it):", ""]
+    out += table(["shape", *FAILURES, "Spearman inertia about the grasp line"],
+                 [[k, *(_get(sim, k, "validity_failures", mode) for mode in FAILURES),
+                   _get(sim, k, "spearman_spin_inertia")] for k in KINDS])
     rows = []
     for row in sim.get("fig10", []):
         paper = row.get("paper", {})
         rows.append([row.get("index"), " x ".join(f"{v * 100:g}" for v in row.get("size", [])),
                      paper.get("short"), paper.get("long"), _get(row, "short", "critical_mass"),
                      _get(row, "long", "critical_mass"), _get(row, "short", "S"),
-                     _get(row, "long", "S"), row.get("longer_holds_more"), row.get("S_agrees")])
+                     _get(row, "long", "S"), row.get("longer_holds_more"), row.get("S_agrees"),
+                     *(f"{fmt(_get(row, span, 'failure'))}, {fmt(_inertia(row, span))}"
+                       for span in ("short", "long"))])
     out += ["### Fig. 10 of the paper, side by side", "",
             "Five boxes grasped through the centroid across the shorter and the longer horizontal "
             "side. The absolute masses depend on the simulator, the ball and the track; the "
-            "ordering is what carries over.", ""]
+            "ordering is what carries over. The last two columns say how each grasp gave way "
+            "and the box's moment of inertia about its grasp line (1e-5 kg m^2).", ""]
     out += table(["box", "size (cm)", "paper short (kg)", "paper long (kg)", "ours short (kg)",
-                  "ours long (kg)", "S short", "S long", "longer holds more", "S agrees"], rows)
+                  "ours long (kg)", "S short", "S long", "longer holds more", "S agrees",
+                  "short: gave way, inertia", "long: gave way, inertia"], rows)
     out += ["The simulator's own fidelity is measured apart: `benchmarks/probe_torsion.py` ramps a "
             "torque about the grasp axis of a held object and prints where pybullet's pinch gives "
             "way beside the model's torsion limit, with pybullet's cone friction on (the default) "
@@ -219,6 +235,12 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                           ("stability_vs_mass.png", "S against critical mass, per shape")):
         out += figure(report_dir, figures / "simulate" / name, caption)
     return out
+
+
+def _inertia(row: Metrics, span: str) -> float | None:
+    """A Fig. 10 row's moment of inertia about the grasp line of ``span``, in 1e-5 kg m^2."""
+    value = _get(row, span, "spin_inertia")
+    return None if value is None else value * 1e5
 
 
 def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:

@@ -3,7 +3,8 @@
 The first trial uses the upper bound of ``mass_bounds``: a grasp that does not hold the object
 (or cannot be executed) has critical mass 0, one that survives the heaviest ball has the upper
 bound. Otherwise the bracket [low, high] (survived, failed) halves until it is narrower than
-``tolerance``, and the critical mass is its lower end: the heaviest ball seen survived. A trial
+``tolerance``, and the critical mass is its lower end: the heaviest ball seen survived; how the
+grasp gave way is the failure of its upper end, the lightest ball seen to break it. A trial
 is deterministic, so the same inputs give the same number.
 """
 
@@ -25,7 +26,9 @@ class CriticalMass:
     the object; ``trials``: how many simulations it took; ``impact_point``, ``impact_normal``:
     where that ball first touched it (``trial.TrialResult``; the ball's path and the carry are
     the same at every mass, so it is where every ball strikes), None when it did not;
-    ``pad_points``, ``pad_normals``: the contacts the pads made (the same in every trial)."""
+    ``pad_points``, ``pad_normals``: the contacts the pads made (the same in every trial);
+    ``failure``: how the lightest ball that broke the grasp did it (``trial.FAILURES``; None
+    when no ball did)."""
 
     critical_mass: float
     held: bool
@@ -36,6 +39,7 @@ class CriticalMass:
     impact_normal: list[float] | None = None
     pad_points: list[list[float]] | None = None
     pad_normals: list[list[float]] | None = None
+    failure: str | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -71,7 +75,7 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
     seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals)
     if first.survived:
         return CriticalMass(high, True, True, first.impacted, 1, *seen)
-    trials = 1
+    trials, failure = 1, first.failure
     while high - low > config.tolerance:
         mid = 0.5 * (low + high)
         result = run_trial(obj, grasp, mid, config)
@@ -79,5 +83,5 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
         if result.survived:
             low = mid
         else:
-            high = mid
-    return CriticalMass(low, True, True, first.impacted, trials, *seen)
+            high, failure = mid, result.failure
+    return CriticalMass(low, True, True, first.impacted, trials, *seen, failure)

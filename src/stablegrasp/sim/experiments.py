@@ -25,8 +25,10 @@ and Fig. 10 of the paper.
   model's capacity against the knock itself (``knock_capacity``: how large a push the model says
   the pair resists along the wrench the ball applied, one ray of the domain S integrates over),
   which shows how much of the gap is the single direction the knock tests; and that capacity at
-  the pads' contacts (``knock_capacity_gripped``); and, as a physical check on what S leaves
-  out, how far the centre of mass hangs below the grasp line (``hang_depth``). S and epsilon are
+  the pads' contacts (``knock_capacity_gripped``); and, as physical checks on what S leaves
+  out, how far the centre of mass hangs below the grasp line (``hang_depth``) and the object's
+  moment of inertia about it (``spin_inertia``). How the validity grasps gave way (``failure``
+  of ``trial.FAILURES``: slip, spin about the grasp axis, tilt across it) is counted per shape. S and epsilon are
   the model's (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken
   over the keypoints as the labels take it.
 * **The model's gate.** ``zero_grasps`` keypoint pairs per shape that the labels score S = 0
@@ -34,7 +36,8 @@ and Fig. 10 of the paper.
   are): the fraction held after the lift and the median critical mass beside those of the
   validity grasps (S > 0), and Spearman's rho over both sets together (``spearman_with_zero``).
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
-  across its shorter and across its longer horizontal side; S from the box's exact faces.
+  across its shorter and across its longer horizontal side; S from the box's exact faces, and
+  beside them how each grasp gave way and the box's moment of inertia about its grasp line.
 * **The issue's claims** checked on these figures (``claims``): Fig. 10's ordering, rho at least
   ``SPEARMAN_CLAIM`` on every shape, the network at ``NETWORK_CLAIM`` of the analytic best and
   above the intuitive grasp, with the bisection's resolution (``critical_mass.resolution``).
@@ -44,13 +47,14 @@ and Fig. 10 of the paper.
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "network_S", ... (their median S), "spearman",
 "spearman_interval": [low, high], "spearman_epsilon", "spearman_literal", "spearman_gripped",
-"spearman_knock", "spearman_knock_gripped", "spearman_hang", "validity_grasps",
-"validity_on_objects", "infeasible", "zero_grasps", "validity_held", "zero_held",
-"validity_critical_mass", "zero_critical_mass", "spearman_with_zero", ...},
+"spearman_knock", "spearman_knock_gripped", "spearman_hang", "spearman_spin_inertia",
+"validity_grasps", "validity_on_objects", "validity_failures": {"slip", "spin", "tilt": count},
+"infeasible", "zero_grasps", "validity_held", "zero_held", "validity_critical_mass",
+"zero_critical_mass", "spearman_with_zero", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}],
 "claims": {"resolution", "fig10", "spearman", "network"}}`` (``claims``); figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
-literal measure, its critical mass, and where its pads held).
+literal measure, its critical mass and how the grasp gave way, and where its pads held).
 """
 
 from __future__ import annotations
@@ -75,7 +79,7 @@ from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
-from stablegrasp.sim.trial import choose_approach, first_feasible, run_trial
+from stablegrasp.sim.trial import FAILURES, choose_approach, first_feasible, run_trial
 from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
 
 log = logging.getLogger(__name__)
@@ -94,7 +98,7 @@ FIG10 = (
 #: of its Spearman rho with the critical mass.
 MEASURE_COLUMNS = (("S_gripped", "spearman_gripped"), ("knock_capacity", "spearman_knock"),
                    ("knock_capacity_gripped", "spearman_knock_gripped"),
-                   ("hang_depth", "spearman_hang"))
+                   ("hang_depth", "spearman_hang"), ("spin_inertia", "spearman_spin_inertia"))
 #: Pairs tried per rank of S for a validity grasp the Panda can execute (``first_feasible``).
 VALIDITY_TRIES = 8
 #: The issue's claims (``claims``): rho(S, critical mass) at least this on every shape; the
@@ -329,6 +333,14 @@ def gripped_stability(job: Job, result: dict[str, Any], obj: SimObject, stabilit
     return float(S)
 
 
+def _off_line(job: Job, obj: SimObject) -> tuple[np.ndarray, np.ndarray]:
+    """The unit axis (3,) of the planned grasp line of ``job`` and the perpendicular (3,, m)
+    from that line to the centre of mass of ``obj``."""
+    axis = (job.p2 - job.p1) / np.linalg.norm(job.p2 - job.p1)
+    offset = obj.center_of_mass - job.p1
+    return axis, offset - np.dot(offset, axis) * axis
+
+
 def hang_depth(job: Job, obj: SimObject) -> float:
     """How far (m) the centre of mass of ``obj`` lies below the planned grasp line of ``job``
     (negative: above it): the vertical part of the perpendicular from the line to it.
@@ -337,9 +349,18 @@ def hang_depth(job: Job, obj: SimObject) -> float:
     standing one further, which S, a measure of the wrenches the grasp resists in its starting
     pose, does not see.
     """
-    axis = (job.p2 - job.p1) / np.linalg.norm(job.p2 - job.p1)
-    offset = obj.center_of_mass - job.p1
-    return float(-(offset - np.dot(offset, axis) * axis)[2])
+    return float(-_off_line(job, obj)[1][2])
+
+
+def spin_inertia(job: Job, obj: SimObject) -> float:
+    """The moment of inertia (kg m^2) of ``obj`` about the planned grasp line of ``job``: about the
+    parallel axis through the centre of mass plus mass times the squared distance to it.
+
+    A knock that spins the object in the hand (``trial.FAILURES``) meets this inertia before
+    the pads' torsion: S, a quasi-static measure, does not see it.
+    """
+    axis, perpendicular = _off_line(job, obj)
+    return float(axis @ obj.inertia @ axis + obj.mass * perpendicular @ perpendicular)
 
 
 def knock_capacity(job: Job, result: dict[str, Any], obj: SimObject, stability,
@@ -483,6 +504,8 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
         entry["validity_on_objects"] = len(set(objects))
+        entry["validity_failures"] = {mode: sum(r["failure"] == mode for _, r in valid)
+                                      for mode in FAILURES}
         zero = [(j, r) for j, r in rows if j.group == "zero" and r["feasible"]]
         entry["zero_grasps"] = len(zero)
         for group, pairs in (("validity", valid), ("zero", zero)):
@@ -507,7 +530,8 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
             if j.group == "fig10" and j.name.startswith(f"{index}:"):
                 row[j.name.split(":")[1]] = {"critical_mass": r["critical_mass"], "S": j.S,
                                              "epsilon": j.epsilon, "held": r["held"],
-                                             "feasible": r["feasible"]}
+                                             "feasible": r["feasible"], "failure": r["failure"],
+                                             "spin_inertia": r["spin_inertia"]}
         row["longer_holds_more"] = row["long"]["critical_mass"] > row["short"]["critical_mass"]
         row["S_agrees"] = (row["long"]["S"] > row["short"]["S"]) == row["longer_holds_more"]
         table.append(row)
@@ -548,7 +572,7 @@ def claims(metrics: dict[str, Any], resolution_kg: float) -> dict[str, Any]:
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
-                 "held", "impacted", "critical_mass", "trials", *(c for c, _ in MEASURE_COLUMNS),
+                 "held", "impacted", "critical_mass", "trials", "failure", *(c for c, _ in MEASURE_COLUMNS),
                  "p1", "p2", "pad1", "pad2")
 
 
@@ -572,7 +596,7 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
         writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}",
                          _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
-                         r["trials"], *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
+                         r["trials"], r["failure"] or "", *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
                          _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1])])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
@@ -634,6 +658,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         r["knock_capacity"] = knock_capacity(j, r, obj, builder.stability)
         r["knock_capacity_gripped"] = knock_capacity(j, r, obj, builder.stability, gripped=True)
         r["hang_depth"] = hang_depth(j, obj)
+        r["spin_inertia"] = spin_inertia(j, obj)
 
     metrics = summarise(jobs, results, seed)
     metrics["fig10"] = _fig10_table(jobs, results)

@@ -19,6 +19,11 @@ The rules, fixed before any result was seen (``../shared/design/evaluation.md``)
   hand frame moves more than ``slip_tolerance`` (m) or turns more than ``turn_tolerance_deg``. If
   the ball never touches the object within ``roll_timeout`` the trial is survived but marked as
   not impacted (the same rule for every grasp; the stage reports how often).
+* **How it gave way** (``failure``), judged at the step the grasp broke: "slip" when the move
+  passed its tolerance by a larger share than the turn did, otherwise "spin" when the turn's
+  axis lies within 45 degrees of the grasp axis (torsion at the pads, which the span between
+  them does not change) and "tilt" when it lies across it (resisted by the pads' friction
+  couple, which grows with the span).
 * **Impact.** Where the ball first touches the object and the surface normal there (outward),
   from pybullet's contact, in the object's starting frame (the mesh's coordinates): the push on
   the object is along minus that normal, so the model can be asked what it predicts for this
@@ -40,12 +45,17 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.grasp import DEGENERATE, Grasp
 from stablegrasp.sim import robot
-from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, SimConfig, SimObject, World,
-                                   build_world, ramp_and_ball)
+from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, LINK_FROM_GRASP, SimConfig,
+                                   SimObject, World, build_world, ramp_and_ball)
 
 _UP = np.array([0.0, 0.0, 1.0])
 #: Below this |u . Z| the approach counts as vertical for choosing the ball's side.
 KNOCK_SIDE_TIE = 1e-3
+
+#: The ways a grasp gives way (``TrialResult.failure``; see the module docstring).
+FAILURES = ("slip", "spin", "tilt")
+#: The grasp axis in the frame of ``panda_grasptarget`` (its y: the hand closes along it).
+_AXIS_IN_HAND = LINK_FROM_GRASP.T @ np.array([1.0, 0.0, 0.0])
 
 #: A hook that sees the live world and the ball's id at the phases "before", "impact", "after".
 Snapshot = Callable[[World, str, int], None]
@@ -57,7 +67,8 @@ class TrialResult:
     ``impact_point`` (m) and ``impact_normal`` (outward), 3 numbers each in the object's starting
     frame, where the ball first touched it (None when it did not); ``pad_points`` (m) and
     ``pad_normals`` (outward), two rows of 3 in that frame, the contacts the pads made once the
-    object was held (None when it was not)."""
+    object was held (None when it was not); ``failure``, one of ``FAILURES``, how the grasp gave
+    way (None when it did not)."""
 
     ball_mass: float | None
     feasible: bool
@@ -71,6 +82,7 @@ class TrialResult:
     impact_normal: list[float] | None = None
     pad_points: list[list[float]] | None = None
     pad_normals: list[list[float]] | None = None
+    failure: str | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -172,21 +184,23 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
             impacted, impact = True, _impact(world, obj, contacts)
             break
     slip = turn = 0.0
+    failure = None
     if impacted:
         if snapshot:
             snapshot(world, "impact", ball)
         tol_turn = np.radians(config.turn_tolerance_deg)
         for _ in range(int(round(config.observe_time / config.time_step))):
             p.stepSimulation(physicsClientId=c)
-            moved, turned = pose_change(reference, object_in_hand(world))
+            now = object_in_hand(world)
+            moved, turned = pose_change(reference, now)
             slip, turn = max(slip, moved), max(turn, turned)
             if slip > config.slip_tolerance or turn > tol_turn:
+                failure = failure_mode(reference, now, config)
                 break
     if snapshot:
         snapshot(world, "after", ball)
-    survived = slip <= config.slip_tolerance and turn <= np.radians(config.turn_tolerance_deg)
-    return TrialResult(ball_mass, True, True, impacted, bool(survived), float(slip),
-                       float(np.degrees(turn)), plan.retreat, *impact, *pad_contacts)
+    return TrialResult(ball_mass, True, True, impacted, failure is None, float(slip),
+                       float(np.degrees(turn)), plan.retreat, *impact, *pad_contacts, failure)
 
 
 def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[float]]:
@@ -268,6 +282,16 @@ def _pose(pos, quat) -> np.ndarray:
     out[:3, :3] = Rotation.from_quat(quat).as_matrix()
     out[:3, 3] = pos
     return out
+
+
+def failure_mode(reference: np.ndarray, now: np.ndarray, config: SimConfig) -> str:
+    """How the object's pose in the hand, ``reference`` then ``now`` (4, 4; ``object_in_hand``),
+    gave way: one of ``FAILURES`` (see the module docstring)."""
+    moved, turned = pose_change(reference, now)
+    if moved / config.slip_tolerance >= turned / np.radians(config.turn_tolerance_deg):
+        return "slip"
+    axis = Rotation.from_matrix(now[:3, :3] @ reference[:3, :3].T).as_rotvec()
+    return "spin" if abs(np.dot(axis, _AXIS_IN_HAND)) >= np.sqrt(0.5) * np.linalg.norm(axis) else "tilt"
 
 
 def pose_change(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
