@@ -79,6 +79,7 @@ def test_same_inputs_same_trial_and_critical_mass():
     assert np.allclose(pads[order, 0], [BOX[0] / 2, -BOX[0] / 2], atol=2e-3)
     assert np.all(np.abs(pads[:, 1]) < 5e-3) and np.all(np.abs(pads[:, 2] - grasp.c1[2]) < 9e-3)
     assert np.allclose(normals[order], [[1, 0, 0], [-1, 0, 0]], atol=0.05)
+    assert len(first.pad_point_counts) == 2 and min(first.pad_point_counts) >= 1
     config = coarse()
     assert critical_mass(box(), grasp, config) == critical_mass(box(), grasp, config)
 
@@ -472,6 +473,7 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert set(metrics["fig10"][0]) >= {"short", "long", "paper", "size"}
     assert all(metrics["fig10"][0][span]["failure"] in (None, *FAILURES) for span in ("short", "long"))
     assert metrics["fig10"][0]["long"]["spin_inertia"] > 0
+    assert len(metrics["fig10"][0]["long"]["pad_point_counts"]) == 2
 
 
 def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):

@@ -213,16 +213,20 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                      paper.get("short"), paper.get("long"), _get(row, "short", "critical_mass"),
                      _get(row, "long", "critical_mass"), _get(row, "short", "S"),
                      _get(row, "long", "S"), row.get("longer_holds_more"), row.get("S_agrees"),
-                     *(f"{fmt(_get(row, span, 'failure'))}, {fmt(_inertia(row, span))}"
+                     *(f"{fmt(_get(row, span, 'failure'))}, {fmt(_inertia(row, span))}, "
+                       + "+".join(map(str, _get(row, span, "pad_point_counts") or ["–"]))
                        for span in ("short", "long"))])
     out += ["### Fig. 10 of the paper, side by side", "",
             "Five boxes grasped through the centroid across the shorter and the longer horizontal "
             "side. The absolute masses depend on the simulator, the ball and the track; the "
-            "ordering is what carries over. The last two columns say how each grasp gave way "
-            "and the box's moment of inertia about its grasp line (1e-5 kg m^2).", ""]
+            "ordering is what carries over. The last two columns say how each grasp gave way, "
+            "the box's moment of inertia about its grasp line (1e-5 kg m^2) and how many "
+            "contact points pybullet gave each pad (a pad that meets the face at one point "
+            "resists a spin by its spinning friction alone, with no patch).", ""]
     out += table(["box", "size (cm)", "paper short (kg)", "paper long (kg)", "ours short (kg)",
                   "ours long (kg)", "S short", "S long", "longer holds more", "S agrees",
-                  "short: gave way, inertia", "long: gave way, inertia"], rows)
+                  "short: gave way, inertia, pad points", "long: gave way, inertia, pad points"],
+                 rows)
     out += ["The simulator's own fidelity is measured apart: `benchmarks/probe_torsion.py` ramps a "
             "torque about the grasp axis of a held object and prints where pybullet's pinch gives "
             "way beside the model's torsion limit, with pybullet's cone friction on (the default) "

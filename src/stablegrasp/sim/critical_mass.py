@@ -26,7 +26,8 @@ class CriticalMass:
     the object; ``trials``: how many simulations it took; ``impact_point``, ``impact_normal``:
     where that ball first touched it (``trial.TrialResult``; the ball's path and the carry are
     the same at every mass, so it is where every ball strikes), None when it did not;
-    ``pad_points``, ``pad_normals``: the contacts the pads made (the same in every trial);
+    ``pad_points``, ``pad_normals``, ``pad_point_counts``: the contacts the pads made (the same in
+    every trial);
     ``failure``: how the lightest ball that broke the grasp did it (``trial.FAILURES``; None
     when no ball did)."""
 
@@ -39,6 +40,7 @@ class CriticalMass:
     impact_normal: list[float] | None = None
     pad_points: list[list[float]] | None = None
     pad_normals: list[list[float]] | None = None
+    pad_point_counts: list[int] | None = None
     failure: str | None = None
 
     def to_json(self) -> dict:
@@ -72,7 +74,8 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
     first = run_trial(obj, grasp, high, config)
     if not first.held:
         return CriticalMass(0.0, False, first.feasible, False, 1)
-    seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals)
+    seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals,
+            first.pad_point_counts)
     if first.survived:
         return CriticalMass(high, True, True, first.impacted, 1, *seen)
     trials, failure = 1, first.failure

@@ -37,7 +37,8 @@ and Fig. 10 of the paper.
   validity grasps (S > 0), and Spearman's rho over both sets together (``spearman_with_zero``).
 * **Fig. 10.** The paper's five boxes (``FIG10``), each grasped from above through its centroid
   across its shorter and across its longer horizontal side; S from the box's exact faces, and
-  beside them how each grasp gave way and the box's moment of inertia about its grasp line.
+  beside them how each grasp gave way, the box's moment of inertia about its grasp line and
+  how many contact points each pad had.
 * **The issue's claims** checked on these figures (``claims``): Fig. 10's ordering, rho at least
   ``SPEARMAN_CLAIM`` on every shape, the network at ``NETWORK_CLAIM`` of the analytic best and
   above the intuitive grasp, with the bisection's resolution (``critical_mass.resolution``).
@@ -54,7 +55,8 @@ and Fig. 10 of the paper.
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}],
 "claims": {"resolution", "fig10", "spearman", "network"}}`` (``claims``); figures under
 ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
-literal measure, its critical mass and how the grasp gave way, and where its pads held).
+literal measure, its critical mass and how the grasp gave way, and where its pads held and at
+how many contact points each).
 """
 
 from __future__ import annotations
@@ -531,7 +533,8 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
                 row[j.name.split(":")[1]] = {"critical_mass": r["critical_mass"], "S": j.S,
                                              "epsilon": j.epsilon, "held": r["held"],
                                              "feasible": r["feasible"], "failure": r["failure"],
-                                             "spin_inertia": r["spin_inertia"]}
+                                             "spin_inertia": r["spin_inertia"],
+                                             "pad_point_counts": r["pad_point_counts"]}
         row["longer_holds_more"] = row["long"]["critical_mass"] > row["short"]["critical_mass"]
         row["S_agrees"] = (row["long"]["S"] > row["short"]["S"]) == row["longer_holds_more"]
         table.append(row)
@@ -573,7 +576,7 @@ def claims(metrics: dict[str, Any], resolution_kg: float) -> dict[str, Any]:
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
                  "held", "impacted", "critical_mass", "trials", "failure", *(c for c, _ in MEASURE_COLUMNS),
-                 "p1", "p2", "pad1", "pad2")
+                 "p1", "p2", "pad1", "pad2", "pad_point_counts")
 
 
 def _point(values) -> str:
@@ -597,7 +600,8 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
                          _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
                          r["trials"], r["failure"] or "", *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
-                         _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1])])
+                         _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1]),
+                         " ".join(map(str, r["pad_point_counts"] or ()))])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
 
@@ -612,7 +616,7 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
             strip = FilmStrip()
             trial = run_trial(builder.objects[j.obj], Grasp(j.p1, j.p2, r["angle"]), mass, config,
                               snapshot=strip)
-            verdict = "survived" if trial.survived else "failed"
+            verdict = "survived" if trial.survived else f"failed ({trial.failure})"
             film_strip(strip.frames, f"Fig. 10 box {FILM_BOX}, {FILM_SPAN} span: "
                                      f"{mass:.2f} kg ball, {verdict}", path)
             return

@@ -67,8 +67,10 @@ class TrialResult:
     ``impact_point`` (m) and ``impact_normal`` (outward), 3 numbers each in the object's starting
     frame, where the ball first touched it (None when it did not); ``pad_points`` (m) and
     ``pad_normals`` (outward), two rows of 3 in that frame, the contacts the pads made once the
-    object was held (None when it was not); ``failure``, one of ``FAILURES``, how the grasp gave
-    way (None when it did not)."""
+    object was held (None when it was not), and ``pad_point_counts``, how many contact points
+    pybullet gave each (its contact manifold: a pad meeting a flat face at one point has no patch
+    to add torsion to its spinning friction); ``failure``, one of ``FAILURES``, how the grasp
+    gave way (None when it did not)."""
 
     ball_mass: float | None
     feasible: bool
@@ -82,6 +84,7 @@ class TrialResult:
     impact_normal: list[float] | None = None
     pad_points: list[list[float]] | None = None
     pad_normals: list[list[float]] | None = None
+    pad_point_counts: list[int] | None = None
     failure: str | None = None
 
     def to_json(self) -> dict:
@@ -165,7 +168,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     plan, held, touches = grasp_and_carry(world, obj, grasp, config)
     if plan is None:
         return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
-    pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None)
+    pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None, None)
     if ball_mass is None or not held:
         return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None, None,
                            *pad_contacts)
@@ -213,10 +216,10 @@ def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[f
 
 
 def _pad_contacts(world: World, obj: SimObject, touches: list
-                  ) -> tuple[list[list[float]], list[list[float]]]:
+                  ) -> tuple[list[list[float]], list[list[float]], list[int]]:
     """Per finger pad, from its pybullet contacts with the object (``touches``, in
     ``FINGER_JOINTS`` order, none empty), the normal-force weighted centroid of the points and
-    the weighted mean outward normal, in the mesh's frame."""
+    the weighted mean outward normal, in the mesh's frame, and how many points there are."""
     pose = world.object_pose()
     points, normals = [], []
     for contacts in touches:
@@ -227,7 +230,7 @@ def _pad_contacts(world: World, obj: SimObject, touches: list
         point, normal = _in_mesh_frame(pose, obj, point, normal)
         points.append(point.tolist())
         normals.append(normal.tolist())
-    return points, normals
+    return points, normals, [len(contacts) for contacts in touches]
 
 
 def _in_mesh_frame(pose: np.ndarray, obj: SimObject, point: np.ndarray, normal: np.ndarray
