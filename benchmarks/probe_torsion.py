@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/probe_torsion.py [--max-torque 3.0]
 
-For three objects held at P through the centre of mass by the Panda at the defaults of
-``params.yaml`` (Fig. 10's boxes 1 and 2, and a cylinder), and for the default ``torsion_k`` and
+For objects held at P through the centre of mass by the Panda at the defaults of ``params.yaml``
+(Fig. 10's five boxes, each across its shorter and its longer span, and a cylinder), and for the default ``torsion_k`` and
 two larger ones (smaller pad spinning friction mu / sqrt(k)), it ramps a torque about the grasp
 axis (:func:`stablegrasp.sim.probe.torsion_capacity`) and prints, as JSON, the torque at which
 the object gave way beside the model's torsion capacity for the same pair
@@ -37,12 +37,12 @@ CYLINDER = (0.02, 0.08)  # radius, height (m)
 def _objects(density: float) -> list[tuple[str, SimObject, np.ndarray, np.ndarray, np.ndarray]]:
     """(name, object, c1, c2, outward normal at c1) of each probed pinch."""
     out = []
-    for index, size, _, _ in FIG10[:2]:
+    for index, size, _, _ in FIG10:
         size = np.asarray(size)
         mesh = box_mesh(size, [0.0, 0.0, size[2] / 2])
-        c1, c2 = fig10_pairs(size)["short"]
-        normal = (c1 - c2) / np.linalg.norm(c1 - c2)
-        out.append((f"box {index}", SimObject.from_mesh(mesh, mesh.volume * density), c1, c2, normal))
+        obj = SimObject.from_mesh(mesh, mesh.volume * density)
+        for span, (c1, c2) in fig10_pairs(size).items():
+            out.append((f"box {index} {span}", obj, c1, c2, (c1 - c2) / np.linalg.norm(c1 - c2)))
     radius, height = CYLINDER
     mesh = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
     mesh.apply_translation([0.0, 0.0, height / 2])
