@@ -3,10 +3,10 @@
     .venv/bin/python benchmarks/probe_torsion.py [--max-torque 3.0]
 
 For objects held at P through the centre of mass by the Panda at the defaults of ``params.yaml``
-(Fig. 10's five boxes, each across its shorter and its longer span, and a cylinder), and for the default ``torsion_k`` and
-two larger ones (smaller pad spinning friction mu / sqrt(k)), it ramps a torque about the grasp
-axis (:func:`stablegrasp.sim.probe.torsion_capacity`) and prints, as JSON, the torque at which
-the object gave way beside the model's torsion capacity for the same pair
+(Fig. 10's five boxes, each across its shorter and its longer span, and a cylinder), and for the
+default ``torsion_k`` and two larger ones (smaller pad spinning friction mu / sqrt(k)), it ramps
+a torque about the grasp axis (:func:`stablegrasp.sim.probe.torsion_capacity`) and prints, as
+JSON, the torque at which the object gave way beside the model's torsion capacity for the same pair
 (``mechanics.wrench_capacity`` of a unit moment about the grasp axis, on top of the weight), and
 their ratio. A ratio of 1 is a simulator that implements the model's k; ``null`` is an object
 that never gave way up to ``--max-torque``. Each pinch is probed with pybullet's cone friction on

@@ -28,9 +28,9 @@ and Fig. 10 of the paper.
   the pads' contacts (``knock_capacity_gripped``); and, as physical checks on what S leaves
   out, how far the centre of mass hangs below the grasp line (``hang_depth``) and the object's
   moment of inertia about it (``spin_inertia``). How the validity grasps gave way (``failure``
-  of ``trial.FAILURES``: slip, spin about the grasp axis, tilt across it) is counted per shape. S and epsilon are
-  the model's (``mechanics.pair_labels``) on the snapped contacts, with the object radius taken
-  over the keypoints as the labels take it.
+  of ``trial.FAILURES``: slip, spin about the grasp axis, tilt across it) is counted per shape.
+  S and epsilon are the model's (``mechanics.pair_labels``) on the snapped contacts, with the
+  object radius taken over the keypoints as the labels take it.
 * **The model's gate.** ``zero_grasps`` keypoint pairs per shape that the labels score S = 0
   (``grasp_sets.zero_candidates``, on the validity objects, shared out as the validity grasps
   are): the fraction held after the lift and the median critical mass beside those of the
@@ -575,8 +575,8 @@ def claims(metrics: dict[str, Any], resolution_kg: float) -> dict[str, Any]:
 
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
-                 "held", "impacted", "critical_mass", "trials", "failure", *(c for c, _ in MEASURE_COLUMNS),
-                 "p1", "p2", "pad1", "pad2", "pad_point_counts")
+                 "held", "impacted", "critical_mass", "trials", "failure",
+                 *(c for c, _ in MEASURE_COLUMNS), "p1", "p2", "pad1", "pad2", "pad_point_counts")
 
 
 def _point(values) -> str:
@@ -599,7 +599,8 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
         writer.writerow([j.group, j.kind, j.oid, j.name, f"{j.S:.6g}", f"{j.epsilon:.6g}",
                          _number(j.literal), _number(r["angle"]),
                          r["feasible"], r["held"], r["impacted"], f"{r['critical_mass']:.6g}",
-                         r["trials"], r["failure"] or "", *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
+                         r["trials"], r["failure"] or "",
+                         *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
                          _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1]),
                          " ".join(map(str, r["pad_point_counts"] or ()))])
     with atomic_path(path, ".csv") as tmp:

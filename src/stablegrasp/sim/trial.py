@@ -294,7 +294,8 @@ def failure_mode(reference: np.ndarray, now: np.ndarray, config: SimConfig) -> s
     if moved / config.slip_tolerance >= turned / np.radians(config.turn_tolerance_deg):
         return "slip"
     axis = Rotation.from_matrix(now[:3, :3] @ reference[:3, :3].T).as_rotvec()
-    return "spin" if abs(np.dot(axis, _AXIS_IN_HAND)) >= np.sqrt(0.5) * np.linalg.norm(axis) else "tilt"
+    along = abs(np.dot(axis, _AXIS_IN_HAND))
+    return "spin" if along >= np.sqrt(0.5) * np.linalg.norm(axis) else "tilt"
 
 
 def pose_change(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
