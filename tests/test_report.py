@@ -19,10 +19,14 @@ def _stage_metrics(root):
          "latency_ms": 61.0}))
     (metrics / "simulate.json").write_text(json.dumps(
         {"fig10": [{"index": 1, "size": [0.03, 0.02, 0.06], "paper": {"short": 2.31, "long": 2.61},
-                    "short": {"critical_mass": 0.4, "S": 37.6}, "long": {"critical_mass": 1.2, "S": 75.8},
+                    "short": {"critical_mass": 0.4, "S": 37.6, "failure": "spin",
+                              "spin_inertia": 9.45e-6, "pad_point_counts": [2, 1]},
+                    "long": {"critical_mass": 1.2, "S": 75.8},
                     "longer_holds_more": True, "S_agrees": True}],
          "sphere": {"spearman": 0.63, "spearman_interval": [0.41, 0.79], "network_S": 305.4,
-                    "analytic_best_S": 303.9, "intuitive_S": 305.9, "random_S": 175.5},
+                    "analytic_best_S": 303.9, "intuitive_S": 305.9, "random_S": 175.5,
+                    "validity_failures": {"slip": 3, "spin": 30, "tilt": 7},
+                    "spearman_spin_inertia": -0.623},
          "claims": {"resolution": 0.015625,
                     "fig10": {"boxes": 1, "longer_holds_more": 1, "S_agrees": 1},
                     "spearman": {"threshold": 0.7, "met": [], "interval_below": ["sphere"]},
@@ -46,7 +50,11 @@ def test_report_merges_metrics_and_links_figures(tmp_path):
     assert data["predictor"]["latency_ms"] == 61.0
     assert "](../figures/dataset/contact_sheet.png)" in text
     assert "no figure at" in text  # the labels' pictures are missing here, and it says so
-    assert "| 1 | 3 x 2 x 6 | 2.31 | 2.61 | 0.4 | 1.2 | 37.6 | 75.8 | yes | yes |" in text
+    # how each span gave way, its inertia about the grasp line (1e-5 kg m^2) and the pads'
+    # contact points; a span without them shows dashes
+    assert ("| 1 | 3 x 2 x 6 | 2.31 | 2.61 | 0.4 | 1.2 | 37.6 | 75.8 | yes | yes "
+            "| spin, 0.945, 2+1 | –, –, – |") in text
+    assert "| sphere | 3 | 30 | 7 | -0.623 |" in text  # how the validity grasps gave way
     assert "| two_hemispheres | 1 |" in text and "radius_ratio 0.50–0.70" in text
     assert "The ablation queue has not been run" in text
     assert "seed: 3" in text
