@@ -210,6 +210,8 @@ stages:
     deps:
       - stages/report.py
       - src/stablegrasp/report.py
+      - src/stablegrasp/sim/__init__.py
+      - src/stablegrasp/shapes.py
       - reports/metrics/generate.json
       - reports/metrics/keypoints.json
       - reports/metrics/label.json

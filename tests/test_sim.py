@@ -19,7 +19,8 @@ from stablegrasp.sim import robot
 from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh
 from stablegrasp.sim.scene import FINGER_OPEN, HAND_LINK, SimConfig, SimObject, build_world
-from stablegrasp.sim.trial import FAILURES, carry_goal, failure_mode, run_trial
+from stablegrasp.sim import FAILURES
+from stablegrasp.sim.trial import carry_goal, failure_mode, run_trial
 
 
 @pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 3])

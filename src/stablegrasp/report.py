@@ -17,12 +17,9 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import yaml
 
 from stablegrasp.shapes import KINDS
+from stablegrasp.sim import FAILURES, GRASP_NAMES
 from stablegrasp.storage import atomic_path, load_json, save_json
 
-#: The four grasps of every simulated test object (``sim.experiments.GRASP_NAMES``).
-FOUR_GRASPS = ("network", "analytic_best", "intuitive", "random")
-#: How a grasp gives way in the knock (``sim.trial.FAILURES``).
-FAILURES = ("slip", "spin", "tilt")
 #: The paper's timings: analytic search of one scene, and its network.
 PAPER_ANALYTIC_S = 600.0
 PAPER_NETWORK_S = 0.5
@@ -179,14 +176,14 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                   "Spearman S, 95 % interval", "Spearman epsilon", "Spearman literal",
                   "Spearman S at the pads", "Spearman knock capacity",
                   "Spearman knock capacity at the pads", "Spearman centre of mass below the line"],
-                 _per_shape(sim, (*FOUR_GRASPS, "spearman", "spearman_interval", "spearman_epsilon",
+                 _per_shape(sim, (*GRASP_NAMES, "spearman", "spearman_interval", "spearman_epsilon",
                                   "spearman_literal", "spearman_gripped", "spearman_knock",
                                   "spearman_knock_gripped", "spearman_hang")))
     out += ["The model's verdict on the same four grasps: their median S (keypoint pairs are a "
             "sample of the surface, so where the intuitive pinch through the centroid scores "
             "above the best pair the network can at most tie it by the model):", ""]
     out += table(["shape", "network", "analytic best", "intuitive", "random"],
-                 _per_shape(sim, tuple(f"{n}_S" for n in FOUR_GRASPS)))
+                 _per_shape(sim, tuple(f"{n}_S" for n in GRASP_NAMES)))
     out += ["The model's gate (S = 0: the pair cannot hold the object) against the physics: of "
             "the validity grasps (S > 0) and of `simulate.zero_grasps` random pairs that the "
             "labels score S = 0, on the same object, the fraction held after the lift and the "

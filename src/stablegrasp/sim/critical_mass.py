@@ -28,7 +28,7 @@ class CriticalMass:
     the same at every mass, so it is where every ball strikes), None when it did not;
     ``pad_points``, ``pad_normals``, ``pad_point_counts``: the contacts the pads made (the same in
     every trial);
-    ``failure``: how the lightest ball that broke the grasp did it (``trial.FAILURES``; None
+    ``failure``: how the lightest ball that broke the grasp did it (``sim.FAILURES``; None
     when no ball did)."""
 
     critical_mass: float

@@ -28,7 +28,7 @@ and Fig. 10 of the paper.
   the pads' contacts (``knock_capacity_gripped``); and, as physical checks on what S leaves
   out, how far the centre of mass hangs below the grasp line (``hang_depth``) and the object's
   moment of inertia about it (``spin_inertia``). How the validity grasps gave way (``failure``
-  of ``trial.FAILURES``: slip, spin about the grasp axis, tilt across it) is counted per shape.
+  of ``sim.FAILURES``: slip, spin about the grasp axis, tilt across it) is counted per shape.
   S and epsilon are the model's (``mechanics.pair_labels``) on the snapped contacts, with the
   object radius taken over the keypoints as the labels take it.
 * **The model's gate.** ``zero_grasps`` keypoint pairs per shape that the labels score S = 0
@@ -77,16 +77,15 @@ from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import StagePaths
 from stablegrasp.params import rng
 from stablegrasp.shapes import KINDS
-from stablegrasp.sim import grasps as grasp_sets
+from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
-from stablegrasp.sim.trial import FAILURES, choose_approach, first_feasible, run_trial
+from stablegrasp.sim.trial import choose_approach, first_feasible, run_trial
 from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
 
 log = logging.getLogger(__name__)
 
-GRASP_NAMES = ("network", "analytic_best", "intuitive", "random")
 #: Fig. 10 of the paper: index, size [lx, ly, lz] (m), critical mass shorter / longer span (kg).
 FIG10 = (
     (1, (0.03, 0.02, 0.06), 2.31, 2.61),
@@ -358,7 +357,7 @@ def spin_inertia(job: Job, obj: SimObject) -> float:
     """The moment of inertia (kg m^2) of ``obj`` about the planned grasp line of ``job``: about the
     parallel axis through the centre of mass plus mass times the squared distance to it.
 
-    A knock that spins the object in the hand (``trial.FAILURES``) meets this inertia before
+    A knock that spins the object in the hand (``sim.FAILURES``) meets this inertia before
     the pads' torsion: S, a quasi-static measure, does not see it.
     """
     axis, perpendicular = _off_line(job, obj)

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stablegrasp.grasp import DEGENERATE, Grasp
-from stablegrasp.sim import robot
+from stablegrasp.sim import FAILURES, robot
 from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, LINK_FROM_GRASP, SimConfig,
                                    SimObject, World, build_world, ramp_and_ball)
 
@@ -52,8 +52,6 @@ _UP = np.array([0.0, 0.0, 1.0])
 #: Below this |u . Z| the approach counts as vertical for choosing the ball's side.
 KNOCK_SIDE_TIE = 1e-3
 
-#: The ways a grasp gives way (``TrialResult.failure``; see the module docstring).
-FAILURES = ("slip", "spin", "tilt")
 #: The grasp axis in the frame of ``panda_grasptarget`` (its y: the hand closes along it).
 _AXIS_IN_HAND = LINK_FROM_GRASP.T @ np.array([1.0, 0.0, 0.0])
 
