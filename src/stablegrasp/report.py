@@ -155,6 +155,10 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     sim = m.get("simulate", {})
     out = ["## The physics: critical ball mass in pybullet", ""]
     out += claims_lines(sim.get("claims"))
+    if sim.get("claims"):
+        out += ["How far the claims hang on the knock's aim (`simulate.aim_along_axis`, "
+                "`simulate.aim_below`) is measured apart, by rerunning this stage as DVC "
+                "experiments: the README's section \"The knock's geometry\".", ""]
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
             "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon and "
             "the paper's literal measure) with the critical mass over grasps of one object "
