@@ -234,7 +234,9 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "and off. Two defects it shows are documented in `stablegrasp.sim.scene`: the flat "
             "pads' contact patch adds torsion of its own, and with cone friction on an object of "
             "small inertia about the grasp axis does not turn in the hand at all; with it off, "
-            "pybullet ignores spinning friction (the `cone-friction-off` ablation below).", ""]
+            "pybullet ignores spinning friction (the `cone-friction-off` ablation below). How "
+            "far each box's ordering survives moving the grasp line a millimetre or a few up or "
+            "down is measured apart too, by `benchmarks/probe_fig10.py`.", ""]
     for name, caption in (("film_strip.png", "One trial: before, at impact, after"),
                           ("critical_mass.png", "Critical mass by grasp and shape"),
                           ("stability_vs_mass.png", "S against critical mass, per shape")):
