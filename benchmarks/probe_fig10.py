@@ -18,14 +18,13 @@ import argparse
 import json
 
 import numpy as np
-from joblib import Parallel, delayed
-from tqdm import tqdm
+from joblib import delayed
 
 from stablegrasp.grasp import Grasp
 from stablegrasp.params import load_params
 from stablegrasp.sim.critical_mass import critical_mass
-from stablegrasp.sim.experiments import FIG10, fig10_pairs
-from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
+from stablegrasp.sim.experiments import FIG10, fig10_box, fig10_pairs, in_parallel
+from stablegrasp.sim.scene import SimConfig
 
 SPANS = ("short", "long")
 
@@ -35,8 +34,7 @@ def bisect(size: tuple[float, float, float], span: str, shift: float, density: f
     """Critical mass (kg) and failure of the box of ``size`` (m) gripped from above across
     ``span``, with the grasp line ``shift`` m above its centroid."""
     extent = np.asarray(size)
-    mesh = box_mesh(extent, [0.0, 0.0, extent[2] / 2])
-    obj = SimObject.from_mesh(mesh, mesh.volume * density)
+    _, obj = fig10_box(extent, density)
     up = np.array([0.0, 0.0, shift])
     c1, c2 = fig10_pairs(extent)[span]
     result = critical_mass(obj, Grasp(c1 + up, c2 + up, np.pi / 2), config)
@@ -57,9 +55,8 @@ def main() -> None:
     calls = (delayed(bisect)(size, span, mm / 1000, density, config)
              for _, size, span, mm in jobs)
     mass = {}
-    results = Parallel(n_jobs=args.n_jobs, return_as="generator")(calls)
     for (index, _, span, mm), (kg, failure) in zip(
-            jobs, tqdm(results, total=len(jobs), desc="fig10 shifts", unit="grasp", disable=None)):
+            jobs, in_parallel(calls, len(jobs), "fig10 shifts", args.n_jobs)):
         mass[index, span, mm] = kg
         print(json.dumps({"box": index, "span": span, "shift_mm": mm, "critical_mass": kg,
                           "failure": failure}), flush=True)

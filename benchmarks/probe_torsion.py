@@ -26,9 +26,9 @@ import trimesh
 from stablegrasp.grasp import Grasp
 from stablegrasp.mechanics import StabilityConfig, wrench_capacity
 from stablegrasp.params import load_params
-from stablegrasp.sim.experiments import FIG10, fig10_pairs
+from stablegrasp.sim.experiments import FIG10, fig10_box, fig10_pairs
 from stablegrasp.sim.probe import torsion_capacity
-from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
+from stablegrasp.sim.scene import SimConfig, SimObject
 
 TORSION_K = (1.0e4, 1.0e5, 1.0e6)
 CYLINDER = (0.02, 0.08)  # radius, height (m)
@@ -39,8 +39,7 @@ def _objects(density: float) -> list[tuple[str, SimObject, np.ndarray, np.ndarra
     out = []
     for index, size, _, _ in FIG10:
         size = np.asarray(size)
-        mesh = box_mesh(size, [0.0, 0.0, size[2] / 2])
-        obj = SimObject.from_mesh(mesh, mesh.volume * density)
+        _, obj = fig10_box(size, density)
         for span, (c1, c2) in fig10_pairs(size).items():
             out.append((f"box {index} {span}", obj, c1, c2, (c1 - c2) / np.linalg.norm(c1 - c2)))
     radius, height = CYLINDER

@@ -153,7 +153,7 @@ def simulate_grasp(obj: SimObject, p1: np.ndarray, p2: np.ndarray, angles: tuple
     return {**critical_mass(obj, Grasp(p1, p2, theta), config).to_json(), "angle": theta}
 
 
-def _in_parallel(calls, total: int, desc: str, n_jobs: int) -> list[Any]:
+def in_parallel(calls, total: int, desc: str, n_jobs: int) -> list[Any]:
     """Run joblib ``calls`` on ``n_jobs`` workers with a progress bar; results in call order."""
     results = Parallel(n_jobs=n_jobs, return_as="generator")(calls)
     return list(tqdm(results, total=total, desc=desc, unit="grasp", disable=None))
@@ -163,7 +163,7 @@ def run_jobs(jobs: list[Job], objects: list[SimObject], config: SimConfig, n_job
              ) -> list[dict[str, Any]]:
     """Bisect every job in parallel; results in ``jobs`` order."""
     calls = (delayed(simulate_grasp)(objects[j.obj], j.p1, j.p2, j.angles, config) for j in jobs)
-    return _in_parallel(calls, len(jobs), "simulate", n_jobs)
+    return in_parallel(calls, len(jobs), "simulate", n_jobs)
 
 
 def literal_measures(jobs: list[Job], objects: list[SimObject], stability, n_jobs: int) -> list[Job]:
@@ -176,7 +176,7 @@ def literal_measures(jobs: list[Job], objects: list[SimObject], stability, n_job
         jobs[k].p1, jobs[k].o1, jobs[k].p2, jobs[k].o2, center=objects[jobs[k].obj].center_of_mass,
         mass=objects[jobs[k].obj].mass, config=stability, radius=jobs[k].radius) for k in todo)
     done = list(jobs)
-    for k, value in zip(todo, _in_parallel(calls, len(todo), "literal measure", n_jobs)):
+    for k, value in zip(todo, in_parallel(calls, len(todo), "literal measure", n_jobs)):
         done[k] = replace(jobs[k], literal=float(value))
     return done
 
@@ -263,7 +263,7 @@ class _Builder:
         calls = (delayed(first_feasible)(self.objects[index], [(c[0], c[2]) for c in ranked],
                                          self.fan, self.config) for ranked in snapped)
         added = 0
-        for ranked, contacts, hit in zip(candidates, snapped, _in_parallel(
+        for ranked, contacts, hit in zip(candidates, snapped, in_parallel(
                 calls, len(candidates), f"{group} pairs", self.n_jobs)):
             if hit is not None:
                 i, j = ranked[hit[0]]
@@ -386,6 +386,13 @@ def validity_shares(count: int, objects: int, spread: int) -> list[int]:
     (An object with fewer pairs than its share passes the shortfall on to the next one.)"""
     spread = max(1, min(spread, objects))
     return [count // spread + (k < count % spread) if k < spread else 0 for k in range(objects)]
+
+
+def fig10_box(size: np.ndarray, density: float) -> tuple[trimesh.Trimesh, SimObject]:
+    """A box of ``size`` (3,) m resting at the origin (its base centred there), as a mesh and
+    as the object it simulates as, of uniform ``density`` (kg/m^3)."""
+    mesh = box_mesh(size, [0.0, 0.0, size[2] / 2])
+    return mesh, SimObject.from_mesh(mesh, mesh.volume * density)
 
 
 def fig10_pairs(size: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -649,8 +656,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
                                                  asked, zeros)
     density = float(params["generate"]["density"])
     for index, size, _, _ in FIG10:
-        mesh = box_mesh(np.asarray(size), [0.0, 0.0, size[2] / 2])
-        obj = builder.add_object(f"box_{index}", SimObject.from_mesh(mesh, mesh.volume * density))
+        mesh, box = fig10_box(np.asarray(size), density)
+        obj = builder.add_object(f"box_{index}", box)
         radius = float(np.linalg.norm(np.asarray(size)) / 2)
         for span, (c1, c2) in fig10_pairs(np.asarray(size)).items():
             builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
