@@ -164,6 +164,7 @@ stages:
       - src/stablegrasp/evaluation.py
       - src/stablegrasp/grasp.py
       - src/stablegrasp/shapes.py
+      - src/stablegrasp/errors.py
       - models
       - data/objects
       - data/keypoints

@@ -166,6 +166,7 @@ simulate:
   ramp_gap: 0.005              # m, run end to the object's farthest point along the path
   aim_along_axis: 0.005        # m, aim point from the centroid along the grasp axis ...
   aim_below: 0.01              # m, ... and below the grasp line
+  knock_side: away             # the ball comes from the side away from the palm (vertical approach: the robot); near: the mirror
   roll_timeout: 1.5            # s, no contact by then: not impacted
   observe_time: 0.5            # s after the impact
   slip_tolerance: 0.01         # m, object's displacement in the hand frame

@@ -18,7 +18,8 @@ from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim import robot
 from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh
-from stablegrasp.sim.scene import FINGER_OPEN, HAND_LINK, SimConfig, SimObject, build_world
+from stablegrasp.sim.scene import (FINGER_OPEN, HAND_LINK, KNOCK_SIDES, SimConfig, SimObject,
+                                   build_world)
 from stablegrasp.sim import FAILURES
 from stablegrasp.sim.trial import carry_goal, failure_mode, run_trial
 
@@ -136,6 +137,34 @@ def test_ball_meets_the_object_at_the_fixed_offset_from_the_grasp_line():
     # aim_below under the grasp line, not under the centre of mass.
     assert abs(seen["ball"][0] - seen["com"][0]) == pytest.approx(config.aim_along_axis, abs=2e-3)
     assert seen["line_z"] - seen["ball"][2] == pytest.approx(config.aim_below, abs=2e-3)
+
+
+@pytest.mark.parametrize("side", KNOCK_SIDES)
+def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
+    """From straight above across y (the knock then runs along x, the robot's direction), "away"
+    starts the ball on the far side of the object from the robot, "near" on the robot's side;
+    either way the ramp is clear of the robot and the ball hits."""
+    seen = {}
+
+    def hook(world, phase, ball):
+        if phase == "before":
+            p.performCollisionDetection(physicsClientId=world.client)
+            seen["ramp"] = {c[2] for c in p.getContactPoints(bodyA=ball - 1,
+                                                             physicsClientId=world.client)}
+            seen["ball"] = ball
+            start = np.array(p.getBasePositionAndOrientation(ball, physicsClientId=world.client)[0])
+            com = world.object_pose()[:3, 3]
+            seen["outwards"] = float(np.dot((start - com)[:2], (com - world.base)[:2]))
+
+    result = run_trial(box(), centre_grasp(axis=1), 0.05, SimConfig(knock_side=side), snapshot=hook)
+    assert result.impacted
+    assert seen["ramp"] == {seen["ball"]}
+    assert (seen["outwards"] > 0) == (side == "away")
+
+
+def test_unknown_knock_side_is_a_one_line_params_error():
+    with pytest.raises(InputError, match=r"^params.yaml: simulate.knock_side must be one of away, near"):
+        SimConfig.from_params({"simulate": {"knock_side": "left"}})
 
 
 def test_heavier_ball_fails_where_lighter_survives():

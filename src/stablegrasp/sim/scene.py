@@ -55,6 +55,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from stablegrasp.errors import InputError
 from stablegrasp.shapes import mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -75,6 +76,9 @@ REST_POSE = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 #: ``panda_grasptarget`` in the grasp frame: its y closes (grasp X), its z points from the palm to
 #: the fingertips (minus grasp Z), so its x is grasp Y. R_link = R_grasp @ LINK_FROM_GRASP.
 LINK_FROM_GRASP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+#: Where the ball comes from (``knock_side``; see ``trial``): the design's side, away from the
+#: palm (or the robot), first; "near" is its mirror, for experiments.
+KNOCK_SIDES = ("away", "near")
 
 
 @dataclass(frozen=True)
@@ -101,6 +105,7 @@ class SimConfig:
     ramp_gap: float = 0.005
     aim_along_axis: float = 0.005
     aim_below: float = 0.01
+    knock_side: str = "away"
     roll_timeout: float = 1.5
     observe_time: float = 0.5
     slip_tolerance: float = 0.01
@@ -108,6 +113,11 @@ class SimConfig:
     cone_friction: bool = True
     mass_bounds: tuple[float, float] = (0.0, 2.0)
     tolerance: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.knock_side not in KNOCK_SIDES:
+            raise InputError("params.yaml", f"simulate.knock_side must be one of "
+                                            f"{', '.join(KNOCK_SIDES)}, got {self.knock_side!r}")
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> "SimConfig":

@@ -12,7 +12,8 @@ The rules, fixed before any result was seen (``../shared/design/evaluation.md``)
   horizontally along ``u``, the horizontal unit vector perpendicular to the grasp axis X, aimed at
   ``A = C + aim_along_axis * X - aim_below * z`` with C the point of the grasp line nearest the
   centre of mass. The ball comes from the side away from the palm (``u . Z < 0`` for the start
-  side); when the approach is vertical, from the side away from the robot. The ramp's flat run
+  side); when the approach is vertical, from the side away from the robot. ``knock_side: near``
+  mirrors it to the palm's (or the robot's) side, for experiments. The ramp's flat run
   ends ``ramp_gap`` beyond the object's farthest point along ``u``; the ball starts at rest
   ``drop_height`` above the run on an incline of ``incline_deg``.
 * **Failure.** Within ``observe_time`` after the first ball-object contact, the object's pose in the
@@ -263,6 +264,8 @@ def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPla
     if abs(side) > KNOCK_SIDE_TIE:
         u = -u if side > 0 else u
     elif np.dot(u, com - world.base) < 0:
+        u = -u
+    if config.knock_side == "near":
         u = -u
     verts = (obj.vertices - obj.center_of_mass) @ pose[:3, :3].T + com
     end = float(np.max((verts - aim) @ u)) + config.ramp_gap
