@@ -485,3 +485,39 @@ def test_the_contract_checker_can_fail(cwd, tmp_path, capfd):
     bad.touch()
     with pytest.raises(AssertionError):
         assert_rejected(["label", "--help"], bad, capfd, cwd)
+
+
+# --- the DVC stages: bad parameters are one line, exit 2, nothing written ------------------------
+
+STAGES = Path(__file__).resolve().parents[1] / "stages"
+
+
+def test_every_stage_runs_through_run_stage():
+    """Each ``stages/*.py`` ends in ``run_stage(main)``, so none can print a traceback for bad input."""
+    import ast
+
+    for path in sorted(STAGES.glob("*.py")):
+        last = ast.parse(path.read_text(encoding="utf-8")).body[-1]
+        assert isinstance(last, ast.If) and ast.unparse(last.test) == "__name__ == '__main__'", path
+        assert [ast.unparse(s) for s in last.body] == ["run_stage(main)"], path
+
+
+@pytest.mark.parametrize("stage, params, problem", [
+    ("generate", "base: {seed: 1\n", "params.yaml: not valid YAML"),
+    ("report", "- 1\n", "params.yaml: expected a mapping with a 'base' group"),
+    ("simulate", None, "params.yaml: simulate.knock_side must be one of away, near, got 'left'"),
+])
+def test_stage_with_bad_params_prints_one_line_and_writes_nothing(tmp_path, stage, params, problem):
+    if params is None:  # the project's own parameters with one bad value
+        params = (STAGES.parent / "params.yaml").read_text(encoding="utf-8").replace(
+            "knock_side: away", "knock_side: left")
+        assert "knock_side: left" in params
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n", encoding="utf-8")
+    (tmp_path / "params.yaml").write_text(params, encoding="utf-8")
+    done = subprocess.run([sys.executable, str(STAGES / f"{stage}.py")], cwd=tmp_path,
+                          capture_output=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stdout == b""
+    [line] = done.stderr.decode().splitlines()
+    assert line.startswith(f"{stage}: error: ") and problem in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dvc.yaml", "params.yaml"]

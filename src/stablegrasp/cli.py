@@ -15,7 +15,7 @@ from typing import Optional
 
 import typer
 
-from stablegrasp.errors import InputError, about
+from stablegrasp.errors import EXIT_BAD_INPUT, InputError, about
 
 app = typer.Typer(
     add_completion=False,
@@ -23,8 +23,6 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Stable two-finger grasps from point clouds.",
 )
-
-EXIT_BAD_INPUT = 2
 
 
 def _emit(payload: dict, as_json: bool, text: str) -> None:

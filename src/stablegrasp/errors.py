@@ -2,14 +2,20 @@
 
 Everything a user hands us (a cloud, a mesh, a grasp file, a parameter file) is validated at the
 boundary and, when wrong, raises :class:`InputError`: a one-line message naming the file and the
-problem. The CLI prints it to stderr and exits non-zero, with no traceback.
+problem. The CLI and the DVC stages (:func:`run_stage`) print it to stderr and exit with
+``EXIT_BAD_INPUT``, with no traceback.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
+import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
+
+#: The exit code of a command stopped by bad input.
+EXIT_BAD_INPUT = 2
 
 
 class InputError(ValueError):
@@ -31,3 +37,16 @@ def about(source: str | Path) -> Iterator[None]:
         if err.source is not None:
             raise
         raise InputError(source, err.problem) from None
+
+
+def run_stage(main: Callable[[], object]) -> None:
+    """Run a DVC stage's ``main`` (``stages/<name>.py``) with INFO logging; bad input (a broken
+    ``params.yaml``, an unreadable file) ends it with one line on stderr, ``<stage>: error:
+    <file>: <problem>``, and ``EXIT_BAD_INPUT``. Outputs are written atomically, so none is left
+    half-written."""
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        main()
+    except InputError as err:
+        print(f"{Path(sys.argv[0]).stem}: error: {err}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT) from None
