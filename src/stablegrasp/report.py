@@ -157,7 +157,8 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     out += claims_lines(sim.get("claims"))
     if sim.get("claims"):
         out += ["How far the claims hang on the knock's aim (`simulate.aim_along_axis`, "
-                "`simulate.aim_below`) is measured apart, by rerunning this stage as DVC "
+                "`simulate.aim_below`) and side (`simulate.knock_side`) is measured apart, by "
+                "rerunning this stage as DVC "
                 "experiments: the README's section \"The knock's geometry\".", ""]
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
             "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon and "
