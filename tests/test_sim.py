@@ -356,35 +356,35 @@ def test_validity_rho_ranks_within_each_object_with_a_seeded_interval():
     narrows with more grasps."""
     from scipy.stats import spearmanr
 
-    from stablegrasp.sim.experiments import _spearman, _spearman_interval
+    from stablegrasp.sim.experiments import pooled_spearman, pooled_spearman_interval
 
     gen = np.random.default_rng(5)
     x = gen.random(40)
     y = x + gen.normal(0.0, 0.3, 40)
     one = ["a"] * 40
-    assert _spearman(list(x), list(y), one) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    assert pooled_spearman(list(x), list(y), one) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
     # Two objects, each ranked perfectly, the second's masses all below the first's.
     xs, ys = [1.0, 2.0, 3.0, 1.5, 2.5, 3.5], [0.5, 0.6, 0.7, 0.1, 0.2, 0.3]
     objects = ["a"] * 3 + ["b"] * 3
-    assert _spearman(xs, ys, objects) == pytest.approx(1.0)
+    assert pooled_spearman(xs, ys, objects) == pytest.approx(1.0)
     assert spearmanr(xs, ys).statistic < 0.5
-    assert _spearman([1.0, 2.0], [1.0, 2.0], ["a", "a"]) is None  # too few to rank
+    assert pooled_spearman([1.0, 2.0], [1.0, 2.0], ["a", "a"]) is None  # too few to rank
     # Six grasps ranked perfectly and three ranked backwards: (6 * 1 + 3 * -1) / 9.
-    assert _spearman([*range(6), 1.0, 2.0, 3.0], [*range(6), 3.0, 2.0, 1.0],
+    assert pooled_spearman([*range(6), 1.0, 2.0, 3.0], [*range(6), 3.0, 2.0, 1.0],
                      ["a"] * 6 + ["b"] * 3) == pytest.approx(1 / 3)
-    assert _spearman([1.0, 2.0, 3.0], [1.0, 1.0, 1.0], ["a"] * 3) is None  # masses all tied
-    low, high = _spearman_interval(list(x), list(y), one, np.random.default_rng(1))
-    assert low < _spearman(list(x), list(y), one) < high and -1 <= low and high <= 1
-    assert _spearman_interval(list(x), list(y), one, np.random.default_rng(1)) == [low, high]
+    assert pooled_spearman([1.0, 2.0, 3.0], [1.0, 1.0, 1.0], ["a"] * 3) is None  # masses all tied
+    low, high = pooled_spearman_interval(list(x), list(y), one, np.random.default_rng(1))
+    assert low < pooled_spearman(list(x), list(y), one) < high and -1 <= low and high <= 1
+    assert pooled_spearman_interval(list(x), list(y), one, np.random.default_rng(1)) == [low, high]
     x4 = gen.random(640)
-    low4, high4 = _spearman_interval(list(x4), list(x4 + gen.normal(0.0, 0.3, 640)), ["a"] * 640,
+    low4, high4 = pooled_spearman_interval(list(x4), list(x4 + gen.normal(0.0, 0.3, 640)), ["a"] * 640,
                                      np.random.default_rng(1))
     assert high4 - low4 < (high - low) / 2
     ranked = np.arange(10.0)
-    both = _spearman_interval([*ranked, *ranked], [*ranked, *(ranked - 20)], ["a"] * 10 + ["b"] * 10,
+    both = pooled_spearman_interval([*ranked, *ranked], [*ranked, *(ranked - 20)], ["a"] * 10 + ["b"] * 10,
                               np.random.default_rng(1))
     assert both == pytest.approx([1.0, 1.0])
-    assert _spearman_interval([1.0, 2.0], [1.0, 2.0], ["a", "a"], np.random.default_rng(1)) is None
+    assert pooled_spearman_interval([1.0, 2.0], [1.0, 2.0], ["a", "a"], np.random.default_rng(1)) is None
 
 
 def test_claims_are_checked_on_the_figures_with_the_bisections_resolution():

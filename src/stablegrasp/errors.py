@@ -40,10 +40,10 @@ def about(source: str | Path) -> Iterator[None]:
 
 
 def run_stage(main: Callable[[], object]) -> None:
-    """Run a DVC stage's ``main`` (``stages/<name>.py``) with INFO logging; bad input (a broken
-    ``params.yaml``, an unreadable file) ends it with one line on stderr, ``<stage>: error:
-    <file>: <problem>``, and ``EXIT_BAD_INPUT``. Outputs are written atomically, so none is left
-    half-written."""
+    """Run a script's ``main`` (a DVC stage, ``stages/<name>.py``, or a benchmark) with INFO
+    logging; bad input (a broken ``params.yaml``, an unreadable file) ends it with one line on
+    stderr, ``<script>: error: <file>: <problem>``, and ``EXIT_BAD_INPUT``. Outputs are written
+    atomically, so none is left half-written."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         main()

@@ -443,7 +443,7 @@ def _pooled_rho(groups: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
         return np.nansum(weights * rhos, axis=0) / weights.sum(axis=0)
 
 
-def _spearman(x: list[float], y: list[float], objects: list[str]) -> float | None:
+def pooled_spearman(x: list[float], y: list[float], objects: list[str]) -> float | None:
     """Spearman's rho of ``x`` with ``y`` within each object of ``objects`` (n,), pooled over
     the objects by :func:`_pooled_rho` (S compares grasps within one object, so values of two
     objects are never ranked together; an object of few grasps counts for few); None where no
@@ -452,9 +452,9 @@ def _spearman(x: list[float], y: list[float], objects: list[str]) -> float | Non
     return float(_pooled_rho(groups)) if groups else None
 
 
-def _spearman_interval(x: list[float], y: list[float], objects: list[str],
+def pooled_spearman_interval(x: list[float], y: list[float], objects: list[str],
                        gen: np.random.Generator) -> list[float] | None:
-    """The ``CONFIDENCE`` percentile bootstrap interval [low, high] of :func:`_spearman`: the
+    """The ``CONFIDENCE`` percentile bootstrap interval [low, high] of :func:`pooled_spearman`: the
     pairs (x, y) resampled with replacement within each object, ``BOOTSTRAP_RESAMPLES`` times
     (``scipy.stats.bootstrap``, one sample of indices per object); None where it has no value
     (too few grasps, or so few that some resample leaves every object's values constant)."""
@@ -500,15 +500,15 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict
         valid = [(j, r) for j, r in rows if j.group == "validity" and r["feasible"]]
         masses = [r["critical_mass"] for _, r in valid]
         objects = [j.oid for j, _ in valid]
-        entry["spearman"] = _spearman([j.S for j, _ in valid], masses, objects)
-        entry["spearman_interval"] = _spearman_interval(
+        entry["spearman"] = pooled_spearman([j.S for j, _ in valid], masses, objects)
+        entry["spearman_interval"] = pooled_spearman_interval(
             [j.S for j, _ in valid], masses, objects, rng(seed, "simulate", kind, "bootstrap"))
-        entry["spearman_epsilon"] = _spearman([j.epsilon for j, _ in valid], masses, objects)
-        entry["spearman_literal"] = _spearman([j.literal for j, _ in valid], masses, objects)
+        entry["spearman_epsilon"] = pooled_spearman([j.epsilon for j, _ in valid], masses, objects)
+        entry["spearman_literal"] = pooled_spearman([j.literal for j, _ in valid], masses, objects)
         for column, key in MEASURE_COLUMNS:
             triples = [(r[column], r["critical_mass"], j.oid) for j, r in valid
                        if r[column] is not None]
-            entry[key] = _spearman(*map(list, zip(*triples))) if triples else None
+            entry[key] = pooled_spearman(*map(list, zip(*triples))) if triples else None
         entry["validity_grasps"] = sum(j.group == "validity" for j, _ in rows)
         entry["validity_feasible"] = len(valid)
         entry["validity_on_objects"] = len(set(objects))
@@ -519,7 +519,7 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict
         for group, pairs in (("validity", valid), ("zero", zero)):
             entry[f"{group}_held"] = (sum(r["held"] for _, r in pairs) / len(pairs)) if pairs else None
             entry[f"{group}_critical_mass"] = _median([r["critical_mass"] for _, r in pairs])
-        entry["spearman_with_zero"] = _spearman([j.S for j, _ in valid + zero],
+        entry["spearman_with_zero"] = pooled_spearman([j.S for j, _ in valid + zero],
                                                 [r["critical_mass"] for _, r in valid + zero],
                                                 [j.oid for j, _ in valid + zero])
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
