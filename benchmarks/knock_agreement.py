@@ -50,6 +50,8 @@ def read_run(run: str, root: Path = REPO_ROOT) -> list[dict[str, str]]:
     path = root / GRASPS_CSV if run == "workspace" else Path(run)
     if path.is_file():
         text = path.read_text(encoding="utf-8")
+    elif run == "workspace":
+        raise InputError(path, "no such file (run `dvc repro` first)")
     elif run.endswith(".csv"):
         raise InputError(run, "no such file")
     else:
@@ -84,7 +86,8 @@ def agreement(runs: dict[str, list[dict[str, str]]], seed: int) -> dict[str, dic
     first = runs[names[0]]
     for name in names[1:]:
         rows = runs[name]
-        if len(rows) != len(first) or any(a[c] != b[c] for a, b in zip(first, rows) for c in IDENTITY):
+        if len(rows) != len(first) or any(a[c] != b[c] for a, b in zip(first, rows)
+                                          for c in IDENTITY):
             raise InputError(name, f"holds other grasps than {names[0]} (runs of another code "
                                    "state or stage size cannot be compared row by row)")
     out: dict[str, dict] = {}
@@ -102,10 +105,11 @@ def agreement(runs: dict[str, list[dict[str, str]]], seed: int) -> dict[str, dic
                     if all(runs[n][i]["held"] != "True" or runs[n][i]["impacted"] == "True"
                            for n in (a, b))]
             pick = [[values[k] for k in both] for values in (mass[a], mass[b], objects)]
-            entry["between"].append({
-                "runs": [a, b], "grasps": len(both), "rho": pooled_spearman(*pick),
-                "interval": pooled_spearman_interval(*pick, rng(seed, "knock_agreement", kind, a, b))})
-        entry["S_mean"] = pooled_spearman(S, list(np.mean([mass[n] for n in names], axis=0)), objects)
+            interval = pooled_spearman_interval(*pick, rng(seed, "knock_agreement", kind, a, b))
+            entry["between"].append({"runs": [a, b], "grasps": len(both),
+                                     "rho": pooled_spearman(*pick), "interval": interval})
+        mean = np.mean([mass[n] for n in names], axis=0)
+        entry["S_mean"] = pooled_spearman(S, list(mean), objects)
         out[kind] = entry
     return out
 
@@ -135,7 +139,8 @@ def main() -> None:
     args = parser.parse_args()
     if len(set(args.runs)) < 2:
         raise InputError("RUN", "give two different runs or more to compare")
-    result = agreement({run: read_run(run) for run in args.runs}, int(load_params()["base"]["seed"]))
+    seed = int(load_params()["base"]["seed"])
+    result = agreement({run: read_run(run) for run in args.runs}, seed)
     print(json.dumps(result, indent=1) if args.json else table(result))
 
 

@@ -79,3 +79,5 @@ def test_runs_are_read_from_files_and_refused_when_not_the_stages(tool, tmp_path
         tool.read_run(str(tmp_path / "gone.csv"), tmp_path)
     with pytest.raises(InputError, match="no such file or DVC experiment"):
         tool.read_run("no-such-experiment", tmp_path)
+    with pytest.raises(InputError, match=r"grasps.csv: no such file \(run `dvc repro` first\)"):
+        tool.read_run("workspace", tmp_path)

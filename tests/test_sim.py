@@ -163,7 +163,8 @@ def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
 
 
 def test_unknown_knock_side_is_a_one_line_params_error():
-    with pytest.raises(InputError, match=r"^params.yaml: simulate.knock_side must be one of away, near"):
+    with pytest.raises(InputError,
+                       match=r"^params.yaml: simulate.knock_side must be one of away, near"):
         SimConfig.from_params({"simulate": {"knock_side": "left"}})
 
 
@@ -362,7 +363,8 @@ def test_validity_rho_ranks_within_each_object_with_a_seeded_interval():
     x = gen.random(40)
     y = x + gen.normal(0.0, 0.3, 40)
     one = ["a"] * 40
-    assert pooled_spearman(list(x), list(y), one) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    assert pooled_spearman(list(x), list(y), one) == pytest.approx(spearmanr(x, y).statistic,
+                                                                   abs=1e-12)
     # Two objects, each ranked perfectly, the second's masses all below the first's.
     xs, ys = [1.0, 2.0, 3.0, 1.5, 2.5, 3.5], [0.5, 0.6, 0.7, 0.1, 0.2, 0.3]
     objects = ["a"] * 3 + ["b"] * 3
@@ -377,14 +379,15 @@ def test_validity_rho_ranks_within_each_object_with_a_seeded_interval():
     assert low < pooled_spearman(list(x), list(y), one) < high and -1 <= low and high <= 1
     assert pooled_spearman_interval(list(x), list(y), one, np.random.default_rng(1)) == [low, high]
     x4 = gen.random(640)
-    low4, high4 = pooled_spearman_interval(list(x4), list(x4 + gen.normal(0.0, 0.3, 640)), ["a"] * 640,
-                                     np.random.default_rng(1))
+    low4, high4 = pooled_spearman_interval(list(x4), list(x4 + gen.normal(0.0, 0.3, 640)),
+                                           ["a"] * 640, np.random.default_rng(1))
     assert high4 - low4 < (high - low) / 2
     ranked = np.arange(10.0)
-    both = pooled_spearman_interval([*ranked, *ranked], [*ranked, *(ranked - 20)], ["a"] * 10 + ["b"] * 10,
-                              np.random.default_rng(1))
+    both = pooled_spearman_interval([*ranked, *ranked], [*ranked, *(ranked - 20)],
+                                    ["a"] * 10 + ["b"] * 10, np.random.default_rng(1))
     assert both == pytest.approx([1.0, 1.0])
-    assert pooled_spearman_interval([1.0, 2.0], [1.0, 2.0], ["a", "a"], np.random.default_rng(1)) is None
+    assert pooled_spearman_interval([1.0, 2.0], [1.0, 2.0], ["a", "a"],
+                                    np.random.default_rng(1)) is None
 
 
 def test_claims_are_checked_on_the_figures_with_the_bisections_resolution():

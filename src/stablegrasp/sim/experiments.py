@@ -453,9 +453,9 @@ def pooled_spearman(x: list[float], y: list[float], objects: list[str]) -> float
 
 
 def pooled_spearman_interval(x: list[float], y: list[float], objects: list[str],
-                       gen: np.random.Generator) -> list[float] | None:
-    """The ``CONFIDENCE`` percentile bootstrap interval [low, high] of :func:`pooled_spearman`: the
-    pairs (x, y) resampled with replacement within each object, ``BOOTSTRAP_RESAMPLES`` times
+                             gen: np.random.Generator) -> list[float] | None:
+    """The ``CONFIDENCE`` percentile bootstrap interval [low, high] of :func:`pooled_spearman`:
+    the pairs (x, y) resampled with replacement within each object, ``BOOTSTRAP_RESAMPLES`` times
     (``scipy.stats.bootstrap``, one sample of indices per object); None where it has no value
     (too few grasps, or so few that some resample leaves every object's values constant)."""
     import warnings
@@ -520,8 +520,8 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict
             entry[f"{group}_held"] = (sum(r["held"] for _, r in pairs) / len(pairs)) if pairs else None
             entry[f"{group}_critical_mass"] = _median([r["critical_mass"] for _, r in pairs])
         entry["spearman_with_zero"] = pooled_spearman([j.S for j, _ in valid + zero],
-                                                [r["critical_mass"] for _, r in valid + zero],
-                                                [j.oid for j, _ in valid + zero])
+                                                      [r["critical_mass"] for _, r in valid + zero],
+                                                      [j.oid for j, _ in valid + zero])
         entry["infeasible"] = sum(not r["feasible"] for _, r in rows)
         entry["not_impacted"] = sum(r["held"] and not r["impacted"] for _, r in rows)
         entry["objects"] = sorted({j.oid for j, _ in rows})
