@@ -14,13 +14,12 @@ import trimesh
 from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_grasp
 from stablegrasp.cli import main
 from stablegrasp.errors import InputError
+from stablegrasp.sim import FAILURES, robot
 from stablegrasp.sim import grasps as grasp_sets
-from stablegrasp.sim import robot
 from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh
 from stablegrasp.sim.scene import (FINGER_OPEN, HAND_LINK, KNOCK_SIDES, SimConfig, SimObject,
                                    build_world)
-from stablegrasp.sim import FAILURES
 from stablegrasp.sim.trial import carry_goal, failure_mode, run_trial
 
 
@@ -98,9 +97,11 @@ def test_film_strip_renders_the_same_trial(tmp_path):
     assert film_strip(strip.frames, "box", tmp_path / "strip.png").stat().st_size > 0
 
 
-@pytest.mark.parametrize("size, axis", [((0.05, 0.07, 0.06), 0), ((0.05, 0.07, 0.06), 1),
-                                        ((0.05, 0.01, 0.06), 1)])
-def test_ramp_and_ball_touch_nothing_but_each_other_before_the_roll(size, axis):
+@pytest.mark.parametrize("size, axis, side", [((0.05, 0.07, 0.06), 0, "away"),
+                                              ((0.05, 0.07, 0.06), 1, "away"),
+                                              ((0.05, 0.01, 0.06), 1, "away"),
+                                              ((0.05, 0.07, 0.06), 1, "near")])
+def test_ramp_and_ball_touch_nothing_but_each_other_before_the_roll(size, axis, side):
     touching = {}
 
     def hook(world, phase, ball):
@@ -112,7 +113,8 @@ def test_ramp_and_ball_touch_nothing_but_each_other_before_the_roll(size, axis):
                                                                  physicsClientId=world.client)}
             touching["ids"] = world.robot, ball
 
-    result = run_trial(box(size, 0.1), centre_grasp(size, axis), 0.05, SimConfig(), snapshot=hook)
+    result = run_trial(box(size, 0.1), centre_grasp(size, axis), 0.05, SimConfig(knock_side=side),
+                       snapshot=hook)
     robot_id, ball = touching["ids"]
     assert result.impacted
     assert touching["object"] == {robot_id}
@@ -142,23 +144,19 @@ def test_ball_meets_the_object_at_the_fixed_offset_from_the_grasp_line():
 @pytest.mark.parametrize("side", KNOCK_SIDES)
 def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
     """From straight above across y (the knock then runs along x, the robot's direction), "away"
-    starts the ball on the far side of the object from the robot, "near" on the robot's side;
-    either way the ramp is clear of the robot and the ball hits."""
+    starts the ball on the far side of the object from the robot, "near" on the robot's side,
+    and the ball hits either way (that the ramp is clear of the robot from both sides is
+    ``test_ramp_and_ball_touch_nothing_but_each_other_before_the_roll``)."""
     seen = {}
 
     def hook(world, phase, ball):
         if phase == "before":
-            p.performCollisionDetection(physicsClientId=world.client)
-            seen["ramp"] = {c[2] for c in p.getContactPoints(bodyA=ball - 1,
-                                                             physicsClientId=world.client)}
-            seen["ball"] = ball
             start = np.array(p.getBasePositionAndOrientation(ball, physicsClientId=world.client)[0])
             com = world.object_pose()[:3, 3]
             seen["outwards"] = float(np.dot((start - com)[:2], (com - world.base)[:2]))
 
     result = run_trial(box(), centre_grasp(axis=1), 0.05, SimConfig(knock_side=side), snapshot=hook)
     assert result.impacted
-    assert seen["ramp"] == {seen["ball"]}
     assert (seen["outwards"] > 0) == (side == "away")
 
 
@@ -373,7 +371,7 @@ def test_validity_rho_ranks_within_each_object_with_a_seeded_interval():
     assert pooled_spearman([1.0, 2.0], [1.0, 2.0], ["a", "a"]) is None  # too few to rank
     # Six grasps ranked perfectly and three ranked backwards: (6 * 1 + 3 * -1) / 9.
     assert pooled_spearman([*range(6), 1.0, 2.0, 3.0], [*range(6), 3.0, 2.0, 1.0],
-                     ["a"] * 6 + ["b"] * 3) == pytest.approx(1 / 3)
+                           ["a"] * 6 + ["b"] * 3) == pytest.approx(1 / 3)
     assert pooled_spearman([1.0, 2.0, 3.0], [1.0, 1.0, 1.0], ["a"] * 3) is None  # masses all tied
     low, high = pooled_spearman_interval(list(x), list(y), one, np.random.default_rng(1))
     assert low < pooled_spearman(list(x), list(y), one) < high and -1 <= low and high <= 1
