@@ -505,13 +505,16 @@ def test_every_stage_runs_through_run_stage():
 @pytest.mark.parametrize("stage, params, problem", [
     ("generate", "base: {seed: 1\n", "params.yaml: not valid YAML"),
     ("report", "- 1\n", "params.yaml: expected a mapping with a 'base' group"),
-    ("simulate", None, "params.yaml: simulate.knock_side must be one of away, near, got 'left'"),
+    ("simulate", ("knock_side: away", "knock_side: left"),
+     "params.yaml: simulate.knock_side must be one of away, near, got 'left'"),
+    ("simulate", ("objects_per_shape: 8", "objects_per_shape: eight"),
+     "params.yaml: simulate.objects_per_shape must be an integer >= 1, got 'eight'"),
 ])
 def test_stage_with_bad_params_prints_one_line_and_writes_nothing(tmp_path, stage, params, problem):
-    if params is None:  # the project's own parameters with one bad value
-        params = (STAGES.parent / "params.yaml").read_text(encoding="utf-8").replace(
-            "knock_side: away", "knock_side: left")
-        assert "knock_side: left" in params
+    if isinstance(params, tuple):  # the project's own parameters with one value made bad
+        good, bad = params
+        params = (STAGES.parent / "params.yaml").read_text(encoding="utf-8").replace(good, bad)
+        assert bad in params
     (tmp_path / "dvc.yaml").write_text("stages: {}\n", encoding="utf-8")
     (tmp_path / "params.yaml").write_text(params, encoding="utf-8")
     done = subprocess.run([sys.executable, str(STAGES / f"{stage}.py")], cwd=tmp_path,

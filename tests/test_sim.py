@@ -14,6 +14,7 @@ import trimesh
 from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_grasp
 from stablegrasp.cli import main
 from stablegrasp.errors import InputError
+from stablegrasp.params import load_params
 from stablegrasp.sim import FAILURES, robot
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import critical_mass
@@ -160,10 +161,33 @@ def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
     assert (seen["outwards"] > 0) == (side == "away")
 
 
-def test_unknown_knock_side_is_a_one_line_params_error():
-    with pytest.raises(InputError,
-                       match=r"^params.yaml: simulate.knock_side must be one of away, near"):
-        SimConfig.from_params({"simulate": {"knock_side": "left"}})
+@pytest.mark.parametrize("group, value, problem", [
+    ("simulate", {"knock_side": "left"}, "simulate.knock_side must be one of away, near, got 'left'"),
+    ("simulate", {"time_step": 0}, "simulate.time_step must be a positive number, got 0"),
+    ("simulate", {"observe_time": "half a second"}, "simulate.observe_time must be a positive number"),
+    ("simulate", {"tolerance": float("nan")}, "simulate.tolerance must be a positive number"),
+    ("simulate", {"ramp_gap": -0.001}, "simulate.ramp_gap must be a number >= 0"),
+    ("simulate", {"aim_below": None}, "simulate.aim_below must be a number, got None"),
+    ("simulate", {"incline_deg": 90}, "simulate.incline_deg must be a number of degrees between 0 and 90"),
+    ("simulate", {"cone_friction": "yes"}, "simulate.cone_friction must be true or false"),
+    ("simulate", {"robot_offset": [0.5]}, "simulate.robot_offset must be two numbers"),
+    ("simulate", {"mass_bounds": [2.0, 0.0]}, "simulate.mass_bounds must be two numbers [low, high] (kg)"),
+    ("simulate", {"mass_bounds": 2.0}, "simulate.mass_bounds must be two numbers [low, high] (kg)"),
+    ("label", {"mu": -0.5}, "label: StabilityConfig.mu must be a positive number"),
+])
+def test_bad_scene_parameter_is_a_one_line_params_error(group, value, problem):
+    with pytest.raises(InputError) as caught:
+        SimConfig.from_params({group: value})
+    assert str(caught.value).startswith(f"params.yaml: {problem}")
+    assert "\n" not in str(caught.value)
+
+
+def test_scene_parameters_of_the_project_are_accepted_as_the_labels_read_them():
+    params = load_params()
+    config = SimConfig.from_params(params)
+    assert (config.mu, config.torsion_k, config.n_max) == tuple(
+        float(params["label"][k]) for k in ("mu", "torsion_k", "n_max"))
+    assert config.time_step == params["simulate"]["time_step"]
 
 
 def test_heavier_ball_fails_where_lighter_survives():
@@ -346,6 +370,18 @@ def test_validity_grasps_go_to_the_first_objects():
     assert validity_shares(30, 4, 4) == [8, 8, 7, 7]
     assert validity_shares(7, 2, 9) == [4, 3]
     assert validity_shares(5, 0, 1) == []
+
+
+def test_stage_counts_are_integers_and_a_bad_one_is_named():
+    from stablegrasp.sim.experiments import STAGE_COUNTS, stage_counts
+
+    sim = load_params()["simulate"]
+    assert stage_counts(sim) == {name: sim[name] for name in STAGE_COUNTS}
+    assert stage_counts({**sim, "n_jobs": -1, "zero_grasps": 0})["n_jobs"] == -1
+    for name, value in (("objects_per_shape", 0), ("validity_grasps", 2.5), ("n_jobs", 0),
+                        ("approach_angles", True), ("zero_grasps", -1), ("validity_objects", None)):
+        with pytest.raises(InputError, match=rf"^params.yaml: simulate.{name} must be an integer"):
+            stage_counts({**sim, name: value})
 
 
 def test_validity_rho_ranks_within_each_object_with_a_seeded_interval():

@@ -73,6 +73,7 @@ import trimesh
 from joblib import Parallel, delayed
 from tqdm import tqdm
 
+from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import StagePaths
 from stablegrasp.params import rng
@@ -111,6 +112,10 @@ BOOTSTRAP_RESAMPLES = 2000
 CONFIDENCE = 0.95
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
+#: The stage's own counts in ``simulate`` (the scene's numbers are ``SimConfig``'s) and the
+#: least each may be (``n_jobs`` may also be joblib's -1).
+STAGE_COUNTS = {"objects_per_shape": 1, "validity_grasps": 1, "validity_objects": 1,
+                "zero_grasps": 0, "approach_angles": 1, "n_jobs": 1}
 
 
 class Paths(StagePaths):
@@ -201,7 +206,6 @@ def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]
 
 
 def _load_predictor(paths: Paths, params: dict[str, Any]):
-    from stablegrasp.errors import InputError
     from stablegrasp.inference import Predictor
 
     try:
@@ -629,26 +633,42 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
             return
 
 
+def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
+    """The ``STAGE_COUNTS`` of the ``simulate`` params group; a missing or bad one is an
+    InputError naming it."""
+    counts = {}
+    for name, least in STAGE_COUNTS.items():
+        value = sim.get(name)
+        allowed = isinstance(value, int) and not isinstance(value, bool) and (
+            value >= least or (name == "n_jobs" and value == -1))
+        if not allowed:
+            also = " (or -1: every core)" if name == "n_jobs" else ""
+            raise InputError("params.yaml", f"simulate.{name} must be an integer >= {least}"
+                                            f"{also}, got {value!r}")
+        counts[name] = value
+    return counts
+
+
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
     from stablegrasp.mechanics import StabilityConfig
     from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
     from stablegrasp.refinement import RefinementConfig
 
-    sim = params["simulate"]
+    counts = stage_counts(params.get("simulate") or {})
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = _Builder(StabilityConfig.from_params(params["label"]),
-                       tuple(float(a) for a in approach_angles(int(sim["approach_angles"]))),
+                       tuple(float(a) for a in approach_angles(counts["approach_angles"])),
                        RefinementConfig.from_params(params).edge_tolerance, config,
-                       int(sim["n_jobs"]))
-    chosen = test_objects(paths, int(sim["objects_per_shape"]), seed)
+                       counts["n_jobs"])
+    chosen = test_objects(paths, counts["objects_per_shape"], seed)
     predictor = _load_predictor(paths, params)
     for kind in KINDS:
         ids = chosen.get(kind, [])
-        spread = int(sim["validity_objects"])
-        shares = validity_shares(int(sim["validity_grasps"]), len(ids), spread)
-        zero_shares = validity_shares(int(sim["zero_grasps"]), len(ids), spread)
+        spread = counts["validity_objects"]
+        shares = validity_shares(counts["validity_grasps"], len(ids), spread)
+        zero_shares = validity_shares(counts["zero_grasps"], len(ids), spread)
         shortfall = 0
         for oid, share, zeros in zip(ids, shares, zero_shares):
             asked = share + shortfall
@@ -661,8 +681,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         radius = float(np.linalg.norm(np.asarray(size)) / 2)
         for span, (c1, c2) in fig10_pairs(np.asarray(size)).items():
             builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
-    jobs = literal_measures(builder.jobs, builder.objects, builder.stability, int(sim["n_jobs"]))
-    results = run_jobs(jobs, builder.objects, config, int(sim["n_jobs"]))
+    jobs = literal_measures(builder.jobs, builder.objects, builder.stability, counts["n_jobs"])
+    results = run_jobs(jobs, builder.objects, config, counts["n_jobs"])
     for j, r in zip(jobs, results):
         obj = builder.objects[j.obj]
         r["S_gripped"] = gripped_stability(j, r, obj, builder.stability)

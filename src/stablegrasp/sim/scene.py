@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import os
 import sys
 import tempfile
@@ -56,6 +57,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
+from stablegrasp.labelling import config_from_params
 from stablegrasp.shapes import mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -76,9 +78,24 @@ REST_POSE = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 #: ``panda_grasptarget`` in the grasp frame: its y closes (grasp X), its z points from the palm to
 #: the fingertips (minus grasp Z), so its x is grasp Y. R_link = R_grasp @ LINK_FROM_GRASP.
 LINK_FROM_GRASP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+#: The ``simulate`` numbers that must be positive (s, m, degrees and, for ``tolerance``, kg).
+_POSITIVE = ("time_step", "carry_height", "approach_distance", "retreat_step", "approach_time",
+             "close_time", "carry_time", "settle_time", "ball_radius", "drop_height",
+             "run_length", "roll_timeout", "observe_time", "slip_tolerance",
+             "turn_tolerance_deg", "tolerance")
 #: Where the ball comes from (``knock_side``; see ``trial``): the design's side, away from the
 #: palm (or the robot), first; "near" is its mirror, for experiments.
 KNOCK_SIDES = ("away", "near")
+
+
+def _finite(value: Any) -> bool:
+    """``value`` is a finite int or float (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _finite_pair(value: Any) -> bool:
+    """``value`` is a tuple or list of two finite numbers."""
+    return isinstance(value, (tuple, list)) and len(value) == 2 and all(map(_finite, value))
 
 
 @dataclass(frozen=True)
@@ -115,22 +132,44 @@ class SimConfig:
     tolerance: float = 0.02
 
     def __post_init__(self) -> None:
+        """Every value checked, so that a bad ``params.yaml`` is one line, not a traceback."""
+        def bad(name: str, problem: str) -> InputError:
+            return InputError("params.yaml", f"simulate.{name} must be {problem}, "
+                                             f"got {getattr(self, name)!r}")
+
         if self.knock_side not in KNOCK_SIDES:
-            raise InputError("params.yaml", f"simulate.knock_side must be one of "
-                                            f"{', '.join(KNOCK_SIDES)}, got {self.knock_side!r}")
+            raise bad("knock_side", f"one of {', '.join(KNOCK_SIDES)}")
+        if not isinstance(self.cone_friction, bool):
+            raise bad("cone_friction", "true or false")
+        for name in _POSITIVE:
+            if not (_finite(getattr(self, name)) and getattr(self, name) > 0):
+                raise bad(name, "a positive number")
+        for name in ("max_retreat", "ramp_gap"):
+            if not (_finite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise bad(name, "a number >= 0")
+        for name in ("aim_along_axis", "aim_below"):
+            if not _finite(getattr(self, name)):
+                raise bad(name, "a number")
+        if not (_finite(self.incline_deg) and 0 < self.incline_deg < 90):
+            raise bad("incline_deg", "a number of degrees between 0 and 90")
+        if not _finite_pair(self.robot_offset):
+            raise bad("robot_offset", "two numbers [x, y] (m)")
+        if not (_finite_pair(self.mass_bounds) and 0 <= self.mass_bounds[0] < self.mass_bounds[1]):
+            raise bad("mass_bounds", "two numbers [low, high] (kg), 0 <= low < high")
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> "SimConfig":
-        """The config of ``params.yaml``'s ``simulate`` group, with mu, k and N_max of ``label``.
+        """The config of ``params.yaml``'s ``simulate`` group, with mu, k and N_max of ``label``
+        (read and checked as the labels read them).
 
         Keys of ``simulate`` that are not scene numbers (objects_per_shape, n_jobs, ...) belong
         to the stage and are skipped here.
         """
-        sim = params.get("simulate", {})
+        sim = params.get("simulate") or {}
         kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in sim.items()
                   if k in cls.__dataclass_fields__}
-        label = params.get("label", {})
-        kwargs.update({k: float(label[k]) for k in ("mu", "torsion_k", "n_max") if k in label})
+        stability = config_from_params(params.get("label") or {})
+        kwargs.update({k: getattr(stability, k) for k in ("mu", "torsion_k", "n_max")})
         return cls(**kwargs)
 
     @property
