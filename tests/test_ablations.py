@@ -4,13 +4,13 @@ and one failed, and the same two while queued)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shlex
 from pathlib import Path
 
 import pytest
 
+from helpers_scripts import load_script
 from stablegrasp.params import REPO_ROOT, load_params
 
 DATA = Path(__file__).with_name("data")
@@ -21,10 +21,7 @@ TOY_PROFILE = {"keypoints.count": 50}
 
 @pytest.fixture(scope="module")
 def ablations():
-    spec = importlib.util.spec_from_file_location("ablations_run", REPO_ROOT / "ablations/run.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("ablations/run.py", "ablations_run")
 
 
 def sample(name: str) -> list:

@@ -3,22 +3,17 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 
 import pytest
 from scipy.stats import spearmanr
 
+from helpers_scripts import load_script
 from stablegrasp.errors import InputError
-from stablegrasp.params import REPO_ROOT
 
 
 @pytest.fixture(scope="module")
 def tool():
-    spec = importlib.util.spec_from_file_location("knock_agreement",
-                                                  REPO_ROOT / "benchmarks/knock_agreement.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/knock_agreement.py", "knock_agreement")
 
 
 S = [10.0 * k for k in range(1, 13)]
