@@ -6,8 +6,8 @@ Each RUN is a ``grasps.csv`` of the stage (a path), ``workspace`` (this checkout
 ``reports/figures/simulate/grasps.csv``) or the name of a DVC experiment (``dvc exp run -n
 NAME``), read from its git ref. The runs must hold the same grasps in the same order: runs of one
 code state that differ only in the knock or the simulation (``simulate.aim_*``,
-``simulate.knock_side``, ...). Per shape, over the validity grasps the Panda could execute,
-within each object and pooled over the objects as the stage pools them
+``simulate.knock_side``, ``simulate.time_step``, ...). Per shape, over the validity grasps the
+Panda could execute, within each object and pooled over the objects as the stage pools them
 (``experiments.pooled_spearman``), it prints:
 
 * ``S``: rho(S, critical mass) of each run, the stage's ``spearman``;
@@ -20,6 +20,8 @@ within each object and pooled over the objects as the stage pools them
 Two runs whose knocks are mirror images of each other (``knock_side``) measure the same grasp
 twice, up to the arm: their ``between`` is the experiment's own repeatability, and under the
 reading of two parallel measurements its square root caps what any grasp measure can reach.
+Two runs at different ``time_step`` measure the same knock twice, up to the integration: their
+``between`` says whether the critical mass has converged in the step.
 """
 
 from __future__ import annotations
