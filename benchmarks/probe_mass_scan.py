@@ -72,10 +72,12 @@ def rebuilt_grasp(row: dict[str, str]) -> Grasp:
 
 
 def bisect(obj: SimObject, grasp: Grasp, config: SimConfig) -> float:
+    """The critical mass (kg) of ``grasp`` on ``obj``, bisected afresh."""
     return critical_mass(obj, grasp, config).critical_mass
 
 
 def survives(obj: SimObject, grasp: Grasp, mass: float, config: SimConfig) -> bool:
+    """Whether ``grasp`` keeps ``obj`` through one trial with a ball of ``mass`` kg."""
     return run_trial(obj, grasp, mass, config).survived
 
 
