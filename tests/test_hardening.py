@@ -509,6 +509,8 @@ def test_every_stage_runs_through_run_stage():
      "params.yaml: simulate.knock_side must be one of away, near, got 'left'"),
     ("simulate", ("objects_per_shape: 8", "objects_per_shape: eight"),
      "params.yaml: simulate.objects_per_shape must be an integer >= 1, got 'eight'"),
+    ("generate", ("n_jobs: 2                    # parallel workers", "n_jobs: two  # parallel workers"),
+     "params.yaml: generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
 ])
 def test_stage_with_bad_params_prints_one_line_and_writes_nothing(tmp_path, stage, params, problem):
     if isinstance(params, tuple):  # the project's own parameters with one value made bad

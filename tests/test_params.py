@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import yaml
 
 from stablegrasp.errors import InputError
 from stablegrasp.params import PARAMS_FILE, find_root, int_seed, load_params, rng
@@ -43,3 +44,36 @@ def test_root_is_the_checkout_of_the_working_directory(tmp_path, monkeypatch):
     assert find_root() == copy
     monkeypatch.chdir(tmp_path)
     assert (find_root() / "src" / "stablegrasp" / "params.py").is_file()
+
+
+@pytest.mark.parametrize("group, key, value, problem", [
+    ("generate", "n_jobs", "two", "generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
+    ("generate", "objects_per_shape", 0, "generate.objects_per_shape must be an integer >= 1, got 0"),
+    ("generate", "points", 2000.5, "generate.points must be an integer >= 1"),
+    ("base", "seed", -1, "base.seed must be an integer >= 0, got -1"),
+    ("keypoints", "count", True, "keypoints.count must be an integer >= 2, got True"),
+    ("generate", "density", 0, "generate.density must be a number > 0, got 0"),
+    ("train", "lr", "fast", "train.lr must be a number > 0, got 'fast'"),
+    ("train", "weight_decay", -1e-4, "train.weight_decay must be a number >= 0"),
+    ("train", "match_radius", ".inf", "train.match_radius must be a number >= 0"),
+    ("label", "n_jobs", None, "label.n_jobs must be an integer >= 1"),
+])
+def test_a_number_the_stages_read_unchecked_is_checked_when_read(tmp_path, group, key, value, problem):
+    params = load_params(PARAMS_FILE)
+    params[group][key] = value
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value).startswith(f"{path}: {problem}")
+    assert "\n" not in str(err.value)
+
+
+def test_numbers_as_float_reads_them_and_joblibs_minus_one_are_accepted(tmp_path):
+    params = load_params(PARAMS_FILE)
+    params["train"].update(lr="1e-3", match_radius=0)  # YAML 1.1 reads 1e-3 as text
+    params["label"]["n_jobs"] = -1
+    del params["generate"]["n_jobs"]  # absent: the stage's default
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    assert load_params(path)["train"]["lr"] == "1e-3"

@@ -7,6 +7,7 @@ order of parallel work, or on which stage asks.
 
 from __future__ import annotations
 
+import math
 import zlib
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,6 @@ import numpy as np
 import yaml
 
 from stablegrasp.errors import InputError
-
 
 
 def find_root() -> Path:
@@ -36,8 +36,54 @@ REPO_ROOT = find_root()
 PARAMS_FILE = REPO_ROOT / "params.yaml"
 
 
+#: The numbers of ``params.yaml`` that the stages turn into an int or a float where they use them,
+#: with no check of their own (the simulation's and the model's configs check theirs): the key, its
+#: kind ("count": an integer, "number": anything ``float`` reads, finite) and the least it may be.
+#: ``n_jobs`` may also be joblib's -1.
+NUMBERS = {
+    "base.seed": ("count", 0),
+    "generate.objects_per_shape": ("count", 1),
+    "generate.points": ("count", 1),
+    "generate.density": ("number", 0.0),
+    "generate.n_jobs": ("count", 1),
+    "keypoints.count": ("count", 2),
+    "keypoints.normal_weight": ("number", 0.0),
+    "label.n_jobs": ("count", 1),
+    "train.lr": ("number", 0.0),
+    "train.weight_decay": ("number", 0.0),
+    "train.match_radius": ("number", 0.0),
+}
+#: Of ``NUMBERS``, those that must be above their least value, not merely at it.
+ABOVE_LEAST = ("generate.density", "train.lr")
+
+
+def check_numbers(params: dict[str, Any], path: str | Path) -> None:
+    """An InputError naming ``path`` and the key for the first of ``NUMBERS`` present in
+    ``params`` that is not a number of its kind at or above (``ABOVE_LEAST``: above) its least
+    value; keys that are absent are the stages' to default."""
+    for key, (kind, least) in NUMBERS.items():
+        group, _, name = key.partition(".")
+        if not isinstance(params.get(group), dict) or name not in params[group]:
+            continue
+        value = params[group][name]
+        if kind == "count":
+            ok = isinstance(value, int) and not isinstance(value, bool) and (
+                value >= least or (name == "n_jobs" and value == -1))
+            wanted = f"an integer >= {least}" + (" (or -1: every core)" if name == "n_jobs" else "")
+        else:
+            try:
+                number = float(value) if not isinstance(value, bool) else math.nan
+            except (TypeError, ValueError):
+                number = math.nan
+            ok = math.isfinite(number) and (number > least if key in ABOVE_LEAST else number >= least)
+            wanted = f"a number {'>' if key in ABOVE_LEAST else '>='} {least:g}"
+        if not ok:
+            raise InputError(path, f"{key} must be {wanted}, got {value!r}")
+
+
 def load_params(path: str | Path | None = None) -> dict[str, Any]:
-    """The whole of ``params.yaml`` as a dict (``path`` defaults to the repository's)."""
+    """The whole of ``params.yaml`` as a dict (``path`` defaults to the repository's), its
+    ``NUMBERS`` checked."""
     path = Path(path) if path is not None else PARAMS_FILE
     try:
         with open(path, encoding="utf-8") as fh:
@@ -48,6 +94,7 @@ def load_params(path: str | Path | None = None) -> dict[str, Any]:
         raise InputError(path, f"not valid YAML: {str(exc).splitlines()[0]}") from None
     if not isinstance(params, dict) or "base" not in params:
         raise InputError(path, "expected a mapping with a 'base' group")
+    check_numbers(params, path)
     return params
 
 
