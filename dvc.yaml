@@ -7,6 +7,9 @@ stages:
       - src/stablegrasp/shapes.py
       - src/stablegrasp/sensing.py
       - src/stablegrasp/dataset.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/storage.py
     params:
       - base.seed
       - generate
@@ -23,6 +26,10 @@ stages:
       - src/stablegrasp/shapes.py
       - src/stablegrasp/plots/dataset.py
       - src/stablegrasp/plots/common.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/plots/__init__.py
       - data/objects
     params:
       - base.seed
@@ -47,6 +54,14 @@ stages:
       - src/stablegrasp/mechanics/stability.py
       - src/stablegrasp/mechanics/torsion.py
       - src/stablegrasp/plots/labels.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/keypoints.py
+      - src/stablegrasp/mechanics/literal.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/plots/common.py
+      - src/stablegrasp/shapes.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/plots/__init__.py
       - data/objects
       - data/keypoints
     params:
@@ -70,6 +85,12 @@ stages:
       - src/stablegrasp/model/deco.py
       - src/stablegrasp/model/clouds.py
       - src/stablegrasp/model/split.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/model/l2g.py
+      - src/stablegrasp/model/weights.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/model/__init__.py
       - data/objects
     params:
       - base.seed
@@ -88,6 +109,12 @@ stages:
       - src/stablegrasp/model
       - src/stablegrasp/grasp.py
       - src/stablegrasp/plots/training.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/plots/common.py
+      - src/stablegrasp/shapes.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/plots/__init__.py
       - data/objects
       - data/keypoints
       - data/labels
@@ -119,6 +146,13 @@ stages:
       - src/stablegrasp/grasp.py
       - src/stablegrasp/plots/predictor.py
       - src/stablegrasp/plots/common.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/keypoints.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/plots/labels.py
+      - src/stablegrasp/shapes.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/plots/__init__.py
       - models/l2g.pt
       - models/l2g.json
       - models/split.json
@@ -165,6 +199,11 @@ stages:
       - src/stablegrasp/grasp.py
       - src/stablegrasp/shapes.py
       - src/stablegrasp/errors.py
+      - src/stablegrasp/keypoints.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/plots/labels.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/plots/__init__.py
       - models
       - data/objects
       - data/keypoints
@@ -196,6 +235,15 @@ stages:
       - stages/speed.py
       - src/stablegrasp/speed.py
       - src/stablegrasp/mechanics
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/keypoints.py
+      - src/stablegrasp/labelling.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/plots/common.py
+      - src/stablegrasp/plots/labels.py
+      - src/stablegrasp/shapes.py
+      - src/stablegrasp/storage.py
+      - src/stablegrasp/plots/__init__.py
       - data/objects
       - data/keypoints
     params:
@@ -213,6 +261,9 @@ stages:
       - src/stablegrasp/report.py
       - src/stablegrasp/sim/__init__.py
       - src/stablegrasp/shapes.py
+      - src/stablegrasp/errors.py
+      - src/stablegrasp/params.py
+      - src/stablegrasp/storage.py
       - reports/metrics/generate.json
       - reports/metrics/keypoints.json
       - reports/metrics/label.json
