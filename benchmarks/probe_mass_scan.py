@@ -29,7 +29,7 @@ from collections import defaultdict
 import numpy as np
 from joblib import delayed
 
-from knock_agreement import read_run
+from knock_agreement import GRASPS_CSV, read_run
 from stablegrasp.errors import InputError, run_stage
 from stablegrasp.grasp import Grasp
 from stablegrasp.params import REPO_ROOT, load_params
@@ -67,7 +67,7 @@ def rebuilt_grasp(row: dict[str, str]) -> Grasp:
         return Grasp(np.array(row["p1"].split(), dtype=np.float64),
                      np.array(row["p2"].split(), dtype=np.float64), float(row["angle"]))
     except ValueError:
-        raise InputError(REPO_ROOT / "reports/figures/simulate/grasps.csv",
+        raise InputError(REPO_ROOT / GRASPS_CSV,
                          f"row {row['object']} {row['name']}: unreadable contacts or angle") from None
 
 

@@ -57,6 +57,17 @@ NUMBERS = {
 ABOVE_LEAST = ("generate.density", "train.lr")
 
 
+def checked_count(key: str, value: Any, least: int, path: str | Path) -> int:
+    """``value`` if it is an integer at or above ``least`` (an ``n_jobs`` may also be joblib's
+    -1), else an InputError naming ``path`` and the dotted ``key``."""
+    jobs = key.rpartition(".")[2] == "n_jobs"
+    if isinstance(value, int) and not isinstance(value, bool) and (
+            value >= least or (jobs and value == -1)):
+        return value
+    raise InputError(path, f"{key} must be an integer >= {least}"
+                           f"{' (or -1: every core)' if jobs else ''}, got {value!r}")
+
+
 def check_numbers(params: dict[str, Any], path: str | Path) -> None:
     """An InputError naming ``path`` and the key for the first of ``NUMBERS`` present in
     ``params`` that is not a number of its kind at or above (``ABOVE_LEAST``: above) its least
@@ -67,18 +78,16 @@ def check_numbers(params: dict[str, Any], path: str | Path) -> None:
             continue
         value = params[group][name]
         if kind == "count":
-            ok = isinstance(value, int) and not isinstance(value, bool) and (
-                value >= least or (name == "n_jobs" and value == -1))
-            wanted = f"an integer >= {least}" + (" (or -1: every core)" if name == "n_jobs" else "")
-        else:
-            try:
-                number = float(value) if not isinstance(value, bool) else math.nan
-            except (TypeError, ValueError):
-                number = math.nan
-            ok = math.isfinite(number) and (number > least if key in ABOVE_LEAST else number >= least)
-            wanted = f"a number {'>' if key in ABOVE_LEAST else '>='} {least:g}"
-        if not ok:
-            raise InputError(path, f"{key} must be {wanted}, got {value!r}")
+            checked_count(key, value, least, path)
+            continue
+        try:
+            number = float(value) if not isinstance(value, bool) else math.nan
+        except (TypeError, ValueError):
+            number = math.nan
+        above = key in ABOVE_LEAST
+        if not (math.isfinite(number) and (number > least if above else number >= least)):
+            raise InputError(path, f"{key} must be a number {'>' if above else '>='} {least:g}, "
+                                   f"got {value!r}")
 
 
 def load_params(path: str | Path | None = None) -> dict[str, Any]:

@@ -76,7 +76,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import StagePaths
-from stablegrasp.params import rng
+from stablegrasp.params import checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
@@ -636,17 +636,8 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
 def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
     """The ``STAGE_COUNTS`` of the ``simulate`` params group; a missing or bad one is an
     InputError naming it."""
-    counts = {}
-    for name, least in STAGE_COUNTS.items():
-        value = sim.get(name)
-        allowed = isinstance(value, int) and not isinstance(value, bool) and (
-            value >= least or (name == "n_jobs" and value == -1))
-        if not allowed:
-            also = " (or -1: every core)" if name == "n_jobs" else ""
-            raise InputError("params.yaml", f"simulate.{name} must be an integer >= {least}"
-                                            f"{also}, got {value!r}")
-        counts[name] = value
-    return counts
+    return {name: checked_count(f"simulate.{name}", sim.get(name), least, "params.yaml")
+            for name, least in STAGE_COUNTS.items()}
 
 
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
