@@ -89,6 +89,7 @@ stages:
       - src/stablegrasp/model/l2g.py
       - src/stablegrasp/model/weights.py
       - src/stablegrasp/params.py
+      - src/stablegrasp/shapes.py
       - src/stablegrasp/storage.py
       - src/stablegrasp/model/__init__.py
       - data/objects

@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 BENCHMARKS = ("bench_generate.py", "bench_stability.py", "bench_inference.py", "bench_sim.py",
-              "probe_torsion.py", "probe_fig10.py")
+              "probe_torsion.py", "probe_fig10.py", "repeat_pretrain.py")
 
 if __name__ == "__main__":
     here = Path(__file__).resolve().parent

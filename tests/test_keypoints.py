@@ -9,6 +9,7 @@ from scipy.spatial.distance import pdist
 
 from helpers_data import TINY_SEED, sphere_cloud, tiny_dataset  # noqa: F401
 from stablegrasp import keypoints, shapes
+from stablegrasp.errors import InputError
 from stablegrasp.plots.dataset import contact_sheet
 from stablegrasp.storage import load_npy
 
@@ -81,6 +82,14 @@ def test_bad_requests_are_refused():
         keypoints.select_keypoints(points, normals, 10, "curvature", np.random.default_rng(0))
     with pytest.raises(ValueError, match="cannot choose"):
         keypoints.select_keypoints(points, normals, 41, "fps", np.random.default_rng(0))
+
+
+def test_stage_refuses_an_unknown_method_naming_its_key_before_writing(tmp_path):
+    with pytest.raises(InputError, match="^params.yaml: keypoints.method must be one of feature_fps, "
+                                         "fps, random, got 'curvature'$"):
+        keypoints.keypoints_dataset(tmp_path / "objects", tmp_path / "keypoints",
+                                    {**PARAMS, "method": "curvature"}, TINY_SEED)
+    assert not (tmp_path / "keypoints").exists()
 
 
 def test_stage_writes_subsets_of_the_clouds_and_the_contact_sheet(tiny_dataset, tmp_path):

@@ -14,7 +14,8 @@ from stablegrasp.model.deco import DeCoEncoder, GraphConv, gather, inference_ker
 from stablegrasp.model.losses import (hand_frames, prediction_loss, rotation_angle,
                                       simplification_loss)
 from stablegrasp.model.targets import approach_angle, grasp_targets
-from stablegrasp.model.weights import load_l2g, load_pretrained_encoder, load_state, save_state
+from stablegrasp.model.weights import (build_l2g, load_l2g, load_pretrained_encoder, load_state,
+                                      save_state)
 
 #: A small network for fast tests (every part present, narrow).
 TINY = dict(candidates=12, neighbours=6, global_dim=64, global_widths=[16, 16, 32, 32],
@@ -183,6 +184,26 @@ def test_split_is_stratified_seeded_and_disjoint():
     only_a = {"objects": index["objects"][:10]}
     assert split_objects(only_a, {"train": 0.7, "val": 0.1, "test": 0.2}, 5)["test"] == [
         i for i in s["test"] if i.startswith("a_")]
+
+
+@pytest.mark.parametrize("fractions", [{"train": 0.7, "val": 0.1, "test": 0.3},
+                                       {"train": 0.9, "test": 0.1}])
+def test_split_that_does_not_add_up_is_a_params_error(fractions):
+    index = {"objects": [{"id": "a_000", "kind": "a"}]}
+    with pytest.raises(InputError, match="^params.yaml: train.split must be the fractions train, "
+                                         "val, test adding up to 1"):
+        split_objects(index, fractions, 5)
+
+
+@pytest.mark.parametrize("config, problem", [
+    ({"graph": "bogus"}, "train.model is not a valid network config: graph must be one of"),
+    ({"feature_dim": 128, "wings": 2}, "train.model is not a valid network config: "),
+    ([128], "train.model must be a mapping of L2G's arguments, got [128]"),
+])
+def test_a_network_config_it_cannot_build_is_one_line_naming_its_file(config, problem):
+    with pytest.raises(InputError) as err:
+        build_l2g(config, "params.yaml", "train.model")
+    assert str(err.value).startswith(f"params.yaml: {problem}") and "\n" not in str(err.value)
 
 
 def test_normalise_resample_round_trip():

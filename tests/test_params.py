@@ -5,7 +5,8 @@ import pytest
 import yaml
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import PARAMS_FILE, find_root, int_seed, load_params, rng
+from stablegrasp.params import (PARAMS_FILE, RULES, choice_rules, find_root, int_seed, values_at,
+                                load_params, rng)
 
 
 def test_streams_are_repeatable_and_independent():
@@ -46,27 +47,65 @@ def test_root_is_the_checkout_of_the_working_directory(tmp_path, monkeypatch):
     assert (find_root() / "src" / "stablegrasp" / "params.py").is_file()
 
 
-@pytest.mark.parametrize("group, key, value, problem", [
-    ("generate", "n_jobs", "two", "generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
-    ("generate", "objects_per_shape", 0, "generate.objects_per_shape must be an integer >= 1, got 0"),
-    ("generate", "points", 2000.5, "generate.points must be an integer >= 1"),
-    ("base", "seed", -1, "base.seed must be an integer >= 0, got -1"),
-    ("keypoints", "count", True, "keypoints.count must be an integer >= 2, got True"),
-    ("generate", "density", 0, "generate.density must be a number > 0, got 0"),
-    ("train", "lr", "fast", "train.lr must be a number > 0, got 'fast'"),
-    ("train", "weight_decay", -1e-4, "train.weight_decay must be a number >= 0"),
-    ("train", "match_radius", ".inf", "train.match_radius must be a number >= 0"),
-    ("label", "n_jobs", None, "label.n_jobs must be an integer >= 1"),
-])
-def test_a_number_the_stages_read_unchecked_is_checked_when_read(tmp_path, group, key, value, problem):
+def _with(key: str, value) -> dict:
+    """The repository's params with the dotted ``key`` set to ``value``."""
     params = load_params(PARAMS_FILE)
-    params[group][key] = value
+    *groups, name = key.split(".")
+    group = params
+    for part in groups:
+        group = group[part]
+    group[name] = value
+    return params
+
+
+@pytest.mark.parametrize("key, value, problem", [
+    ("generate.n_jobs", "two", "generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
+    ("generate.objects_per_shape", 0, "generate.objects_per_shape must be an integer >= 1, got 0"),
+    ("generate.points", 2000.5, "generate.points must be an integer >= 1"),
+    ("base.seed", -1, "base.seed must be an integer >= 0, got -1"),
+    ("keypoints.count", True, "keypoints.count must be an integer >= 2, got True"),
+    ("generate.density", 0, "generate.density must be a number > 0, got 0"),
+    ("train.lr", "fast", "train.lr must be a number > 0, got 'fast'"),
+    ("train.weight_decay", -1e-4, "train.weight_decay must be a number >= 0"),
+    ("train.match_radius", ".inf", "train.match_radius must be a number >= 0"),
+    ("label.n_jobs", None, "label.n_jobs must be an integer >= 1"),
+    # open3d's normal estimation crashed the process on 0 neighbours
+    ("generate.normal_neighbours", 0, "generate.normal_neighbours must be an integer >= 3, got 0"),
+    ("generate.sizes.cylinder.height", [0.12, 0.04],
+     "generate.sizes.cylinder.height must be two numbers [low, high], low <= high, > 0"),
+    ("generate.sizes.sphere.radius", 0.02, "generate.sizes.sphere.radius must be two numbers"),
+    ("generate.cameras.fov_deg", 180, "generate.cameras.fov_deg must be a number > 0 and < 180"),
+    ("generate.cameras.elevation_deg", -10.0, "generate.cameras.elevation_deg must be a number > 0"),
+    # text is not a flag: 'false' used to count as true
+    ("label.gravity", "false", "label.gravity must be true or false, got 'false'"),
+    ("predict.refine", "no way", "predict.refine must be true or false"),
+    ("train.augment.rotate_z", 1, "train.augment.rotate_z must be true or false, got 1"),
+    ("pretrain.scale", [0.8], "pretrain.scale must be two numbers [low, high]"),
+    ("pretrain.crop", 1.0, "pretrain.crop must be a number >= 0 and < 1, got 1.0"),
+    ("train.lr_gamma", "abc", "train.lr_gamma must be a number > 0 and <= 1, got 'abc'"),
+    ("train.loss_weights.projection", float("nan"), "train.loss_weights.projection must be a number >= 0"),
+    ("train.split.val", -0.1, "train.split.val must be a number >= 0 and <= 1"),
+    ("train.registered_model", "", "train.registered_model must be a non-empty string, got ''"),
+    ("evaluate.success_threshold", 90, "evaluate.success_threshold must be a number >= 0 and <= 1"),
+    ("predict.coarse_directions", 0, "predict.coarse_directions must be an integer >= 1, got 0"),
+    # speed.json used to get NaN and an empty table
+    ("speed.source", "bogus", "speed.source must be one of sampled, stitched, got 'bogus'"),
+    ("train.cloud_source", ["stitched"], "train.cloud_source must be one of sampled, stitched"),
+])
+def test_a_value_the_stages_read_unchecked_is_checked_when_read(tmp_path, key, value, problem):
     path = tmp_path / "params.yaml"
-    path.write_text(yaml.safe_dump(params))
+    path.write_text(yaml.safe_dump(_with(key, value)))
     with pytest.raises(InputError) as err:
         load_params(path)
     assert str(err.value).startswith(f"{path}: {problem}")
     assert "\n" not in str(err.value)
+
+
+def test_every_rule_names_a_key_of_the_project_params():
+    """A rule whose key is misspelt would check nothing: each matches a value of params.yaml."""
+    params = load_params(PARAMS_FILE)
+    for pattern in {**RULES, **choice_rules()}:
+        assert list(values_at(params, pattern.split("."))), pattern
 
 
 def test_numbers_as_float_reads_them_and_joblibs_minus_one_are_accepted(tmp_path):

@@ -173,7 +173,7 @@ def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
     ("simulate", {"robot_offset": [0.5]}, "simulate.robot_offset must be two numbers"),
     ("simulate", {"mass_bounds": [2.0, 0.0]}, "simulate.mass_bounds must be two numbers [low, high] (kg)"),
     ("simulate", {"mass_bounds": 2.0}, "simulate.mass_bounds must be two numbers [low, high] (kg)"),
-    ("label", {"mu": -0.5}, "label: StabilityConfig.mu must be a positive number"),
+    ("label", {"mu": -0.5}, "label.mu must be a positive number"),
 ])
 def test_bad_scene_parameter_is_a_one_line_params_error(group, value, problem):
     with pytest.raises(InputError) as caught:
@@ -188,6 +188,20 @@ def test_scene_parameters_of_the_project_are_accepted_as_the_labels_read_them():
     assert (config.mu, config.torsion_k, config.n_max) == tuple(
         float(params["label"][k]) for k in ("mu", "torsion_k", "n_max"))
     assert config.time_step == params["simulate"]["time_step"]
+
+
+def test_numbers_yaml_reads_as_text_are_the_numbers_they_spell(tmp_path):
+    """YAML 1.1 reads ``1e-3`` (no dot) as a string; the scene takes it as ``train.lr`` and the
+    labels' ``torsion_k`` do, and still refuses text that spells no number."""
+    path = tmp_path / "params.yaml"
+    path.write_text("base: {seed: 1}\nsimulate: {time_step: 4e-3, mass_bounds: [0, 2e0]}\n"
+                    "label: {torsion_k: 1e4}\n")
+    params = load_params(path)
+    assert params["simulate"]["time_step"] == "4e-3"
+    config = SimConfig.from_params(params)
+    assert (config.time_step, config.mass_bounds, config.torsion_k) == (0.004, (0.0, 2.0), 1e4)
+    with pytest.raises(InputError, match="simulate.time_step must be a positive number, got '4 ms'"):
+        SimConfig.from_params({"simulate": {"time_step": "4 ms"}})
 
 
 def test_heavier_ball_fails_where_lighter_survives():

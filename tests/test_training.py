@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import lightning as L
 import numpy as np
@@ -10,10 +11,11 @@ import pytest
 import torch
 
 from helpers_model import TINY_MODEL, tiny_params, write_dataset
+from stablegrasp.errors import InputError
 from stablegrasp.model import L2G
 from stablegrasp.model.data import GraspDataModule, GraspDataset, collate, load_object
 from stablegrasp.model.module import L2GModule, top_grasp_quality
-from stablegrasp.model.pretraining import pretrain
+from stablegrasp.model.pretraining import MKL_CBWR, pretrain, reproducible_mkl
 from stablegrasp.model.training import TrainPaths, train
 from stablegrasp.model.weights import load_l2g, load_pretrained_encoder
 
@@ -87,6 +89,25 @@ def test_train_tracks_exports_and_is_deterministic(tmp_path):
         packed, direct = served(cloud), net(cloud)
     assert packed.shape == (1, TINY_MODEL["candidates"], 8)
     assert torch.allclose(packed[..., 7], direct["score"], atol=1e-5)
+
+
+def test_pretraining_asks_mkl_for_reproducible_results_unless_told_otherwise(monkeypatch):
+    """MKL's default dispatch gave other last bits from one process to the next (measured by
+    ``benchmarks/repeat_pretrain.py``); a mode the caller set is kept."""
+    monkeypatch.delenv("MKL_CBWR", raising=False)
+    assert reproducible_mkl() == MKL_CBWR == os.environ["MKL_CBWR"]
+    monkeypatch.setenv("MKL_CBWR", "COMPATIBLE")
+    assert reproducible_mkl() == "COMPATIBLE" == os.environ["MKL_CBWR"]
+
+
+def test_pretraining_on_fewer_than_two_clouds_is_a_params_error(tmp_path):
+    paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
+    params = tiny_params(tmp_path)
+    params["pretrain"]["max_objects"] = 1
+    with pytest.raises(InputError, match="^params.yaml: pretraining contrasts clouds in batches of "
+                                         "two or more, .* leave 1 training cloud$"):
+        pretrain(params, paths.objects, tmp_path / "deco.pt")
+    assert not (tmp_path / "deco.pt").exists()
 
 
 @pytest.mark.slow

@@ -45,6 +45,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
 from stablegrasp.inference import Predictor, one_core
+from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import StagePaths
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
@@ -288,7 +289,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     Returns the metrics written to ``paths.metrics``.
     """
     config = EvaluationConfig.from_params(params)
-    stability_config = StabilityConfig.from_params(params["label"])
+    stability_config = config_from_params(params["label"])
     split = load_json(paths.models / "split.json")
     test_ids = split.get("test") if isinstance(split, dict) else None
     if not test_ids:

@@ -31,8 +31,9 @@ import torch
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
-from stablegrasp.model import L2G, denormalise, normalise, resample
+from stablegrasp.model import denormalise, normalise, resample
 from stablegrasp.model.deco import inference_kernels
+from stablegrasp.model.weights import build_l2g
 from stablegrasp.params import REPO_ROOT, load_params, rng
 from stablegrasp.refinement import RefinementConfig, check_candidates
 from stablegrasp.storage import load_json
@@ -102,10 +103,7 @@ class Predictor:
         points = meta.get("points", DEFAULT_POINTS)
         if not isinstance(points, int) or isinstance(points, bool) or points < 1:
             raise InputError(meta_file, f"'points' must be a positive integer, not {points!r}")
-        try:
-            net = L2G(**config)
-        except (TypeError, ValueError) as exc:
-            raise InputError(meta_file, f"not a valid network config: {exc}") from None
+        net = build_l2g(config, meta_file, "config")
         state = _load_state_dict(path)
         try:
             net.load_state_dict(state, strict=True)

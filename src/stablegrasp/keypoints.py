@@ -25,7 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from stablegrasp.params import rng
+from stablegrasp.params import Rule, check_value, rng
 from stablegrasp.shapes import SOURCES
 from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
 
@@ -106,6 +106,7 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
                       seed: int, metrics_path: str | Path | None = None) -> dict:
     """Write ``data/keypoints/`` (``out_dir``, replaced atomically) for every object of
     ``objects_dir`` and both sources, from the ``keypoints`` params group; returns the metrics."""
+    check_value("keypoints.method", params["method"], Rule("choice", choices=METHODS), "params.yaml")
     start = time.perf_counter()
     objects_dir = Path(objects_dir)
     index = load_json(objects_dir / "index.json")["objects"]

@@ -49,11 +49,12 @@ TIMES_FLUSH_EVERY = 50
 
 
 def config_from_params(group: Mapping[str, Any]) -> StabilityConfig:
-    """The stability config of the ``label`` params group; bad values are an InputError."""
+    """The stability config of the ``label`` params group; a bad value is an InputError naming
+    params.yaml and its key (``label.mu must be ...``)."""
     try:
         return StabilityConfig.from_params(group)
     except (TypeError, ValueError) as exc:
-        raise InputError("params.yaml", f"label: {exc}") from None
+        raise InputError("params.yaml", str(exc).replace("StabilityConfig.", "label.", 1)) from None
 
 
 def read_keypoints(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, NamedTuple
 
 import numpy as np
 import yaml
@@ -36,25 +36,130 @@ REPO_ROOT = find_root()
 PARAMS_FILE = REPO_ROOT / "params.yaml"
 
 
-#: The numbers of ``params.yaml`` that the stages turn into an int or a float where they use them,
-#: with no check of their own (the simulation's and the model's configs check theirs): the key, its
-#: kind ("count": an integer, "number": anything ``float`` reads, finite) and the least it may be.
-#: ``n_jobs`` may also be joblib's -1.
-NUMBERS = {
-    "base.seed": ("count", 0),
-    "generate.objects_per_shape": ("count", 1),
-    "generate.points": ("count", 1),
-    "generate.density": ("number", 0.0),
-    "generate.n_jobs": ("count", 1),
-    "keypoints.count": ("count", 2),
-    "keypoints.normal_weight": ("number", 0.0),
-    "label.n_jobs": ("count", 1),
-    "train.lr": ("number", 0.0),
-    "train.weight_decay": ("number", 0.0),
-    "train.match_radius": ("number", 0.0),
+class Rule(NamedTuple):
+    """What one value of ``params.yaml`` must be.
+
+    kind : "count" (an integer; an ``n_jobs`` may also be joblib's -1), "number" (anything
+    ``float`` reads, finite), "range" (two such numbers, low <= high), "flag" (true or false),
+    "text" (a non-empty string) or "choice" (one of ``choices``). least, most : the bounds of a
+    count, a number or both ends of a range, inclusive unless ``above`` / ``below``.
+    """
+
+    kind: str
+    least: float | None = None
+    most: float | None = None
+    above: bool = False
+    below: bool = False
+    choices: tuple[str, ...] = ()
+
+
+def _count(least: int) -> Rule:
+    return Rule("count", least)
+
+
+def _number(least: float, most: float | None = None, above: bool = False,
+            below: bool = False) -> Rule:
+    return Rule("number", least, most, above, below)
+
+
+_FLAG, _TEXT = Rule("flag"), Rule("text")
+_POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(0, 1)
+
+#: The values of ``params.yaml`` that :func:`load_params` checks before any stage starts work, by
+#: dotted key (``*``: any name at that level), with those of :func:`choice_rules`. Absent keys are
+#: the stages' to default. The ``simulate`` group and the stability model's ``label`` numbers are
+#: checked by their configs (``SimConfig``, ``StabilityConfig``), ``train.model`` by the network
+#: it builds (``model.weights.build_l2g``).
+RULES: dict[str, Rule] = {
+    "base.seed": _count(0),
+    "generate.objects_per_shape": _count(1),
+    "generate.points": _count(1),
+    "generate.density": _POSITIVE,
+    "generate.n_jobs": _count(1),
+    "generate.sizes.*.*": Rule("range", 0, above=True),
+    "generate.sizes.two_hemispheres.radius_ratio": Rule("range", 0, 1, above=True),
+    "generate.mesh.sphere_subdivisions": _count(1),
+    "generate.mesh.sections": _count(3),
+    "generate.cameras.count": _count(1),
+    "generate.cameras.width": _count(1),
+    "generate.cameras.height": _count(1),
+    "generate.cameras.fov_deg": _number(0, 180, above=True, below=True),
+    "generate.cameras.distance": _POSITIVE,
+    "generate.cameras.elevation_deg": _number(0, 90, above=True, below=True),
+    "generate.noise.base": _AT_LEAST_0,
+    "generate.noise.quadratic": _AT_LEAST_0,
+    "generate.table_clearance": _AT_LEAST_0,
+    "generate.voxel_size": _POSITIVE,
+    "generate.normal_neighbours": _count(3),
+    "keypoints.count": _count(2),
+    "keypoints.normal_weight": _AT_LEAST_0,
+    "label.gravity": _FLAG,
+    "label.n_jobs": _count(1),
+    "pretrain.epochs": _count(1),
+    "pretrain.batch_size": _count(2),
+    "pretrain.lr": _POSITIVE,
+    "pretrain.noise_sigma": _AT_LEAST_0,
+    "pretrain.temperature": _POSITIVE,
+    "pretrain.crop": _number(0, 1, below=True),
+    "pretrain.scale": Rule("range", 0, above=True),
+    "pretrain.max_objects": _count(0),
+    "train.pretrained": _FLAG,
+    "train.split.*": _FRACTION,
+    "train.positive_ratio": _number(0, 1, above=True),
+    "train.negative_ratio": _FRACTION,
+    "train.negatives": _count(1),
+    "train.contact_radius": _POSITIVE,
+    "train.classifier_grasps": _count(2),
+    "train.augment.rotate_z": _FLAG,
+    "train.augment.jitter": _AT_LEAST_0,
+    "train.batch_size": _count(1),
+    "train.lr": _POSITIVE,
+    "train.weight_decay": _AT_LEAST_0,
+    "train.lr_step_epochs": _count(1),
+    "train.lr_gamma": _number(0, 1, above=True),
+    "train.max_epochs": _count(1),
+    "train.loss_weights.*": _AT_LEAST_0,
+    "train.rotation_weight": _AT_LEAST_0,
+    "train.match_radius": _AT_LEAST_0,
+    "train.threads": _count(0),
+    "train.num_workers": _count(0),
+    "train.num_nodes": _count(1),
+    "train.mlflow_uri": _TEXT,
+    "train.mlflow_artifacts": _TEXT,
+    "train.experiment": _TEXT,
+    "train.registered_model": _TEXT,
+    "predict.refine": _FLAG,
+    "predict.network_candidates": _FLAG,
+    "predict.antipodes": _FLAG,
+    "predict.edge_tolerance": _AT_LEAST_0,
+    "predict.centroid_lines": _count(0),
+    "predict.ray_radius": _POSITIVE,
+    "predict.pad_depth": _AT_LEAST_0,
+    "predict.check_pairs": _count(0),
+    "predict.coarse_directions": _count(1),
+    "predict.normal_neighbours": _count(3),
+    "predict.search_pairs": _count(0),
+    "predict.search_steps": _count(0),
+    "predict.search_step": _POSITIVE,
+    "predict.search_moves": _count(1),
+    "predict.final_pairs": _count(1),
+    "predict.final_directions": _count(1),
+    "evaluate.top": _count(1),
+    "evaluate.success_threshold": _FRACTION,
+    "evaluate.reference_pairs": _count(1),
+    "evaluate.rule_distance": _POSITIVE,
+    "evaluate.rule_angle_deg": _number(0, 180, above=True),
+    "speed.literal_pairs": _count(1),
 }
-#: Of ``NUMBERS``, those that must be above their least value, not merely at it.
-ABOVE_LEAST = ("generate.density", "train.lr")
+
+
+def choice_rules() -> dict[str, Rule]:
+    """The values that name a cloud source (``shapes.SOURCES``, imported when the check runs,
+    since ``shapes`` is heavy to import; ``keypoints.method`` is its own stage's to check)."""
+    from stablegrasp.shapes import SOURCES
+
+    return {"train.cloud_source": Rule("choice", choices=SOURCES),
+            "speed.source": Rule("choice", choices=SOURCES)}
 
 
 def checked_count(key: str, value: Any, least: int, path: str | Path) -> int:
@@ -68,31 +173,78 @@ def checked_count(key: str, value: Any, least: int, path: str | Path) -> int:
                            f"{' (or -1: every core)' if jobs else ''}, got {value!r}")
 
 
-def check_numbers(params: dict[str, Any], path: str | Path) -> None:
-    """An InputError naming ``path`` and the key for the first of ``NUMBERS`` present in
-    ``params`` that is not a number of its kind at or above (``ABOVE_LEAST``: above) its least
-    value; keys that are absent are the stages' to default."""
-    for key, (kind, least) in NUMBERS.items():
-        group, _, name = key.partition(".")
-        if not isinstance(params.get(group), dict) or name not in params[group]:
-            continue
-        value = params[group][name]
-        if kind == "count":
-            checked_count(key, value, least, path)
-            continue
+def yaml_number(value: Any) -> Any:
+    """A float from an int or from text that spells a number (YAML 1.1 reads ``1e-3``, with no
+    dot, as a string); anything else, a bool too, unchanged for the caller's own check."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str):
         try:
-            number = float(value) if not isinstance(value, bool) else math.nan
-        except (TypeError, ValueError):
-            number = math.nan
-        above = key in ABOVE_LEAST
-        if not (math.isfinite(number) and (number > least if above else number >= least)):
-            raise InputError(path, f"{key} must be a number {'>' if above else '>='} {least:g}, "
-                                   f"got {value!r}")
+            return float(value)
+        except ValueError:
+            pass
+    return value
+
+
+def _in_bounds(value: Any, rule: Rule) -> bool:
+    """``value`` is a finite float within the rule's bounds."""
+    return isinstance(value, float) and math.isfinite(value) and (
+        rule.least is None or (value > rule.least if rule.above else value >= rule.least)) and (
+        rule.most is None or (value < rule.most if rule.below else value <= rule.most))
+
+
+def _bounds(rule: Rule) -> str:
+    """The rule's bounds in words, e.g. "> 0" or "> 0 and < 180"."""
+    low = f"{'>' if rule.above else '>='} {rule.least:g}" if rule.least is not None else ""
+    high = f"{'<' if rule.below else '<='} {rule.most:g}" if rule.most is not None else ""
+    return " and ".join(part for part in (low, high) if part)
+
+
+def check_value(key: str, value: Any, rule: Rule, path: str | Path) -> None:
+    """An InputError naming ``path`` and the dotted ``key`` unless ``value`` keeps ``rule``."""
+    if rule.kind == "count":
+        checked_count(key, value, int(rule.least or 0), path)
+        return
+    if rule.kind == "number":
+        ok, wanted = _in_bounds(yaml_number(value), rule), f"a number {_bounds(rule)}"
+    elif rule.kind == "range":
+        pair = [yaml_number(v) for v in value] if isinstance(value, list) else []
+        ok = len(pair) == 2 and all(_in_bounds(v, rule) for v in pair) and pair[0] <= pair[1]
+        wanted = f"two numbers [low, high], low <= high, {_bounds(rule)}"
+    elif rule.kind == "flag":
+        ok, wanted = isinstance(value, bool), "true or false"
+    elif rule.kind == "text":
+        ok, wanted = isinstance(value, str) and bool(value.strip()), "a non-empty string"
+    else:
+        ok, wanted = value in rule.choices, f"one of {', '.join(rule.choices)}"
+    if not ok:
+        raise InputError(path, f"{key} must be {wanted}, got {value!r}")
+
+
+def values_at(params: Any, parts: list[str], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    """(dotted key, value) of every value of ``params`` at the path ``parts`` (``*``: any key)."""
+    if not parts:
+        yield prefix, params
+        return
+    if isinstance(params, dict):
+        for key in (params if parts[0] == "*" else [parts[0]]):
+            if key in params:
+                yield from values_at(params[key], parts[1:], f"{prefix}.{key}" if prefix else key)
+
+
+def check_values(params: dict[str, Any], path: str | Path) -> None:
+    """An InputError naming ``path`` and the key for the first value of ``params`` that breaks
+    its rule in ``RULES`` or :func:`choice_rules`."""
+    for pattern, rule in {**RULES, **choice_rules()}.items():
+        for key, value in values_at(params, pattern.split(".")):
+            check_value(key, value, rule, path)
 
 
 def load_params(path: str | Path | None = None) -> dict[str, Any]:
     """The whole of ``params.yaml`` as a dict (``path`` defaults to the repository's), its
-    ``NUMBERS`` checked."""
+    values checked (``RULES``)."""
     path = Path(path) if path is not None else PARAMS_FILE
     try:
         with open(path, encoding="utf-8") as fh:
@@ -103,7 +255,7 @@ def load_params(path: str | Path | None = None) -> dict[str, Any]:
         raise InputError(path, f"not valid YAML: {str(exc).splitlines()[0]}") from None
     if not isinstance(params, dict) or "base" not in params:
         raise InputError(path, "expected a mapping with a 'base' group")
-    check_numbers(params, path)
+    check_values(params, path)
     return params
 
 

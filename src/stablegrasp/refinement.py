@@ -52,6 +52,7 @@ from scipy.spatial import cKDTree
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE
+from stablegrasp.labelling import config_from_params
 from stablegrasp.mechanics import StabilityConfig, pairs_stability
 from stablegrasp.surface import contact_normal, edge_normals
 
@@ -96,7 +97,7 @@ class RefinementConfig:
             raise InputError("params.yaml", f"unknown predict keys: {sorted(unknown)}")
         density = float((params.get("generate") or {}).get("density", cls.density))
         return cls(**group, density=density,
-                   stability=StabilityConfig.from_params(params.get("label") or {}))
+                   stability=config_from_params(params.get("label") or {}))
 
 
 @dataclass(frozen=True)

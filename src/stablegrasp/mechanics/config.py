@@ -11,6 +11,8 @@ import dataclasses
 import math
 from typing import Any, Mapping
 
+from stablegrasp.params import yaml_number
+
 #: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
 #: or less: the domain D is flat and S = 0 exactly.
 RANK_RTOL = 1e-9
@@ -67,20 +69,6 @@ LITERAL_SEED = 7
 TORQUE_LENGTH_NAMES = ("object_radius", "grasp_span")
 
 
-def _number(value: Any) -> Any:
-    """A float from an int or a numeric string (YAML 1.1 reads ``1.0e4`` as a string)."""
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, (int, float)):
-        return float(value)
-    if isinstance(value, str):
-        try:
-            return float(value)
-        except ValueError:
-            return value
-    return value
-
-
 @dataclasses.dataclass(frozen=True)
 class StabilityConfig:
     """Physical parameters of the soft-finger model (design page, "Defaults and ablations").
@@ -103,22 +91,29 @@ class StabilityConfig:
     n_directions: int = 2000
 
     def __post_init__(self) -> None:
+        def number(value: Any) -> bool:
+            return (isinstance(value, (int, float)) and not isinstance(value, bool)
+                    and math.isfinite(value))
+
         for name in ("mu", "torsion_k", "n_max", "f_ref", "g"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (number(value) and value > 0):
                 raise ValueError(f"StabilityConfig.{name} must be a positive number, got {value!r}")
-        if not (isinstance(self.torsion_alpha, (int, float)) and self.torsion_alpha >= 1.0):
-            raise ValueError("StabilityConfig.torsion_alpha must be at least 1 "
+        if not (number(self.torsion_alpha) and self.torsion_alpha >= 1.0):
+            raise ValueError("StabilityConfig.torsion_alpha must be a number of at least 1 "
                              f"(below 1 the contact set has no closed convex hull here), "
                              f"got {self.torsion_alpha!r}")
         if isinstance(self.torque_length, str):
             if self.torque_length not in TORQUE_LENGTH_NAMES:
                 raise ValueError(f"StabilityConfig.torque_length must be a number or one of "
                                  f"{TORQUE_LENGTH_NAMES}, got {self.torque_length!r}")
-        elif not (math.isfinite(self.torque_length) and self.torque_length > 0):
+        elif not (number(self.torque_length) and self.torque_length > 0):
             raise ValueError(f"StabilityConfig.torque_length must be positive, got "
                              f"{self.torque_length!r}")
-        if not (isinstance(self.n_directions, int) and self.n_directions >= 16):
+        if not isinstance(self.gravity, bool):
+            raise ValueError(f"StabilityConfig.gravity must be true or false, got {self.gravity!r}")
+        if not (isinstance(self.n_directions, int) and not isinstance(self.n_directions, bool)
+                and self.n_directions >= 16):
             raise ValueError(f"StabilityConfig.n_directions must be an integer >= 16, got "
                              f"{self.n_directions!r}")
 
@@ -128,7 +123,7 @@ class StabilityConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         values = {k: v for k, v in group.items() if k in names}
         for name in ("mu", "torsion_k", "torsion_alpha", "n_max", "f_ref", "g", "torque_length"):
-            values[name] = _number(values[name]) if name in values else None
+            values[name] = yaml_number(values[name]) if name in values else None
             if values[name] is None:
                 del values[name]
         return cls(**values)

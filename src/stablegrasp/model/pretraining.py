@@ -21,11 +21,11 @@ import torch
 from torch.nn import functional as F
 from tqdm import tqdm
 
+from stablegrasp.errors import InputError
 from stablegrasp.model.clouds import normalise
 from stablegrasp.model.deco import ContrastHead, DenoiseHead, DeCoEncoder
-from stablegrasp.model.l2g import L2G
 from stablegrasp.model.split import split_objects
-from stablegrasp.model.weights import encoder_branches, save_state
+from stablegrasp.model.weights import build_l2g, encoder_branches, save_state
 from stablegrasp.params import REPO_ROOT, int_seed
 from stablegrasp.storage import load_json, load_npy
 
@@ -33,6 +33,18 @@ log = logging.getLogger(__name__)
 
 #: Jitter of a contrastive view, in the normalised frame.
 VIEW_JITTER = 0.005
+
+#: MKL's conditional numerical reproducibility for pretraining's matrix products: the AVX2 code
+#: branch, strict mode. On two threads MKL's default dispatch gave other last bits from one process
+#: to the next (2 or 3 different weight files in 6 or 7 runs on 60 objects; measured by
+#: ``benchmarks/repeat_pretrain.py``); in this mode every run agreed, at about the same speed. MKL
+#: reads it at its first call, so a process that used MKL before :func:`pretrain` keeps its mode.
+MKL_CBWR = "AVX2,STRICT"
+
+
+def reproducible_mkl() -> str:
+    """Ask MKL for reproducible results (``MKL_CBWR``) unless the caller set a mode; returns it."""
+    return os.environ.setdefault("MKL_CBWR", MKL_CBWR)
 
 
 def random_view(points: torch.Tensor, crop: float, scale: tuple[float, float]) -> torch.Tensor:
@@ -87,13 +99,18 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
              out: Path = REPO_ROOT / "models" / "deco_pretrained.pt") -> dict[str, float]:
     """Run both pretext tasks for ``pretrain.epochs``; save the branches; returns the last losses."""
     tp, pp = params["train"], params["pretrain"]
+    reproducible_mkl()
     torch.set_num_threads(int(tp["threads"]) or os.cpu_count() or 1)
     # Subnormals are not flushed here: the flag is per thread, so with two threads a result
     # depended on which thread computed which chunk, and two runs differed in the last bits.
     torch.set_flush_denormal(False)
     torch.manual_seed(int_seed(params["base"]["seed"], "pretrain"))
     clouds = load_training_clouds(params, objects_dir)
-    net = L2G(**tp["model"])
+    if len(clouds) < 2:
+        raise InputError("params.yaml", f"pretraining contrasts clouds in batches of two or more, "
+                                        f"but pretrain.max_objects and train.split leave "
+                                        f"{len(clouds)} training cloud")
+    net = build_l2g(tp["model"], "params.yaml", "train.model")
     encoder = net.encoder.train()
     denoise = DenoiseHead(encoder.local.width)
     contrast = ContrastHead(encoder.global_dim)

@@ -6,6 +6,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from stablegrasp.errors import InputError
 from stablegrasp.params import rng
 
 SPLITS = ("train", "val", "test")
@@ -21,9 +22,10 @@ def split_objects(index: Mapping | Sequence[Mapping], fractions: Mapping[str, fl
     kind's split does not depend on the other kinds. Each list keeps the index's order.
     """
     objects = index["objects"] if isinstance(index, Mapping) else index
-    total = sum(float(fractions[s]) for s in SPLITS)
-    if not np.isclose(total, 1.0):
-        raise ValueError(f"split fractions sum to {total}, not 1")
+    if not (isinstance(fractions, Mapping) and set(fractions) == set(SPLITS)
+            and np.isclose(sum(float(fractions[s]) for s in SPLITS), 1.0)):
+        raise InputError("params.yaml", f"train.split must be the fractions {', '.join(SPLITS)} "
+                                        f"adding up to 1, got {fractions!r}")
     by_kind: dict[str, list[str]] = {}
     for obj in objects:
         by_kind.setdefault(obj["kind"], []).append(obj["id"])

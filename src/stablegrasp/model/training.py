@@ -30,7 +30,7 @@ from stablegrasp.model.l2g import L2G
 from stablegrasp.model.module import L2GModule, top_grasp_quality
 from stablegrasp.params import REPO_ROOT, int_seed
 from stablegrasp.plots.training import plot_training_curves
-from stablegrasp.model.weights import load_pretrained_encoder, save_state
+from stablegrasp.model.weights import build_l2g, load_pretrained_encoder, save_state
 from stablegrasp.storage import save_json
 
 log = logging.getLogger(__name__)
@@ -154,7 +154,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     data.setup()
     points = int(data.objects["train"][0].points.shape[0])
     config = dict(tp["model"])
-    net = L2G(**config)
+    net = build_l2g(config, "params.yaml", "train.model")
     if tp["pretrained"]:
         load_pretrained_encoder(net, paths.pretrained)
     module = L2GModule(net, lr=float(tp["lr"]), weight_decay=float(tp["weight_decay"]),

@@ -38,13 +38,25 @@ def load_state(path: str | Path) -> dict[str, torch.Tensor]:
     return state
 
 
+def build_l2g(config: Any, source: str | Path, what: str) -> L2G:
+    """``L2G(**config)``; a config it cannot take is an InputError naming ``source``: ``what``
+    (e.g. "train.model") and the network's own complaint."""
+    if not isinstance(config, dict):
+        raise InputError(source, f"{what} must be a mapping of L2G's arguments, got {config!r}")
+    try:
+        return L2G(**config)
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise InputError(source, f"{what} is not a valid network config: "
+                                 f"{str(exc).splitlines()[0]}") from None
+
+
 def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]]:
     """The trained network in eval mode and its ``l2g.json`` (``config``, ``points``, ``params``)."""
     info = load_json(meta)
     if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
         raise InputError(meta, "expected {\"config\": {...}, \"points\": n, ...}")
+    net = build_l2g(info["config"], meta, "config")
     try:
-        net = L2G(**info["config"])
         net.load_state_dict(load_state(weights))
     except (TypeError, RuntimeError, ValueError) as exc:
         if isinstance(exc, InputError):

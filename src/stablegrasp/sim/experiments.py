@@ -642,14 +642,14 @@ def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
 
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
-    from stablegrasp.mechanics import StabilityConfig
+    from stablegrasp.labelling import config_from_params
     from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
     from stablegrasp.refinement import RefinementConfig
 
     counts = stage_counts(params.get("simulate") or {})
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
-    builder = _Builder(StabilityConfig.from_params(params["label"]),
+    builder = _Builder(config_from_params(params["label"]),
                        tuple(float(a) for a in approach_angles(counts["approach_angles"])),
                        RefinementConfig.from_params(params).edge_tolerance, config,
                        counts["n_jobs"])

@@ -58,6 +58,7 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
 from stablegrasp.labelling import config_from_params
+from stablegrasp.params import yaml_number
 from stablegrasp.shapes import mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -166,8 +167,8 @@ class SimConfig:
         to the stage and are skipped here.
         """
         sim = params.get("simulate") or {}
-        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in sim.items()
-                  if k in cls.__dataclass_fields__}
+        kwargs = {k: (tuple(map(yaml_number, v)) if isinstance(v, list) else yaml_number(v))
+                  for k, v in sim.items() if k in cls.__dataclass_fields__}
         stability = config_from_params(params.get("label") or {})
         kwargs.update({k: getattr(stability, k) for k in ("mu", "torsion_k", "n_max")})
         return cls(**kwargs)
