@@ -11,6 +11,7 @@ from scipy.spatial import cKDTree
 
 from helpers_data import TINY_SEED, tiny_dataset, tiny_generate_params  # noqa: F401
 from stablegrasp import dataset, sensing, shapes
+from stablegrasp.errors import InputError
 from stablegrasp.storage import load_json, load_npy, load_npz
 
 #: A stitched point within this many mean point spacings of a surface point covers it.
@@ -146,3 +147,20 @@ def test_same_seed_gives_identical_bytes_whatever_the_workers(tmp_path):
     assert (tmp_path / "a" / "sphere_000" / "sampled.npy").read_bytes() != (
         tmp_path / "c" / "sphere_000" / "sampled.npy").read_bytes()
     assert json.dumps(first["by_kind"]) != json.dumps(other["by_kind"])
+
+
+@pytest.mark.parametrize("kind, sizes, missing", [
+    ("cylinder", {"radius": [0.015, 0.038]}, "height missing"),
+    ("sphere", {}, "radius missing"),
+    ("rectangular_prism", None, "lx, ly, lz missing"),
+])
+def test_a_size_a_kind_needs_is_named_before_anything_is_written(tmp_path, kind, sizes, missing):
+    gen = tiny_generate_params()
+    if sizes is None:
+        del gen["sizes"][kind]
+    else:
+        gen["sizes"][kind] = sizes
+    with pytest.raises(InputError, match=f"^params.yaml: generate.sizes.{kind} must give a range "
+                                         f".*; {missing}$"):
+        dataset.generate_dataset(tmp_path / "objects", gen, 7, n_jobs=1)
+    assert not (tmp_path / "objects").exists()

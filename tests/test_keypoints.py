@@ -92,6 +92,15 @@ def test_stage_refuses_an_unknown_method_naming_its_key_before_writing(tmp_path)
     assert not (tmp_path / "keypoints").exists()
 
 
+def test_stage_refuses_more_keypoints_than_a_cloud_has_points(tiny_dataset, tmp_path):
+    objects_dir, _, _ = tiny_dataset
+    with pytest.raises(InputError, match=r"^params.yaml: keypoints.count is 5000, more than the 2000 "
+                                         r"points of .*sphere_000/sampled.npy$"):
+        keypoints.keypoints_dataset(objects_dir, tmp_path / "keypoints", {**PARAMS, "count": 5000},
+                                    TINY_SEED)
+    assert not (tmp_path / "keypoints").exists()
+
+
 def test_stage_writes_subsets_of_the_clouds_and_the_contact_sheet(tiny_dataset, tmp_path):
     objects_dir, _, _ = tiny_dataset
     out = tmp_path / "keypoints"

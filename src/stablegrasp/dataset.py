@@ -144,6 +144,7 @@ def generate_dataset(out_dir: str | Path, gen: Mapping[str, Any], seed: int,
     """Write the whole of ``data/objects/`` (``out_dir``, replaced atomically) from the
     ``generate`` params group ``gen`` and ``base.seed``; returns (and writes to
     ``metrics_path``) the stage's metrics. ``n_jobs`` defaults to ``gen["n_jobs"]``."""
+    shapes.check_size_ranges(gen["sizes"])
     start = time.perf_counter()
     ids = object_ids(int(gen["objects_per_shape"]))
     n_jobs = int(gen.get("n_jobs", 1) if n_jobs is None else n_jobs)

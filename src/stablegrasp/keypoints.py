@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
+from stablegrasp.errors import InputError
 from stablegrasp.params import Rule, check_value, rng
 from stablegrasp.shapes import SOURCES
 from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
@@ -116,6 +117,10 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
             for source in SOURCES:
                 points = load_npy(objects_dir / oid / f"{source}.npy").T.astype(np.float64)
                 normals = load_npy(objects_dir / oid / f"{source}_normals.npy").T.astype(np.float64)
+                if not int(params["count"]) <= len(points):
+                    raise InputError("params.yaml", f"keypoints.count is {params['count']}, more "
+                                                    f"than the {len(points)} points of "
+                                                    f"{objects_dir / oid / source}.npy")
                 chosen = select_keypoints(points, normals, int(params["count"]), params["method"],
                                           rng(seed, "keypoints", oid, source),
                                           float(params["normal_weight"]))

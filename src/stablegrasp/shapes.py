@@ -18,6 +18,8 @@ from typing import Mapping
 import numpy as np
 import trimesh
 
+from stablegrasp.errors import InputError
+
 KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagonal_prism",
          "two_hemispheres")
 SOURCES = ("sampled", "stitched")
@@ -31,6 +33,17 @@ SIZE_NAMES = {
     "octagonal_prism": ("radius", "height"),
     "two_hemispheres": ("radius_large", "radius_ratio"),
 }
+
+
+def check_size_ranges(ranges: object) -> None:
+    """An InputError naming params.yaml unless ``generate.sizes`` (``ranges``) gives a range to
+    every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``')."""
+    for kind, names in SIZE_NAMES.items():
+        group = ranges.get(kind) if isinstance(ranges, Mapping) else None
+        missing = [name for name in names if not isinstance(group, Mapping) or name not in group]
+        if missing:
+            raise InputError("params.yaml", f"generate.sizes.{kind} must give a range [low, high] "
+                                            f"to {', '.join(names)}; {', '.join(missing)} missing")
 
 
 def draw_sizes(kind: str, ranges: Mapping[str, Mapping[str, list]], rng: np.random.Generator
