@@ -69,6 +69,20 @@ def test_unknown_backend_is_an_input_error(tmp_path):
                       label_group(backend="spark"))
 
 
+def test_unreachable_scheduler_is_an_input_error_and_writes_nothing(tmp_path):
+    import dask
+
+    from stablegrasp.errors import InputError
+
+    objects, keypoints = write_label_inputs(tmp_path / "data", per_kind=1)
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        with pytest.raises(InputError, match="^params.yaml: label.scheduler: no dask scheduler at "
+                                             "'tcp://127.0.0.1:9': "):
+            label_dataset(objects, keypoints, tmp_path / "labels", tmp_path / "label.json", None,
+                          label_group(backend="dask", scheduler="tcp://127.0.0.1:9"))
+    assert not (tmp_path / "labels").exists() and not (tmp_path / "label.json").exists()
+
+
 @pytest.mark.slow
 def test_two_process_ddp_on_gloo_trains_a_step(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [

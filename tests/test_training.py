@@ -100,6 +100,29 @@ def test_pretraining_asks_mkl_for_reproducible_results_unless_told_otherwise(mon
     assert reproducible_mkl() == "COMPATIBLE" == os.environ["MKL_CBWR"]
 
 
+@pytest.mark.parametrize("setting, problem", [
+    ({"accelerator": "bogus"}, "You selected an invalid accelerator name"),
+    ({"devices": 0}, "`Trainer(devices=0)` value is not a valid input"),
+    ({"strategy": "bogus"}, "You selected an invalid strategy name"),
+])
+def test_a_trainer_lightning_refuses_is_one_params_line_and_no_mlflow_run(tmp_path, setting,
+                                                                         problem):
+    import mlflow
+
+    paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
+    params = tiny_params(tmp_path)
+    params["train"].update(setting)
+    tp = TrainPaths(data=paths, models=tmp_path / "models", metrics=tmp_path / "train.json",
+                    figures=tmp_path / "fig")
+    with pytest.raises(InputError) as err:
+        train(params, tp)
+    assert str(err.value).startswith("params.yaml: train.accelerator, devices, num_nodes or "
+                                     f"strategy: {problem}") and "\n" not in str(err.value)
+    assert not (tmp_path / "models").exists()
+    mlflow.set_tracking_uri(params["train"]["mlflow_uri"])
+    assert mlflow.search_runs(search_all_experiments=True).empty
+
+
 def test_pretraining_on_fewer_than_two_clouds_is_a_params_error(tmp_path):
     paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
     params = tiny_params(tmp_path)

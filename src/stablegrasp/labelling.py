@@ -177,7 +177,11 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
 
     with contextlib.ExitStack() as stack:
         if scheduler:
-            client = stack.enter_context(Client(scheduler))
+            try:
+                client = stack.enter_context(Client(scheduler))
+            except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError
+                raise InputError("params.yaml", f"label.scheduler: no dask scheduler at "
+                                                f"{scheduler!r}: {str(exc).splitlines()[0]}") from None
         else:
             cluster = stack.enter_context(LocalCluster(n_workers=n_jobs, threads_per_worker=1,
                                                        dashboard_address=None))

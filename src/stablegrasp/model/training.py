@@ -22,9 +22,11 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
+from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 
+from stablegrasp.errors import InputError
 from stablegrasp.model.data import DataPaths, GraspDataModule, ObjectData, GraspDataset, collate
 from stablegrasp.model.l2g import L2G
 from stablegrasp.model.module import L2GModule, top_grasp_quality
@@ -165,16 +167,20 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     artifacts = (REPO_ROOT / tp["mlflow_artifacts"]).resolve().as_uri()
     logger = MLFlowLogger(experiment_name=tp["experiment"], tracking_uri=tracking_uri,
                           artifact_location=artifacts, log_model=True)
-    logger.log_hyperparams(flatten(params))
     history = History()
     with tempfile.TemporaryDirectory(prefix="l2g-ckpt-") as ckpt_dir:
         checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor=MONITOR[0],
                                      mode=MONITOR[1], save_top_k=1)
-        trainer = L.Trainer(max_epochs=tp["max_epochs"], accelerator=tp["accelerator"],
-                            devices=tp["devices"], num_nodes=tp["num_nodes"],
-                            strategy=tp["strategy"], deterministic=True, logger=logger,
-                            callbacks=[checkpoint, history], log_every_n_steps=1,
-                            fast_dev_run=fast_dev_run, enable_model_summary=False)
+        try:
+            trainer = L.Trainer(max_epochs=tp["max_epochs"], accelerator=tp["accelerator"],
+                                devices=tp["devices"], num_nodes=tp["num_nodes"],
+                                strategy=tp["strategy"], deterministic=True, logger=logger,
+                                callbacks=[checkpoint, history], log_every_n_steps=1,
+                                fast_dev_run=fast_dev_run, enable_model_summary=False)
+        except (MisconfigurationException, ValueError, TypeError) as exc:
+            raise InputError("params.yaml", "train.accelerator, devices, num_nodes or strategy: "
+                                            f"{str(exc).splitlines()[0]}") from None
+        logger.log_hyperparams(flatten(params))  # after the Trainer: a refused one logs no run
         trainer.fit(module, datamodule=data)
         best = checkpoint.best_model_path
         if best:
