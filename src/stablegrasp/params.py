@@ -188,9 +188,14 @@ def yaml_number(value: Any) -> Any:
     return value
 
 
+def finite_number(value: Any) -> bool:
+    """``value`` is a finite int or float (not a bool)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _in_bounds(value: Any, rule: Rule) -> bool:
-    """``value`` is a finite float within the rule's bounds."""
-    return isinstance(value, float) and math.isfinite(value) and (
+    """``value`` is a finite number within the rule's bounds."""
+    return finite_number(value) and (
         rule.least is None or (value > rule.least if rule.above else value >= rule.least)) and (
         rule.most is None or (value < rule.most if rule.below else value <= rule.most))
 

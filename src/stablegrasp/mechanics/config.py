@@ -8,10 +8,9 @@ constants below are the one place where the package's tolerances and precision k
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, Mapping
 
-from stablegrasp.params import yaml_number
+from stablegrasp.params import finite_number, yaml_number
 
 #: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
 #: or less: the domain D is flat and S = 0 exactly.
@@ -91,15 +90,11 @@ class StabilityConfig:
     n_directions: int = 2000
 
     def __post_init__(self) -> None:
-        def number(value: Any) -> bool:
-            return (isinstance(value, (int, float)) and not isinstance(value, bool)
-                    and math.isfinite(value))
-
         for name in ("mu", "torsion_k", "n_max", "f_ref", "g"):
             value = getattr(self, name)
-            if not (number(value) and value > 0):
+            if not (finite_number(value) and value > 0):
                 raise ValueError(f"StabilityConfig.{name} must be a positive number, got {value!r}")
-        if not (number(self.torsion_alpha) and self.torsion_alpha >= 1.0):
+        if not (finite_number(self.torsion_alpha) and self.torsion_alpha >= 1.0):
             raise ValueError("StabilityConfig.torsion_alpha must be a number of at least 1 "
                              f"(below 1 the contact set has no closed convex hull here), "
                              f"got {self.torsion_alpha!r}")
@@ -107,7 +102,7 @@ class StabilityConfig:
             if self.torque_length not in TORQUE_LENGTH_NAMES:
                 raise ValueError(f"StabilityConfig.torque_length must be a number or one of "
                                  f"{TORQUE_LENGTH_NAMES}, got {self.torque_length!r}")
-        elif not (number(self.torque_length) and self.torque_length > 0):
+        elif not (finite_number(self.torque_length) and self.torque_length > 0):
             raise ValueError(f"StabilityConfig.torque_length must be positive, got "
                              f"{self.torque_length!r}")
         if not isinstance(self.gravity, bool):

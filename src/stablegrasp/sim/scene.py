@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import math
 import os
 import sys
 import tempfile
@@ -58,7 +57,7 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
 from stablegrasp.labelling import config_from_params
-from stablegrasp.params import yaml_number
+from stablegrasp.params import finite_number, yaml_number
 from stablegrasp.shapes import mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -89,14 +88,9 @@ _POSITIVE = ("time_step", "carry_height", "approach_distance", "retreat_step", "
 KNOCK_SIDES = ("away", "near")
 
 
-def _finite(value: Any) -> bool:
-    """``value`` is a finite int or float (not a bool)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def _finite_pair(value: Any) -> bool:
     """``value`` is a tuple or list of two finite numbers."""
-    return isinstance(value, (tuple, list)) and len(value) == 2 and all(map(_finite, value))
+    return isinstance(value, (tuple, list)) and len(value) == 2 and all(map(finite_number, value))
 
 
 @dataclass(frozen=True)
@@ -143,15 +137,15 @@ class SimConfig:
         if not isinstance(self.cone_friction, bool):
             raise bad("cone_friction", "true or false")
         for name in _POSITIVE:
-            if not (_finite(getattr(self, name)) and getattr(self, name) > 0):
+            if not (finite_number(getattr(self, name)) and getattr(self, name) > 0):
                 raise bad(name, "a positive number")
         for name in ("max_retreat", "ramp_gap"):
-            if not (_finite(getattr(self, name)) and getattr(self, name) >= 0):
+            if not (finite_number(getattr(self, name)) and getattr(self, name) >= 0):
                 raise bad(name, "a number >= 0")
         for name in ("aim_along_axis", "aim_below"):
-            if not _finite(getattr(self, name)):
+            if not finite_number(getattr(self, name)):
                 raise bad(name, "a number")
-        if not (_finite(self.incline_deg) and 0 < self.incline_deg < 90):
+        if not (finite_number(self.incline_deg) and 0 < self.incline_deg < 90):
             raise bad("incline_deg", "a number of degrees between 0 and 90")
         if not _finite_pair(self.robot_offset):
             raise bad("robot_offset", "two numbers [x, y] (m)")
