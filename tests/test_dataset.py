@@ -164,3 +164,19 @@ def test_a_size_a_kind_needs_is_named_before_anything_is_written(tmp_path, kind,
                                          f".*; {missing}$"):
         dataset.generate_dataset(tmp_path / "objects", gen, 7, n_jobs=1)
     assert not (tmp_path / "objects").exists()
+
+
+@pytest.mark.parametrize("kind, sizes, across", [
+    ("sphere", {"radius": [0.015, 0.05]}, "100.0"),
+    ("rectangular_prism", {"lx": [0.02, 0.1], "ly": [0.09, 0.095], "lz": [0.03, 0.12]}, "95.0"),
+    ("octagonal_prism", {"radius": [0.015, 0.045], "height": [0.04, 0.12]}, "83.1"),
+])
+def test_objects_too_wide_for_the_hand_are_refused_before_anything_is_written(tmp_path, kind,
+                                                                              sizes, across):
+    gen = tiny_generate_params()
+    gen["sizes"][kind] = sizes
+    with pytest.raises(InputError, match=f"^params.yaml: generate.sizes.{kind} makes objects up to "
+                                         f"{across} mm across at their narrowest, more than the "
+                                         f"hand's 80 mm opening$"):
+        dataset.generate_dataset(tmp_path / "objects", gen, 7, n_jobs=1)
+    assert not (tmp_path / "objects").exists()

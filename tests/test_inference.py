@@ -99,9 +99,20 @@ def _bad_metadata(path):
     metadata_path(path).write_text('{"points": 10}')
 
 
+def _too_few_points(path):
+    meta = json.loads(metadata_path(path).read_text())
+    metadata_path(path).write_text(json.dumps({**meta, "points": 3}))
+
+
+def _no_points(path):
+    meta = json.loads(metadata_path(path).read_text())
+    metadata_path(path).write_text(json.dumps({"config": meta["config"]}))
+
+
 @pytest.mark.parametrize("spoil, needle", [
     (_corrupt, "state_dict"), (_pickle_object, "state_dict"), (_wrong_keys, "does not match"),
     (_no_metadata, "l2g.json"), (_bad_metadata, "config"),
+    (_too_few_points, "config needs clouds of at least"), (_no_points, "'points' must be"),
 ])
 def test_bad_model_files_are_one_line_input_errors(saved_model, spoil, needle):
     spoil(saved_model)

@@ -80,7 +80,7 @@ def test_bad_requests_are_refused():
     points, normals = sphere_cloud(40)
     with pytest.raises(ValueError, match="method"):
         keypoints.select_keypoints(points, normals, 10, "curvature", np.random.default_rng(0))
-    with pytest.raises(ValueError, match="cannot choose"):
+    with pytest.raises(ValueError, match="^count is 41, more than the 40 points$"):
         keypoints.select_keypoints(points, normals, 41, "fps", np.random.default_rng(0))
 
 

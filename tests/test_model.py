@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
 
-from helpers_model import box_cloud, write_dataset
+from helpers_model import TINY_MODEL as TINY, box_cloud, write_dataset
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import grasp_rotation
 from stablegrasp.model import L2G, denormalise, normalise, resample, split_objects
@@ -16,11 +18,6 @@ from stablegrasp.model.losses import (hand_frames, prediction_loss, rotation_ang
 from stablegrasp.model.targets import approach_angle, grasp_targets
 from stablegrasp.model.weights import (build_l2g, load_l2g, load_pretrained_encoder, load_state,
                                       save_state)
-
-#: A small network for fast tests (every part present, narrow).
-TINY = dict(candidates=12, neighbours=6, global_dim=64, global_widths=[16, 16, 32, 32],
-            local_widths=[8, 16, 24], local_rank=6, sampler_hidden=[64, 64], global_k=8)
-
 
 def unit_cloud(b: int, n: int, seed: int = 0) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
@@ -204,6 +201,47 @@ def test_a_network_config_it_cannot_build_is_one_line_naming_its_file(config, pr
     with pytest.raises(InputError) as err:
         build_l2g(config, "params.yaml", "train.model")
     assert str(err.value).startswith(f"params.yaml: {problem}") and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("change, problem", [
+    ({"feature_dim": 0}, "feature_dim must be an integer >= 1, got 0"),
+    ({"candidates": True}, "candidates must be an integer >= 1, got True"),
+    ({"local_k": 2.5}, "local_k must be an integer >= 1, got 2.5"),
+    ({"local_blocks": 0}, "local_blocks must be an integer >= 1, got 0"),
+    ({"local_widths": []}, "local_widths must be a non-empty list of integers >= 1, got []"),
+    ({"global_widths": [16, -3]}, "global_widths must be a non-empty list of integers >= 1, "
+                                  "got [16, -3]"),
+    ({"sampler_hidden": "64"}, "sampler_hidden must be a non-empty list of integers >= 1, got '64'"),
+    ({"initial_temperature": float("nan")}, "initial_temperature must be a finite number, got nan"),
+    ({"global_points": -1}, "global_points must be an integer >= 0, got -1"),
+    ({"global_points": 8}, "global_points (8) must be 0 (all) or more than global_k (8)"),
+])
+def test_the_network_refuses_sizes_it_would_build_wrong_or_fail_on_later(change, problem):
+    """Each of these built a network before (a zero-width layer, a NaN temperature) or failed
+    only in its first forward pass."""
+    with pytest.raises(ValueError) as err:
+        L2G(**{**TINY, **change})
+    assert str(err.value) == problem
+    with pytest.raises(InputError, match=f"^params.yaml: train.model is not a valid network "
+                                         f"config: {re.escape(problem)}$"):
+        build_l2g({**TINY, **change}, "params.yaml", "train.model")
+
+
+def test_a_network_for_more_points_than_the_clouds_have_is_one_line():
+    net = L2G(**{**TINY, "projection_neighbours": 7})
+    fewest = TINY["global_k"] + 1  # k neighbours besides the point; more than the others
+    assert net.fewest_points == fewest == 9
+    for mode in (net.train, net.eval):  # training projects onto 7 points, inference snaps to 1
+        mode()
+        assert net(unit_cloud(2, fewest))["c1"].shape == (2, TINY["candidates"], 3)
+        # On k points a point would be its own k-th neighbour without a word; on fewer, torch fails.
+        with pytest.raises(RuntimeError):
+            net(unit_cloud(2, TINY["global_k"] - 1))
+    config = {**TINY, "projection_neighbours": 12}
+    assert build_l2g(config, "params.yaml", "train.model", 12).fewest_points == 12
+    with pytest.raises(InputError, match="^params.yaml: train.model needs clouds of at least 12 "
+                                         "points \\(its neighbour counts\\); these have 11$"):
+        build_l2g(config, "params.yaml", "train.model", 11)
 
 
 def test_normalise_resample_round_trip():

@@ -12,7 +12,6 @@ from stablegrasp import shapes
 
 GEN = tiny_generate_params()
 SUBDIV, SECTIONS = GEN["mesh"]["sphere_subdivisions"], GEN["mesh"]["sections"]
-PANDA_OPENING = 0.08
 
 
 def _mesh(kind: str, seed: int = 0, yaw: float = 0.7) -> tuple[dict, trimesh.Trimesh]:
@@ -20,8 +19,8 @@ def _mesh(kind: str, seed: int = 0, yaw: float = 0.7) -> tuple[dict, trimesh.Tri
     return sizes, shapes.build_mesh(kind, sizes, yaw, SUBDIV, SECTIONS)
 
 
-def _narrowest_horizontal_width(mesh: trimesh.Trimesh) -> float:
-    angles = np.linspace(0.0, np.pi, 360, endpoint=False)
+def _narrowest_horizontal_width(mesh: trimesh.Trimesh, directions: int = 360) -> float:
+    angles = np.linspace(0.0, np.pi, directions, endpoint=False)
     dirs = np.column_stack([np.cos(angles), np.sin(angles)])
     proj = mesh.vertices[:, :2] @ dirs.T
     return float(np.min(proj.max(axis=0) - proj.min(axis=0)))
@@ -65,7 +64,18 @@ def test_the_largest_object_of_each_kind_fits_the_panda_hand(kind):
     if kind == "two_hemispheres":
         largest["radius_small"] = largest["radius_large"] * largest["radius_ratio"]
     mesh = shapes.build_mesh(kind, largest, 0.3, SUBDIV, SECTIONS)
-    assert _narrowest_horizontal_width(mesh) <= PANDA_OPENING
+    assert _narrowest_horizontal_width(mesh) <= shapes.HAND_OPENING
+    shapes.check_size_ranges(GEN["sizes"])
+
+
+@pytest.mark.parametrize("kind", shapes.KINDS)
+def test_narrowest_width_is_the_meshes(kind):
+    """The formula the size check uses, against the mesh measured over 3600 directions (the
+    64-gons and the icosphere are a little narrower than their circles: within 0.6 %)."""
+    for seed in range(5):
+        sizes, mesh = _mesh(kind, seed=seed, yaw=0.3 * seed)
+        measured = _narrowest_horizontal_width(mesh, directions=3600)
+        assert measured == pytest.approx(shapes.narrowest_width(kind, sizes), rel=6e-3)
 
 
 def test_volumes_match_the_formulas():

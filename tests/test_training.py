@@ -123,6 +123,25 @@ def test_a_trainer_lightning_refuses_is_one_params_line_and_no_mlflow_run(tmp_pa
     assert mlflow.search_runs(search_all_experiments=True).empty
 
 
+@pytest.mark.parametrize("uri, problem", [
+    ("bogus://store", "Model registry functionality is unavailable; got unsupported URI"),
+    ("{tmp}/mlruns", "The filesystem tracking backend (e.g., './mlruns') is in maintenance mode"),
+])
+def test_a_tracking_store_mlflow_refuses_is_one_params_line(tmp_path, monkeypatch, uri, problem):
+    monkeypatch.delenv("MLFLOW_ALLOW_FILE_STORE", raising=False)
+    uri = uri.format(tmp=tmp_path)
+    paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
+    params = tiny_params(tmp_path)
+    params["train"]["mlflow_uri"] = uri
+    tp = TrainPaths(data=paths, models=tmp_path / "models", metrics=tmp_path / "train.json",
+                    figures=tmp_path / "fig")
+    with pytest.raises(InputError) as err:
+        train(params, tp)
+    assert str(err.value).startswith(f"params.yaml: train.mlflow_uri {uri!r}: {problem}")
+    assert "\n" not in str(err.value) and not (tmp_path / "models").exists()
+    assert not (tmp_path / "mlruns").exists()
+
+
 def test_pretraining_on_fewer_than_two_clouds_is_a_params_error(tmp_path):
     paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
     params = tiny_params(tmp_path)

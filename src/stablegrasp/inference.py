@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import pickle
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -33,10 +31,9 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
 from stablegrasp.model import denormalise, normalise, resample
 from stablegrasp.model.deco import inference_kernels
-from stablegrasp.model.weights import build_l2g
+from stablegrasp.model.weights import load_l2g
 from stablegrasp.params import REPO_ROOT, load_params, rng
 from stablegrasp.refinement import RefinementConfig, check_candidates
-from stablegrasp.storage import load_json
 
 #: The model this checkout's pipeline trains (stage ``train``).
 DEFAULT_MODEL = REPO_ROOT / "models" / "l2g.pt"
@@ -96,24 +93,10 @@ class Predictor:
         meta_file = metadata_path(path)
         if not meta_file.is_file():
             raise InputError(meta_file, "no such file: a model needs its l2g.json beside it")
-        meta = load_json(meta_file)
-        config = meta.get("config") if isinstance(meta, dict) else None
-        if not isinstance(config, dict):
-            raise InputError(meta_file, "expected a JSON object with a 'config' object")
-        points = meta.get("points", DEFAULT_POINTS)
-        if not isinstance(points, int) or isinstance(points, bool) or points < 1:
-            raise InputError(meta_file, f"'points' must be a positive integer, not {points!r}")
-        net = build_l2g(config, meta_file, "config")
-        state = _load_state_dict(path)
-        try:
-            net.load_state_dict(state, strict=True)
-        except RuntimeError as exc:
-            first = str(exc).strip().splitlines()
-            raise InputError(path, f"does not match the network of {meta_file.name}: "
-                                   f"{' '.join(first[1:3]) or first[0]}") from None
+        net, meta = load_l2g(path, meta_file)
         params = load_params() if params is None else params
         seed = int(params["base"]["seed"]) if seed is None else seed
-        return cls(net=net, points=points, seed=seed,
+        return cls(net=net, points=meta["points"], seed=seed,
                    refinement=RefinementConfig.from_params(params))
 
     def predict(self, points: np.ndarray, top: int | None = 5, refine: bool | None = None
@@ -200,16 +183,3 @@ def validate_cloud(points: np.ndarray) -> np.ndarray:
     if np.ptp(cloud, axis=0).max() <= DEGENERATE:
         raise InputError(None, "the cloud's points all coincide")
     return cloud
-
-
-def _load_state_dict(path: Path) -> dict:
-    """The state dict at ``path``, read with ``weights_only=True`` (never unpickling code)."""
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
-            zipfile.BadZipFile) as exc:
-        problem = " ".join(str(exc).split())[:200] or type(exc).__name__
-        raise InputError(path, f"not a readable PyTorch state_dict ({problem})") from None
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise InputError(path, "not a state_dict: expected a mapping of names to tensors")
-    return state

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import Rule, check_value, rng
+from stablegrasp.params import rng
 from stablegrasp.shapes import SOURCES
 from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
 
@@ -75,6 +75,17 @@ def consistent_normals(points: np.ndarray, normals: np.ndarray,
     return np.einsum("ij,ij->i", mean, normals) > 0
 
 
+def check_request(count: int, method: str, n: int | None = None) -> None:
+    """A ValueError, worded for the ``keypoints`` params, unless ``method`` is one of
+    :data:`METHODS` and ``count`` is positive and (given ``n``) at most a cloud's ``n`` points."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if count < 1:
+        raise ValueError(f"count must be positive, got {count}")
+    if n is not None and count > n:
+        raise ValueError(f"count is {count}, more than the {n} points")
+
+
 def select_keypoints(points: np.ndarray, normals: np.ndarray, count: int, method: str,
                      rng: np.random.Generator,
                      normal_weight: float = DEFAULT_NORMAL_WEIGHT) -> np.ndarray:
@@ -87,10 +98,7 @@ def select_keypoints(points: np.ndarray, normals: np.ndarray, count: int, method
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
     n = len(points)
-    if method not in METHODS:
-        raise ValueError(f"unknown keypoint method {method!r}; expected one of {METHODS}")
-    if not 0 < count <= n:
-        raise ValueError(f"cannot choose {count} keypoints from {n} points")
+    check_request(count, method, n)
     candidates = np.flatnonzero(consistent_normals(points, normals))
     if len(candidates) < count:
         candidates = np.arange(n)
@@ -107,7 +115,11 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
                       seed: int, metrics_path: str | Path | None = None) -> dict:
     """Write ``data/keypoints/`` (``out_dir``, replaced atomically) for every object of
     ``objects_dir`` and both sources, from the ``keypoints`` params group; returns the metrics."""
-    check_value("keypoints.method", params["method"], Rule("choice", choices=METHODS), "params.yaml")
+    count, method = int(params["count"]), params["method"]
+    try:
+        check_request(count, method)
+    except ValueError as exc:
+        raise InputError("params.yaml", f"keypoints.{exc}") from None
     start = time.perf_counter()
     objects_dir = Path(objects_dir)
     index = load_json(objects_dir / "index.json")["objects"]
@@ -117,18 +129,19 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
             for source in SOURCES:
                 points = load_npy(objects_dir / oid / f"{source}.npy").T.astype(np.float64)
                 normals = load_npy(objects_dir / oid / f"{source}_normals.npy").T.astype(np.float64)
-                if not int(params["count"]) <= len(points):
-                    raise InputError("params.yaml", f"keypoints.count is {params['count']}, more "
-                                                    f"than the {len(points)} points of "
-                                                    f"{objects_dir / oid / source}.npy")
-                chosen = select_keypoints(points, normals, int(params["count"]), params["method"],
+                try:
+                    check_request(count, method, len(points))
+                except ValueError as exc:
+                    raise InputError("params.yaml", f"keypoints.{exc} of "
+                                                    f"{objects_dir / oid / source}.npy") from None
+                chosen = select_keypoints(points, normals, count, method,
                                           rng(seed, "keypoints", oid, source),
                                           float(params["normal_weight"]))
                 keys = np.hstack([points[chosen], normals[chosen]]).T.astype(np.float32)
                 save_npy(tmp / oid / f"{source}.npy", keys)
                 save_npy(tmp / oid / f"{source}_index.npy", chosen)
-    metrics = {"objects": len(index), "sources": list(SOURCES), "count": int(params["count"]),
-               "method": params["method"], "seconds": round(time.perf_counter() - start, 2)}
+    metrics = {"objects": len(index), "sources": list(SOURCES), "count": count, "method": method,
+               "seconds": round(time.perf_counter() - start, 2)}
     if metrics_path is not None:
         save_json(metrics_path, metrics)
     return metrics

@@ -166,8 +166,7 @@ def checked_count(key: str, value: Any, least: int, path: str | Path) -> int:
     """``value`` if it is an integer at or above ``least`` (an ``n_jobs`` may also be joblib's
     -1), else an InputError naming ``path`` and the dotted ``key``."""
     jobs = key.rpartition(".")[2] == "n_jobs"
-    if isinstance(value, int) and not isinstance(value, bool) and (
-            value >= least or (jobs and value == -1)):
+    if integer(value) and (value >= least or (jobs and value == -1)):
         return value
     raise InputError(path, f"{key} must be an integer >= {least}"
                            f"{' (or -1: every core)' if jobs else ''}, got {value!r}")
@@ -186,6 +185,11 @@ def yaml_number(value: Any) -> Any:
         except ValueError:
             pass
     return value
+
+
+def integer(value: Any) -> bool:
+    """``value`` is an int (not a bool)."""
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def finite_number(value: Any) -> bool:

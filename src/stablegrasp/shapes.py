@@ -8,7 +8,8 @@ two-hemisphere object on their lowest point (the large dome down, the small dome
 ring of the large flat face is exposed and the object is not convex). Every mesh is watertight.
 
 Sizes are drawn uniformly from the ranges of ``params.yaml`` (``generate.sizes``); every range
-keeps at least one horizontal width within the Franka Panda hand's opening (at most 0.08 m).
+must keep the object's narrowest horizontal width within the Franka Panda hand's opening
+(:data:`HAND_OPENING`), so that the simulation can grasp every object.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagon
          "two_hemispheres")
 SOURCES = ("sampled", "stitched")
 
+#: The Franka Panda hand's full opening, m (each finger travels half of it).
+HAND_OPENING = 0.08
+
 #: The size names each kind draws from ``generate.sizes`` (metres, except the ratio).
 SIZE_NAMES = {
     "sphere": ("radius",),
@@ -35,15 +39,38 @@ SIZE_NAMES = {
 }
 
 
+def narrowest_width(kind: str, sizes: Mapping[str, float]) -> float:
+    """The object's narrowest horizontal width (m), across which two fingers can close on it
+    (the prisms' across flats, polygons of :func:`canonical_mesh` taken as exact)."""
+    if kind in ("sphere", "cylinder"):
+        return 2.0 * sizes["radius"]
+    if kind == "triangular_prism":
+        return sizes["side"] * np.sqrt(3.0) / 2.0
+    if kind == "rectangular_prism":
+        return min(sizes["lx"], sizes["ly"])
+    if kind == "octagonal_prism":
+        return 2.0 * sizes["radius"] * np.cos(np.pi / 8.0)
+    if kind == "two_hemispheres":
+        return 2.0 * sizes["radius_large"]
+    raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
+
+
 def check_size_ranges(ranges: object) -> None:
     """An InputError naming params.yaml unless ``generate.sizes`` (``ranges``) gives a range to
-    every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``')."""
+    every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'), and
+    the largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
     for kind, names in SIZE_NAMES.items():
         group = ranges.get(kind) if isinstance(ranges, Mapping) else None
         missing = [name for name in names if not isinstance(group, Mapping) or name not in group]
         if missing:
             raise InputError("params.yaml", f"generate.sizes.{kind} must give a range [low, high] "
                                             f"to {', '.join(names)}; {', '.join(missing)} missing")
+        widest = narrowest_width(kind, {name: float(group[name][1]) for name in names})
+        if widest > HAND_OPENING:
+            raise InputError("params.yaml", f"generate.sizes.{kind} makes objects up to "
+                                            f"{widest * 1000:.1f} mm across at their narrowest, "
+                                            f"more than the hand's {HAND_OPENING * 1000:.0f} mm "
+                                            f"opening")
 
 
 def draw_sizes(kind: str, ranges: Mapping[str, Mapping[str, list]], rng: np.random.Generator

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 import torch
@@ -28,12 +28,28 @@ from numba import njit
 from scipy.spatial import cKDTree
 from torch import nn
 
+from stablegrasp.params import integer
 #: LeakyReLU slope of DeCo and DGCNN.
 LEAKY_SLOPE = 0.2
 #: Width of the exponential damping of graph-conv messages, exp(-|e|^2 / EDGE_DAMPING).
 EDGE_DAMPING = 10.0
 #: How the encoder's neighbour graphs are built (see the module docstring).
 GRAPHS = ("static", "dynamic")
+
+
+def require_sizes(least: int = 1, **sizes: Any) -> None:
+    """A ValueError naming the first of ``sizes`` that is not an integer >= ``least``."""
+    for name, value in sizes.items():
+        if not (integer(value) and value >= least):
+            raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+
+
+def require_widths(**widths: Any) -> None:
+    """A ValueError naming the first of ``widths`` that is not a non-empty list of layer widths."""
+    for name, value in widths.items():
+        if not (isinstance(value, (list, tuple)) and value
+                and all(integer(w) and w >= 1 for w in value)):
+            raise ValueError(f"{name} must be a non-empty list of integers >= 1, got {value!r}")
 
 
 #: Inside :func:`inference_kernels`: compiled paths for the encoder at inference.
@@ -280,6 +296,13 @@ class DeCoEncoder(nn.Module):
         super().__init__()
         if graph not in GRAPHS:
             raise ValueError(f"graph must be one of {GRAPHS}, not {graph!r}")
+        require_widths(local_widths=local_widths, global_widths=global_widths)
+        require_sizes(feature_dim=feature_dim, local_blocks=local_blocks, local_k=local_k,
+                      local_rank=local_rank, global_k=global_k, global_dim=global_dim)
+        require_sizes(0, global_points=global_points)
+        if 0 < global_points <= global_k:
+            raise ValueError(f"global_points ({global_points}) must be 0 (all) or more than "
+                             f"global_k ({global_k})")
         self.graph = graph
         self.global_points = global_points
         self.local = LocalBranch(tuple(local_widths), local_blocks, 3, local_k, local_rank)
@@ -289,6 +312,11 @@ class DeCoEncoder(nn.Module):
         self.act = nn.LeakyReLU(LEAKY_SLOPE)
         self.feature_dim = feature_dim
         self.global_dim = global_dim
+
+    @property
+    def fewest_points(self) -> int:
+        """The smallest cloud the encoder takes: each branch's k neighbours besides the point."""
+        return max(self.local.k, self.glob.k) + 1
 
     def local_features(self, points: torch.Tensor) -> torch.Tensor:
         """The local branch on points (B, N, 3): (B, N, local width)."""

@@ -16,7 +16,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from stablegrasp.model.deco import DeCoEncoder, gather, knn
+from stablegrasp.model.deco import DeCoEncoder, gather, knn, require_sizes, require_widths
+from stablegrasp.params import finite_number
 
 #: Floor of the soft projection's sigma (SampleNet / L2G).
 MIN_SIGMA = 0.01
@@ -123,14 +124,25 @@ class L2G(nn.Module):
                  global_widths: tuple[int, ...] = (64, 64, 128, 256), global_k: int = 24,
                  global_dim: int = 1024, graph: str = "static", global_points: int = 0):
         super().__init__()
-        self.encoder = DeCoEncoder(feature_dim, tuple(local_widths), local_blocks, local_k,
-                                   local_rank, tuple(global_widths), global_k, global_dim, graph,
-                                   global_points)
+        require_sizes(candidates=candidates, neighbours=neighbours,
+                      projection_neighbours=projection_neighbours)
+        require_widths(sampler_hidden=sampler_hidden)
+        if not finite_number(initial_temperature):
+            raise ValueError(f"initial_temperature must be a finite number, "
+                             f"got {initial_temperature!r}")
+        self.encoder = DeCoEncoder(feature_dim, local_widths, local_blocks, local_k, local_rank,
+                                   global_widths, global_k, global_dim, graph, global_points)
         self.sampler = ContactSampler(feature_dim + global_dim, candidates, tuple(sampler_hidden),
                                       projection_neighbours, initial_temperature)
         self.regressor = GraspRegressor(feature_dim, neighbours)
         self.classifier = GraspClassifier(feature_dim, neighbours)
         self.neighbours = neighbours
+
+    @property
+    def fewest_points(self) -> int:
+        """The smallest cloud the network takes (its encoder's, and every contact's neighbours)."""
+        return max(self.encoder.fewest_points, self.neighbours,
+                   self.sampler.projection_neighbours)
 
     def encode(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """points (B, N, 3) -> features (B, N, F), global (B, G), generated contacts (B, M, 3)."""

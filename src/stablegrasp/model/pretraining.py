@@ -110,7 +110,7 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
         raise InputError("params.yaml", f"pretraining contrasts clouds in batches of two or more, "
                                         f"but pretrain.max_objects and train.split leave "
                                         f"{len(clouds)} training cloud")
-    net = build_l2g(tp["model"], "params.yaml", "train.model")
+    net = build_l2g(tp["model"], "params.yaml", "train.model", clouds.shape[1])
     encoder = net.encoder.train()
     denoise = DenoiseHead(encoder.local.width)
     contrast = ContrastHead(encoder.global_dim)

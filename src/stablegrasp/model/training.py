@@ -11,13 +11,14 @@ metrics, the checkpoint and the final model (with a signature, registered under
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import lightning as L
 import numpy as np
@@ -65,13 +66,27 @@ def flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def resolve_tracking_uri(uri: str, root: Path = REPO_ROOT) -> str:
-    """A relative ``sqlite:///file`` or plain path taken from the repository root."""
+    """A relative ``sqlite:///file`` or plain path taken from the repository root (MLflow 3
+    refuses a plain path, its file store, unless ``MLFLOW_ALLOW_FILE_STORE=true``)."""
     prefix = "sqlite:///"
     if uri.startswith(prefix) and not uri[len(prefix):].startswith("/"):
         return prefix + str((root / uri[len(prefix):]).resolve())
     if "://" not in uri and not Path(uri).is_absolute():
         return str((root / uri).resolve())
     return uri
+
+
+@contextlib.contextmanager
+def store_errors(uri: str) -> Iterator[None]:
+    """Inside the block, MLflow's refusal of the tracking store is one line naming
+    ``train.mlflow_uri``."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        yield
+    except MlflowException as exc:
+        raise InputError("params.yaml", f"train.mlflow_uri {uri!r}: "
+                                        f"{str(exc).strip().splitlines()[0]}") from None
 
 
 class History(Callback):
@@ -156,7 +171,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     data.setup()
     points = int(data.objects["train"][0].points.shape[0])
     config = dict(tp["model"])
-    net = build_l2g(config, "params.yaml", "train.model")
+    net = build_l2g(config, "params.yaml", "train.model", points)
     if tp["pretrained"]:
         load_pretrained_encoder(net, paths.pretrained)
     module = L2GModule(net, lr=float(tp["lr"]), weight_decay=float(tp["weight_decay"]),
@@ -165,8 +180,9 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
                        match_radius=float(tp["match_radius"]))
     tracking_uri = resolve_tracking_uri(tp["mlflow_uri"])
     artifacts = (REPO_ROOT / tp["mlflow_artifacts"]).resolve().as_uri()
-    logger = MLFlowLogger(experiment_name=tp["experiment"], tracking_uri=tracking_uri,
-                          artifact_location=artifacts, log_model=True)
+    with store_errors(tp["mlflow_uri"]):  # a scheme MLflow has no store for
+        logger = MLFlowLogger(experiment_name=tp["experiment"], tracking_uri=tracking_uri,
+                              artifact_location=artifacts, log_model=True)
     history = History()
     with tempfile.TemporaryDirectory(prefix="l2g-ckpt-") as ckpt_dir:
         checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor=MONITOR[0],
@@ -180,7 +196,8 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
         except (MisconfigurationException, ValueError, TypeError) as exc:
             raise InputError("params.yaml", "train.accelerator, devices, num_nodes or strategy: "
                                             f"{str(exc).splitlines()[0]}") from None
-        logger.log_hyperparams(flatten(params))  # after the Trainer: a refused one logs no run
+        with store_errors(tp["mlflow_uri"]):  # the store refuses (a file store) or is away
+            logger.log_hyperparams(flatten(params))  # after the Trainer: a refused one logs no run
         trainer.fit(module, datamodule=data)
         best = checkpoint.best_model_path
         if best:

@@ -14,6 +14,7 @@ import torch
 
 from stablegrasp.errors import InputError
 from stablegrasp.model.l2g import L2G
+from stablegrasp.params import integer
 from stablegrasp.storage import atomic_path, load_json
 
 
@@ -26,42 +27,53 @@ def save_state(state: dict[str, torch.Tensor], path: str | Path) -> None:
 
 
 def load_state(path: str | Path) -> dict[str, torch.Tensor]:
-    """A state dict read with ``weights_only=True``; any failure is an :class:`InputError`."""
+    """A state dict read with ``weights_only=True`` (never unpickling code); any failure is an
+    :class:`InputError` naming ``path``."""
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
     except FileNotFoundError:
         raise InputError(path, "no such file") from None
     except Exception as exc:  # torch raises many types for a corrupt or foreign file
-        raise InputError(path, f"not a weights-only torch file: {str(exc).splitlines()[0]}") from None
+        problem = " ".join(str(exc).split())[:200] or type(exc).__name__
+        raise InputError(path, f"not a readable PyTorch state_dict ({problem})") from None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise InputError(path, "expected a state dict of tensors")
+        raise InputError(path, "not a state_dict: expected a mapping of names to tensors")
     return state
 
 
-def build_l2g(config: Any, source: str | Path, what: str) -> L2G:
-    """``L2G(**config)``; a config it cannot take is an InputError naming ``source``: ``what``
-    (e.g. "train.model") and the network's own complaint."""
+def build_l2g(config: Any, source: str | Path, what: str, points: int | None = None) -> L2G:
+    """``L2G(**config)`` for clouds of ``points`` points; a config it cannot take, or that needs
+    more points, is an InputError naming ``source``: ``what`` (e.g. "train.model") and the
+    network's own complaint."""
     if not isinstance(config, dict):
         raise InputError(source, f"{what} must be a mapping of L2G's arguments, got {config!r}")
     try:
-        return L2G(**config)
+        net = L2G(**config)
     except (TypeError, ValueError, RuntimeError) as exc:
         raise InputError(source, f"{what} is not a valid network config: "
                                  f"{str(exc).splitlines()[0]}") from None
+    if points is not None and points < net.fewest_points:
+        raise InputError(source, f"{what} needs clouds of at least {net.fewest_points} points "
+                                 f"(its neighbour counts); these have {points}")
+    return net
 
 
 def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]]:
-    """The trained network in eval mode and its ``l2g.json`` (``config``, ``points``, ``params``)."""
+    """The trained network in eval mode and its ``l2g.json`` (``config``, ``points``, ``params``);
+    a missing, corrupt or mismatched file is an :class:`InputError` naming it."""
     info = load_json(meta)
     if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
-        raise InputError(meta, "expected {\"config\": {...}, \"points\": n, ...}")
-    net = build_l2g(info["config"], meta, "config")
+        raise InputError(meta, "expected a JSON object with a 'config' object")
+    points = info.get("points")
+    if not (integer(points) and points >= 1):
+        raise InputError(meta, f"'points' must be a positive integer, not {points!r}")
+    net = build_l2g(info["config"], meta, "config", points)
     try:
         net.load_state_dict(load_state(weights))
-    except (TypeError, RuntimeError, ValueError) as exc:
-        if isinstance(exc, InputError):
-            raise
-        raise InputError(weights, f"does not fit {meta}: {str(exc).splitlines()[0]}") from None
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()
+        raise InputError(weights, f"does not match the network of {Path(meta).name}: "
+                                  f"{' '.join(first[1:3]) or first[0]}") from None
     return net.eval(), info
 
 

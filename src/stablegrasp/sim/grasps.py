@@ -29,13 +29,10 @@ import numpy as np
 import trimesh
 
 from stablegrasp.surface import snap_pair
-from stablegrasp.sim.robot import WIDTH_MARGIN
-from stablegrasp.sim.scene import FINGER_OPEN
+from stablegrasp.sim.robot import MAX_WIDTH
 
 #: Horizontal directions (over half a turn) searched for the narrowest width.
 INTUITIVE_DIRECTIONS = 180
-#: The widest pair the hand can take, m.
-MAX_WIDTH = 2 * FINGER_OPEN - WIDTH_MARGIN
 #: The narrowest pair drawn as an S = 0 grasp, m: narrower, both contacts fall on one pad.
 ZERO_MIN_WIDTH = 0.01
 

@@ -43,6 +43,8 @@ IK_REFINE_ROUNDS = 4
 CLEARANCE = 0.0005
 #: The grasp must be narrower than the open hand by this much (m).
 WIDTH_MARGIN = 0.004
+#: The widest pair the hand can take, m.
+MAX_WIDTH = 2 * FINGER_OPEN - WIDTH_MARGIN
 #: The fingers close at most this fast (m/s).
 FINGER_SPEED = 0.1
 #: The hand turned half a turn about the approach axis: the same two-finger grasp.
@@ -146,7 +148,7 @@ def plan_grasp(world: World, center: np.ndarray, rotation: np.ndarray, width: fl
     when the first is unreachable. None when the grasp is too wide, unreachable, or touches with
     anything but the pads. Teleports the arm: call it before the first simulation step.
     """
-    if width > 2 * FINGER_OPEN - WIDTH_MARGIN:
+    if width > MAX_WIDTH:
         return None
     approach = rotation[:, 2]
     steps = int(round(config.max_retreat / config.retreat_step)) if config.retreat_step > 0 else 0

@@ -58,7 +58,7 @@ from scipy.spatial.transform import Rotation
 from stablegrasp.errors import InputError
 from stablegrasp.labelling import config_from_params
 from stablegrasp.params import finite_number, yaml_number
-from stablegrasp.shapes import mass_properties
+from stablegrasp.shapes import HAND_OPENING, mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
 CONVEX_VOLUME_RATIO = 0.995
@@ -71,8 +71,8 @@ ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
 FINGER_JOINTS = (9, 10)
 HAND_LINK = 8
 GRASP_LINK = 11
-#: Finger opening per finger at rest, m (the Panda opens 0.08 m in all).
-FINGER_OPEN = 0.04
+#: Finger opening per finger at rest, m (half the hand's opening).
+FINGER_OPEN = HAND_OPENING / 2
 #: The rest pose the null-space IK is pulled towards (elbow up, hand down).
 REST_POSE = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 #: ``panda_grasptarget`` in the grasp frame: its y closes (grasp X), its z points from the palm to
