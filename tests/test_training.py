@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 
 import lightning as L
@@ -127,7 +128,8 @@ def test_a_trainer_lightning_refuses_is_one_params_line_and_no_mlflow_run(tmp_pa
     ("bogus://store", "Model registry functionality is unavailable; got unsupported URI"),
     ("{tmp}/mlruns", "The filesystem tracking backend (e.g., './mlruns') is in maintenance mode"),
 ])
-def test_a_tracking_store_mlflow_refuses_is_one_params_line(tmp_path, monkeypatch, uri, problem):
+def test_a_tracking_store_mlflow_refuses_is_one_params_line(tmp_path, monkeypatch, caplog, uri,
+                                                            problem):
     monkeypatch.delenv("MLFLOW_ALLOW_FILE_STORE", raising=False)
     uri = uri.format(tmp=tmp_path)
     paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
@@ -140,6 +142,7 @@ def test_a_tracking_store_mlflow_refuses_is_one_params_line(tmp_path, monkeypatc
     assert str(err.value).startswith(f"params.yaml: train.mlflow_uri {uri!r}: {problem}")
     assert "\n" not in str(err.value) and not (tmp_path / "models").exists()
     assert not (tmp_path / "mlruns").exists()
+    assert not [r for r in caplog.records if r.levelno >= logging.INFO]  # no "Seed set to" either
 
 
 def test_pretraining_on_fewer_than_two_clouds_is_a_params_error(tmp_path):

@@ -165,7 +165,8 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     tp = params["train"]
     torch.set_num_threads(int(tp["threads"]) or os.cpu_count() or 1)
     torch.set_flush_denormal(True)  # subnormal floats are many times slower on a CPU
-    L.seed_everything(int_seed(params["base"]["seed"], "train"), workers=True)
+    # verbose=False: Lightning's "Seed set to ..." line would precede a bad-input error's one line
+    L.seed_everything(int_seed(params["base"]["seed"], "train"), workers=True, verbose=False)
     started = time.perf_counter()
     data = GraspDataModule(params, paths.data)
     data.setup()
