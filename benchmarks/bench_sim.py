@@ -2,10 +2,11 @@
 
     .venv/bin/python benchmarks/bench_sim.py [--repeats 5]
 
-Times :func:`stablegrasp.sim.trial.run_trial` (a fresh DIRECT world, plan, approach, close,
-carry, ball) and :func:`stablegrasp.sim.critical_mass.critical_mass` at the defaults of
-``params.yaml`` on Fig. 10's box 1 grasped across its longer side; prints medians as JSON. The
-``simulate`` stage costs about (its grasps) x (bisection) / n_jobs.
+Times :func:`stablegrasp.sim.trial.run_trial` (plan, approach, close, carry, then the ball in a
+fresh world restored to the held state) and :func:`stablegrasp.sim.critical_mass.critical_mass`
+at the defaults of ``params.yaml`` on Fig. 10's box 1 grasped across its longer side; prints
+medians as JSON. The baseline is a bisection that grasps and carries anew for every trial:
+(its trials) x (one trial). The ``simulate`` stage costs about (its grasps) x (bisection) / n_jobs.
 """
 
 from __future__ import annotations
@@ -44,8 +45,11 @@ def main() -> None:
         start = time.perf_counter()
         trials = critical_mass(obj, grasp, config).trials
         bisection.append(time.perf_counter() - start)
-    print(json.dumps({"trial_s": statistics.median(trial), "bisection_s": statistics.median(bisection),
-                      "trials_per_bisection": trials, "repeats": args.repeats}, indent=2))
+    trial_s, bisection_s = statistics.median(trial), statistics.median(bisection)
+    print(json.dumps({"trial_s": trial_s, "bisection_s": bisection_s,
+                      "trials_per_bisection": trials, "carry_every_trial_s": trials * trial_s,
+                      "speedup": trials * trial_s / bisection_s, "repeats": args.repeats},
+                     indent=2))
 
 
 if __name__ == "__main__":

@@ -5,8 +5,8 @@ import pytest
 import yaml
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import (PARAMS_FILE, RULES, choice_rules, find_root, int_seed, values_at,
-                                load_params, rng)
+from stablegrasp.params import (ORDERS, PARAMS_FILE, RULES, choice_rules, find_root, int_seed,
+                                values_at, load_params, rng)
 
 
 def test_streams_are_repeatable_and_independent():
@@ -101,10 +101,22 @@ def test_a_value_the_stages_read_unchecked_is_checked_when_read(tmp_path, key, v
     assert "\n" not in str(err.value)
 
 
+def test_values_that_must_come_in_order_are_checked_together(tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(_with("train.negative_ratio", 0.95)))
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value) == (f"{path}: train.negative_ratio (0.95) must not exceed "
+                              "train.positive_ratio (0.9): a pair would be both a positive and a "
+                              "negative")
+    path.write_text(yaml.safe_dump(_with("train.negative_ratio", 0.9)))  # equal: disjoint
+    assert load_params(path)["train"]["negative_ratio"] == 0.9
+
+
 def test_every_rule_names_a_key_of_the_project_params():
     """A rule whose key is misspelt would check nothing: each matches a value of params.yaml."""
     params = load_params(PARAMS_FILE)
-    for pattern in {**RULES, **choice_rules()}:
+    for pattern in [*RULES, *choice_rules(), *(key for pair in ORDERS for key in pair)]:
         assert list(values_at(params, pattern.split("."))), pattern
 
 

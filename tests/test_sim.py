@@ -86,6 +86,20 @@ def test_same_inputs_same_trial_and_critical_mass():
     assert critical_mass(box(), grasp, config) == critical_mass(box(), grasp, config)
 
 
+def test_a_knock_does_not_depend_on_the_knocks_before_it():
+    """Every knock of one carried grasp is a fresh world restored to the same held state: a ball
+    gives the trial it gives alone (``run_trial``, one carry for one knock), in any order."""
+    from stablegrasp.sim.trial import carried
+
+    grasp, config, masses = centre_grasp(), SimConfig(), (2.0, 0.3, 0.05, 1.0, 0.3)
+    with carried(box(), grasp, config) as knock:
+        results = [knock(m) for m in masses]
+    assert results[1] == results[4] and len({r.survived for r in results}) == 2
+    assert results[1] == run_trial(box(), grasp, 0.3, config)
+    with carried(box(), grasp, config) as knock:
+        assert [knock(m) for m in reversed(masses)] == results[::-1]
+
+
 def test_film_strip_renders_the_same_trial(tmp_path):
     from stablegrasp.plots.sim import PHASES, FilmStrip, film_strip
 

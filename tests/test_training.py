@@ -145,6 +145,19 @@ def test_a_tracking_store_mlflow_refuses_is_one_params_line(tmp_path, monkeypatc
     assert not [r for r in caplog.records if r.levelno >= logging.INFO]  # no "Seed set to" either
 
 
+def test_a_bad_network_config_is_refused_before_the_data_is_read(tmp_path):
+    """The config is checked first: here the data folder does not exist, and the line is the
+    config's (it used to come after about a minute of loading the real data)."""
+    params = tiny_params(tmp_path)
+    params["train"]["model"] = {**TINY_MODEL, "local_widths": []}
+    tp = TrainPaths(data=tmp_path / "missing", models=tmp_path / "models",
+                    metrics=tmp_path / "train.json", figures=tmp_path / "fig")
+    with pytest.raises(InputError, match="^params.yaml: train.model is not a valid network "
+                                         "config: local_widths must be a non-empty list"):
+        train(params, tp)
+    assert not (tmp_path / "models").exists()
+
+
 def test_pretraining_on_fewer_than_two_clouds_is_a_params_error(tmp_path):
     paths = write_dataset(tmp_path / "data", per_kind=2, points=200, keypoints=12)
     params = tiny_params(tmp_path)

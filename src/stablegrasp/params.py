@@ -153,6 +153,13 @@ RULES: dict[str, Rule] = {
 }
 
 
+#: Pairs of values that must come in order, ``low`` at most ``high`` (both checked by ``RULES``
+#: first), with what goes wrong otherwise.
+ORDERS: dict[tuple[str, str], str] = {
+    ("train.negative_ratio", "train.positive_ratio"): "a pair would be both a positive and a negative",
+}
+
+
 def choice_rules() -> dict[str, Rule]:
     """The values that name a cloud source (``shapes.SOURCES``, imported when the check runs,
     since ``shapes`` is heavy to import; ``keypoints.method`` is its own stage's to check)."""
@@ -245,10 +252,15 @@ def values_at(params: Any, parts: list[str], prefix: str = "") -> Iterator[tuple
 
 def check_values(params: dict[str, Any], path: str | Path) -> None:
     """An InputError naming ``path`` and the key for the first value of ``params`` that breaks
-    its rule in ``RULES`` or :func:`choice_rules`."""
+    its rule in ``RULES`` or :func:`choice_rules`, then for the first pair out of ``ORDERS``."""
     for pattern, rule in {**RULES, **choice_rules()}.items():
         for key, value in values_at(params, pattern.split(".")):
             check_value(key, value, rule, path)
+    for (low_key, high_key), problem in ORDERS.items():
+        low, high = (dict(values_at(params, key.split("."))).get(key) for key in (low_key, high_key))
+        if low is not None and high is not None and yaml_number(low) > yaml_number(high):
+            raise InputError(path, f"{low_key} ({low!r}) must not exceed {high_key} ({high!r}): "
+                                   f"{problem}")
 
 
 def load_params(path: str | Path | None = None) -> dict[str, Any]:

@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from torch import nn
 
 from stablegrasp.params import integer
+
 #: LeakyReLU slope of DeCo and DGCNN.
 LEAKY_SLOPE = 0.2
 #: Width of the exponential damping of graph-conv messages, exp(-|e|^2 / EDGE_DAMPING).

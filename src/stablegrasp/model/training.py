@@ -168,10 +168,13 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     # verbose=False: Lightning's "Seed set to ..." line would precede a bad-input error's one line
     L.seed_everything(int_seed(params["base"]["seed"], "train"), workers=True, verbose=False)
     started = time.perf_counter()
+    config = tp["model"]
+    # A bad config fails before the data loads (about a minute), and leaves the seeded stream as is.
+    with torch.random.fork_rng(devices=[]):
+        build_l2g(config, "params.yaml", "train.model")
     data = GraspDataModule(params, paths.data)
     data.setup()
     points = int(data.objects["train"][0].points.shape[0])
-    config = dict(tp["model"])
     net = build_l2g(config, "params.yaml", "train.model", points)
     if tp["pretrained"]:
         load_pretrained_encoder(net, paths.pretrained)

@@ -1,4 +1,5 @@
-"""The critical ball mass of one grasp: bisection on the ball's mass, each trial a fresh world.
+"""The critical ball mass of one grasp: bisection on the ball's mass, every trial a fresh world
+restored to the same held object at P (``trial.carried``: the grasp and carry run once).
 
 The first trial uses the upper bound of ``mass_bounds``: a grasp that does not hold the object
 (or cannot be executed) has critical mass 0, one that survives the heaviest ball has the upper
@@ -16,7 +17,7 @@ import numpy as np
 
 from stablegrasp.grasp import Grasp
 from stablegrasp.sim.scene import SimConfig, SimObject
-from stablegrasp.sim.trial import run_trial
+from stablegrasp.sim.trial import carried
 
 
 @dataclass(frozen=True)
@@ -71,20 +72,21 @@ def resolution(config: SimConfig) -> float:
 def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMass:
     """Bisect the ball's mass for ``grasp`` on ``obj`` (see the module docstring)."""
     low, high = (float(b) for b in config.mass_bounds)
-    first = run_trial(obj, grasp, high, config)
-    if not first.held:
-        return CriticalMass(0.0, False, first.feasible, False, 1)
-    seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals,
-            first.pad_point_counts)
-    if first.survived:
-        return CriticalMass(high, True, True, first.impacted, 1, *seen)
-    trials, failure = 1, first.failure
-    while high - low > config.tolerance:
-        mid = 0.5 * (low + high)
-        result = run_trial(obj, grasp, mid, config)
-        trials += 1
-        if result.survived:
-            low = mid
-        else:
-            high, failure = mid, result.failure
+    with carried(obj, grasp, config) as knock:
+        first = knock(high)
+        if not first.held:
+            return CriticalMass(0.0, False, first.feasible, False, 1)
+        seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals,
+                first.pad_point_counts)
+        if first.survived:
+            return CriticalMass(high, True, True, first.impacted, 1, *seen)
+        trials, failure = 1, first.failure
+        while high - low > config.tolerance:
+            mid = 0.5 * (low + high)
+            result = knock(mid)
+            trials += 1
+            if result.survived:
+                low = mid
+            else:
+                high, failure = mid, result.failure
     return CriticalMass(low, True, True, first.impacted, trials, *seen, failure)

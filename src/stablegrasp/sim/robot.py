@@ -99,13 +99,8 @@ def solve_ik(world: World, position: np.ndarray, orientation: list[float],
     """
     import pybullet as p
 
-    lower, upper = [], []
-    for joint in ARM_JOINTS:
-        info = p.getJointInfo(world.robot, joint, physicsClientId=world.client)
-        lower.append(info[8])
-        upper.append(info[9])
-    lower += [0.0, 0.0]
-    upper += [FINGER_OPEN, FINGER_OPEN]
+    lower = [*world.lower, 0.0, 0.0]
+    upper = [*world.upper, FINGER_OPEN, FINGER_OPEN]
     ranges = [u - lo for u, lo in zip(upper, lower)]
     rest = list(REST_POSE) + [FINGER_OPEN, FINGER_OPEN]
     set_arm(world, np.asarray(REST_POSE if seed is None else seed))
@@ -173,11 +168,11 @@ def _touches_anything(world: World, q: np.ndarray) -> bool:
     return touches(world, world.obj) or touches(world, world.plane)
 
 
-def _command_arm(world: World, q: np.ndarray) -> None:
+def command_arm(world: World, q: np.ndarray) -> None:
+    """Drive the arm's joints towards ``q`` (7,) with their effort limits (from the next step)."""
     import pybullet as p
 
-    for joint, value in zip(ARM_JOINTS, q):
-        effort = p.getJointInfo(world.robot, joint, physicsClientId=world.client)[10]
+    for joint, value, effort in zip(ARM_JOINTS, q, world.efforts):
         p.setJointMotorControl2(world.robot, joint, p.POSITION_CONTROL, targetPosition=float(value),
                                 force=effort, physicsClientId=world.client)
 
@@ -192,7 +187,7 @@ def drive(world: World, waypoints: list[np.ndarray], duration: float, config: Si
         s = 0.5 - 0.5 * np.cos(np.pi * i / steps)
         k = min(int(s * segments), segments - 1)
         t = s * segments - k
-        _command_arm(world, (1 - t) * waypoints[k] + t * waypoints[k + 1])
+        command_arm(world, (1 - t) * waypoints[k] + t * waypoints[k + 1])
         p.stepSimulation(physicsClientId=world.client)
 
 
@@ -201,14 +196,19 @@ def hold(world: World, q: np.ndarray, duration: float, config: SimConfig) -> Non
     drive(world, [q, q], duration, config)
 
 
-def close_fingers(world: World, q: np.ndarray, config: SimConfig) -> None:
-    """Close both fingers with at most ``n_max`` N each while the arm holds ``q`` (7,)."""
+def command_grip(world: World, config: SimConfig) -> None:
+    """Drive both fingers closed with at most ``n_max`` N each (from the next step)."""
     import pybullet as p
 
     for joint in FINGER_JOINTS:
         p.setJointMotorControl2(world.robot, joint, p.POSITION_CONTROL, targetPosition=0.0,
                                 force=config.n_max, maxVelocity=FINGER_SPEED,
                                 physicsClientId=world.client)
+
+
+def close_fingers(world: World, q: np.ndarray, config: SimConfig) -> None:
+    """Close both fingers with at most ``n_max`` N each while the arm holds ``q`` (7,)."""
+    command_grip(world, config)
     hold(world, q, config.close_time, config)
 
 

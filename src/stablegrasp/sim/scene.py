@@ -262,7 +262,10 @@ def quiet_stdout() -> Iterator[None]:
 
 @dataclass
 class World:
-    """Ids of one live pybullet world: ``client``, ``robot``, ``plane``, ``obj`` bodies."""
+    """Ids of one live pybullet world: ``client``, ``robot``, ``plane``, ``obj`` bodies, and what
+    is read of them once: ``efforts`` (7,) N·m, the arm joints' effort limits; ``lower``,
+    ``upper`` (7,) rad, their limits; ``inertial`` (4,), the quaternion of the object's inertial
+    frame in its base frame."""
 
     client: int
     robot: int
@@ -270,6 +273,10 @@ class World:
     obj: int
     base: np.ndarray
     tmpdir: tempfile.TemporaryDirectory
+    efforts: tuple[float, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    inertial: tuple[float, ...]
 
     def close(self) -> None:
         import pybullet as p
@@ -285,9 +292,8 @@ class World:
         import pybullet as p
 
         pos, quat = p.getBasePositionAndOrientation(self.obj, physicsClientId=self.client)
-        local = p.getDynamicsInfo(self.obj, -1, physicsClientId=self.client)[4]
         pose = np.eye(4)
-        pose[:3, :3] = (Rotation.from_quat(quat) * Rotation.from_quat(local).inv()).as_matrix()
+        pose[:3, :3] = (Rotation.from_quat(quat) * Rotation.from_quat(self.inertial).inv()).as_matrix()
         pose[:3, 3] = pos
         return pose
 
@@ -343,7 +349,11 @@ def build_world(obj: SimObject, config: SimConfig, visual: bool = False) -> Worl
     gear = p.createConstraint(robot, FINGER_JOINTS[0], robot, FINGER_JOINTS[1], p.JOINT_GEAR,
                               [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=client)
     p.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=50, physicsClientId=client)
-    return World(client, robot, plane, body, base, tmpdir)
+    joints = [p.getJointInfo(robot, joint, physicsClientId=client) for joint in ARM_JOINTS]
+    return World(client, robot, plane, body, base, tmpdir,
+                 efforts=tuple(info[10] for info in joints), lower=tuple(info[8] for info in joints),
+                 upper=tuple(info[9] for info in joints),
+                 inertial=tuple(p.getDynamicsInfo(body, -1, physicsClientId=client)[4]))
 
 
 @functools.lru_cache(maxsize=64)

@@ -38,8 +38,11 @@ The rules, fixed before any result was seen (``../shared/design/evaluation.md``)
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 from dataclasses import asdict, dataclass
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -93,11 +96,60 @@ class TrialResult:
 def run_trial(obj: SimObject, grasp: Grasp, ball_mass: float | None, config: SimConfig,
               snapshot: Snapshot | None = None) -> TrialResult:
     """Grasp ``obj``, carry it to P and, unless ``ball_mass`` is None, knock it with the ball."""
-    world = build_world(obj, config, visual=snapshot is not None)
+    with carried(obj, grasp, config, snapshot) as knock:
+        return knock(ball_mass)
+
+
+@contextlib.contextmanager
+def carried(obj: SimObject, grasp: Grasp, config: SimConfig, snapshot: Snapshot | None = None
+            ) -> Iterator[Callable[[float | None], TrialResult]]:
+    """Execute ``grasp`` once, carry ``obj`` to P and settle; yield ``knock``: ``knock(ball_mass)``
+    is the trial of a ball of that mass (None: no ball) from that moment.
+
+    The grasp and carry, three quarters of a trial's steps, run once, in a world that then builds
+    the ramp and a ball and saves itself (pybullet's ``saveBullet``). Each knock builds a fresh
+    world with the same bodies, restores that state into it (poses, velocities, joints and the
+    contacts the solver starts from), sets the ball's mass and the hold's motor commands, and lets
+    the ball roll: every trial is a fresh world in the same held state, whatever came before.
+    """
+    import pybullet as p
+
+    held_state = tempfile.TemporaryDirectory(prefix="stablegrasp-held-")
+    world = build_world(obj, config)
     try:
-        return _trial(world, obj, grasp, ball_mass, config, snapshot)
+        plan, held, touches = grasp_and_carry(world, obj, grasp, config)
+        pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None, None)
+        if held:
+            reference = object_in_hand(world)
+            path = knock_path(world, obj, grasp, plan, config)
+            ramp_and_ball(world, *path, float(config.mass_bounds[1]), config)
+            saved = os.path.join(held_state.name, "held.bullet")
+            p.saveBullet(saved, physicsClientId=world.client)
     finally:
         world.close()
+
+    def knock(ball_mass: float | None) -> TrialResult:
+        if plan is None:
+            return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
+        if ball_mass is None or not held:
+            return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None,
+                               None, *pad_contacts)
+        fresh = build_world(obj, config, visual=snapshot is not None)
+        try:
+            ball = ramp_and_ball(fresh, *path, ball_mass, config)
+            p.restoreState(fileName=saved, physicsClientId=fresh.client)
+            p.changeDynamics(ball, -1, mass=ball_mass, physicsClientId=fresh.client)
+            robot.command_arm(fresh, plan.carry[-1])
+            robot.command_grip(fresh, config)
+            return _knock(fresh, obj, ball, ball_mass, reference, plan.retreat, pad_contacts,
+                          config, snapshot)
+        finally:
+            fresh.close()
+
+    try:
+        yield knock
+    finally:
+        held_state.cleanup()
 
 
 def carry_goal(obj: SimObject, config: SimConfig) -> np.ndarray:
@@ -159,22 +211,14 @@ def grasp_and_carry(world: World, obj: SimObject, grasp: Grasp, config: SimConfi
     return plan, held, touches
 
 
-def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
-           config: SimConfig, snapshot: Snapshot | None) -> TrialResult:
+def _knock(world: World, obj: SimObject, ball: int, ball_mass: float, reference: np.ndarray,
+           retreat: float, pad_contacts: tuple, config: SimConfig, snapshot: Snapshot | None
+           ) -> TrialResult:
+    """Let the ball (at rest on its ramp) roll into the held object and judge the grasp against
+    its pose in the hand once settled, ``reference`` (4, 4; ``object_in_hand``)."""
     import pybullet as p
 
     c = world.client
-    plan, held, touches = grasp_and_carry(world, obj, grasp, config)
-    if plan is None:
-        return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
-    pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None, None)
-    if ball_mass is None or not held:
-        return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None, None,
-                           *pad_contacts)
-
-    reference = object_in_hand(world)
-    aim, direction, end = knock_path(world, obj, grasp, plan, config)
-    ball = ramp_and_ball(world, aim, direction, end, ball_mass, config)
     if snapshot:
         snapshot(world, "before", ball)
     steps = int(round(config.roll_timeout / config.time_step))
@@ -202,7 +246,7 @@ def _trial(world: World, obj: SimObject, grasp: Grasp, ball_mass: float | None,
     if snapshot:
         snapshot(world, "after", ball)
     return TrialResult(ball_mass, True, True, impacted, failure is None, float(slip),
-                       float(np.degrees(turn)), plan.retreat, *impact, *pad_contacts, failure)
+                       float(np.degrees(turn)), retreat, *impact, *pad_contacts, failure)
 
 
 def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[float]]:
