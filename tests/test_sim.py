@@ -21,7 +21,8 @@ from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh
 from stablegrasp.sim.scene import (FINGER_OPEN, HAND_LINK, KNOCK_SIDES, SimConfig, SimObject,
                                    build_world)
-from stablegrasp.sim.trial import carry_goal, failure_mode, run_trial
+from stablegrasp.sim.trial import (carry_goal, failure_mode, grasp_and_carry, object_in_hand,
+                                   pose_change, run_trial)
 
 
 @pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 3])
@@ -680,3 +681,34 @@ def test_zero_candidates_draw_disjoint_pairs_the_model_says_cannot_hold():
                      and grasp_sets.ZERO_MIN_WIDTH <= np.linalg.norm(points[i] - points[j])
                      <= grasp_sets.MAX_WIDTH)
     assert sum(map(len, grasp_sets.zero_candidates(S, points, 100, 3, rng(1, "zero")))) == qualifying
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.17, 1.0, 3.1, np.pi])
+def test_pose_change_is_scipys_angle_and_the_distance(angle):
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    a, b = np.eye(4), np.eye(4)
+    a[:3, :3] = Rotation.random(random_state=1).as_matrix()
+    b[:3, :3] = a[:3, :3] @ Rotation.from_rotvec(angle * np.array([0.6, 0.0, 0.8])).as_matrix()
+    a[:3, 3], b[:3, 3] = rng.normal(size=3), rng.normal(size=3)
+    moved, turned = pose_change(a, b)
+    assert moved == pytest.approx(np.linalg.norm(b[:3, 3] - a[:3, 3]), rel=1e-15)
+    assert turned == pytest.approx(angle, rel=1e-6, abs=1e-15)
+
+
+def test_object_in_hand_is_the_hand_frame_inverse_times_the_object_pose():
+    from scipy.spatial.transform import Rotation
+
+    obj, config = box(), SimConfig()
+    world = build_world(obj, config)
+    try:
+        grasp_and_carry(world, obj, centre_grasp(BOX), config)
+        pos, quat = p.getLinkState(world.robot, robot.GRASP_LINK, computeForwardKinematics=True,
+                                   physicsClientId=world.client)[4:6]
+        hand = np.eye(4)
+        hand[:3, :3], hand[:3, 3] = Rotation.from_quat(quat).as_matrix(), pos
+        np.testing.assert_allclose(object_in_hand(world), np.linalg.inv(hand) @ world.object_pose(),
+                                   atol=1e-12)
+    finally:
+        world.close()

@@ -317,18 +317,24 @@ def knock_path(world: World, obj: SimObject, grasp: Grasp, plan: "robot.GraspPla
 
 
 def object_in_hand(world: World) -> np.ndarray:
-    """The object's pose (4, 4) in the frame of ``panda_grasptarget``."""
+    """The object's pose (4, 4) in the frame of ``panda_grasptarget``.
+
+    A knock reads it at every step, so it builds the rotations with pybullet's own conversion
+    (microseconds) instead of scipy's (half a millisecond a call, a quarter of a trial). It
+    judges the grasp and feeds nothing back into the simulation.
+    """
     import pybullet as p
 
+    c = world.client
     link_pos, link_quat = p.getLinkState(world.robot, robot.GRASP_LINK, computeForwardKinematics=True,
-                                         physicsClientId=world.client)[4:6]
-    return np.linalg.inv(_pose(link_pos, link_quat)) @ world.object_pose()
-
-
-def _pose(pos, quat) -> np.ndarray:
+                                         physicsClientId=c)[4:6]
+    base_pos, base_quat = p.getBasePositionAndOrientation(world.obj, physicsClientId=c)
+    link, base, principal = (np.reshape(p.getMatrixFromQuaternion(q), (3, 3))
+                             for q in (link_quat, base_quat, world.inertial))
     out = np.eye(4)
-    out[:3, :3] = Rotation.from_quat(quat).as_matrix()
-    out[:3, 3] = pos
+    # the object's frame (``World.object_pose``): the base's with its principal axes undone
+    out[:3, :3] = link.T @ base @ principal.T
+    out[:3, 3] = link.T @ (np.asarray(base_pos) - np.asarray(link_pos))
     return out
 
 
@@ -344,6 +350,9 @@ def failure_mode(reference: np.ndarray, now: np.ndarray, config: SimConfig) -> s
 
 
 def pose_change(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Translation (m) and rotation angle (rad) between two poses (4, 4)."""
-    delta = np.linalg.inv(a) @ b
-    return float(np.linalg.norm(b[:3, 3] - a[:3, 3])), float(Rotation.from_matrix(delta[:3, :3]).magnitude())
+    """Translation (m) and rotation angle (rad) between two poses (4, 4) (read at every step of a
+    knock: the angle from the relative rotation's trace and skew part, no scipy)."""
+    turn = a[:3, :3].T @ b[:3, :3]
+    skew = np.array([turn[2, 1] - turn[1, 2], turn[0, 2] - turn[2, 0], turn[1, 0] - turn[0, 1]])
+    angle = np.arctan2(0.5 * np.sqrt(skew @ skew), 0.5 * (np.trace(turn) - 1.0))
+    return float(np.linalg.norm(b[:3, 3] - a[:3, 3])), float(angle)
