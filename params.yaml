@@ -141,7 +141,7 @@ evaluate:
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
   # Sized to the 10-minute budget: 6 to 7 minutes on 2 cores of the first and third machines,
-  # but 11 on the slowest seen, a Xeon (README, "One carry per bisection").
+  # but 11 to 14 on the slowest seen, a Xeon (README, "One carry per bisection").
   objects_per_shape: 8         # test objects per shape for the four grasps (medians over them)
   validity_grasps: 40          # keypoint pairs per shape, spread over the quantiles of S ...
   validity_objects: 1          # ... of this many of its objects (rho within each, pooled: S compares within one)
