@@ -140,12 +140,14 @@ evaluate:
 
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
-  # Sized to the 10-minute budget: 6 to 7 minutes on 2 cores of the first and third machines,
-  # but 11 to 14 on the slowest seen, a Xeon (README, "One carry per bisection").
+  # Sized to the 10-minute budget on the slowest 2-core machine seen, a Xeon: 9 min 6 s and
+  # 9 min 26 s there (README, "The 10-minute budget"); 40 validity grasps with the literal
+  # measure took 11 to 14 minutes there, 7 on the EPYC.
   objects_per_shape: 8         # test objects per shape for the four grasps (medians over them)
-  validity_grasps: 40          # keypoint pairs per shape, spread over the quantiles of S ...
+  validity_grasps: 30          # keypoint pairs per shape (the issue's least), spread over the quantiles of S ...
   validity_objects: 1          # ... of this many of its objects (rho within each, pooled: S compares within one)
   zero_grasps: 10              # pairs per shape the labels score S = 0 (the model: cannot hold), at random, on those objects
+  literal_measure: false       # also the paper's literal measure of the validity pairs (a 6-D hull each: +2 to 3 min)
   approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
   mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass
   tolerance: 0.02              # kg

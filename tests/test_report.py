@@ -59,12 +59,27 @@ def test_report_merges_metrics_and_links_figures(tmp_path):
     assert "The ablation queue has not been run" in text
     assert "seed: 3" in text
     assert "| sphere | – | – | – | – | 0.63 | 0.41 to 0.79 |" in text
+    # no shape has the paper's literal measure (simulate.literal_measure off): no empty column
+    assert "Spearman literal" not in text and "with `simulate.literal_measure` on" in text
     assert "| sphere | 305 | 304 | 306 | 176 |" in text  # the four grasps' S
     assert ("the longer span holds the heavier ball in 1 of 1 boxes, and S agrees with the "
             "ordering in 1." in text)
     assert "on 0 of 6 shapes (none); the whole 95 % interval lies below it on 1 (sphere)." in text
     assert "on 1 of 6 shapes (sphere); of the others, within the bisection's resolution" in text
     assert "resolution of it on 1 (two hemispheres)." in text
+
+
+def test_literal_measure_has_its_column_when_taken(tmp_path):
+    metrics, figures = _stage_metrics(tmp_path)
+    sim = json.loads((metrics / "simulate.json").read_text())
+    sim["sphere"]["spearman_literal"] = 0.58
+    (metrics / "simulate.json").write_text(json.dumps(sim))
+    report = tmp_path / "out" / "report.md"
+    build_report(metrics, figures, {}, report, tmp_path / "out" / "metrics.json",
+                 tmp_path / "none.json")
+    text = report.read_text()
+    assert "| Spearman epsilon | Spearman literal | Spearman S at the pads |" in text
+    assert "| sphere | – | – | – | – | 0.63 | 0.41 to 0.79 | – | 0.58 | – |" in text
 
 
 def test_ablation_rows_are_compared(tmp_path):

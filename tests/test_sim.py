@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import re
 from types import SimpleNamespace
@@ -545,7 +547,8 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     monkeypatch.setattr(experiments, "_load_predictor", lambda paths, seed: StubPredictor())
     params = load_params()
     params["simulate"].update(objects_per_shape=1, validity_grasps=3, zero_grasps=1,
-                              mass_bounds=[0.0, 1.0], tolerance=0.25, approach_angles=3)
+                              mass_bounds=[0.0, 1.0], tolerance=0.25, approach_angles=3,
+                              literal_measure=True)
     texts = []
     for run in ("a", "b"):
         paths = experiments.Paths.under(write_dataset(tmp_path / run))
@@ -553,7 +556,10 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
         texts.append(paths.metrics.read_text())
         assert (paths.figures / "film_strip.png").is_file()
         assert (paths.figures / "critical_mass.png").is_file()
-        assert len((paths.figures / "grasps.csv").read_text().splitlines()) == 1 + 4 + 3 + 1 + 2
+        rows = list(csv.DictReader(io.StringIO((paths.figures / "grasps.csv").read_text())))
+        assert len(rows) == 4 + 3 + 1 + 2
+        # the paper's literal measure, asked for, is taken of the validity pairs and only of them
+        assert all((row["literal"] != "") == (row["group"] == "validity") for row in rows)
     assert texts[0] == texts[1]
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
@@ -570,6 +576,15 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert all(metrics["fig10"][0][span]["failure"] in (None, *FAILURES) for span in ("short", "long"))
     assert metrics["fig10"][0]["long"]["spin_inertia"] > 0
     assert len(metrics["fig10"][0]["long"]["pad_point_counts"]) == 2
+
+
+def test_literal_measure_is_a_flag_and_off_unless_asked():
+    from stablegrasp.sim.experiments import literal_on
+
+    assert literal_on({}) is False and literal_on({"literal_measure": True}) is True
+    with pytest.raises(InputError, match=r"params.yaml: simulate.literal_measure must be true or "
+                                         r"false, got 'yes'"):
+        literal_on({"literal_measure": "yes"})
 
 
 def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):

@@ -160,9 +160,20 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                 "`simulate.aim_below`) and side (`simulate.knock_side`) is measured apart, by "
                 "rerunning this stage as DVC "
                 "experiments: the README's section \"The knock's geometry\".", ""]
+    columns = {"spearman": "Spearman S", "spearman_interval": "Spearman S, 95 % interval",
+               "spearman_epsilon": "Spearman epsilon", "spearman_literal": "Spearman literal",
+               "spearman_gripped": "Spearman S at the pads",
+               "spearman_knock": "Spearman knock capacity",
+               "spearman_knock_gripped": "Spearman knock capacity at the pads",
+               "spearman_hang": "Spearman centre of mass below the line"}
+    literal = any(_get(sim, k, "spearman_literal") is not None for k in KINDS)
+    if not literal:  # simulate.literal_measure off (the default): the column would be empty
+        del columns["spearman_literal"]
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
-            "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon and "
-            "the paper's literal measure) with the critical mass over grasps of one object "
+            "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon"
+            + (" and the paper's literal measure" if literal else
+               "; the paper's literal measure with `simulate.literal_measure` on") +
+            ") with the critical mass over grasps of one object "
             "spanning the range of S (`simulate.validity_objects`; where an object has too few "
             "that the Panda can execute, the next test objects make up the rest, as the gate "
             "table counts, and rho is taken within each object and pooled, weighted by their "
@@ -177,13 +188,8 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
             "predictor's top grasp as `stablegrasp predict` returns it (with the physics check "
             "of `predict.refine`); the S of every grasp takes the mesh's contact normals (a "
             "face's, or on a convex edge its normal cone's nearest the grasp axis):", ""]
-    out += table(["shape", "network", "analytic best", "intuitive", "random", "Spearman S",
-                  "Spearman S, 95 % interval", "Spearman epsilon", "Spearman literal",
-                  "Spearman S at the pads", "Spearman knock capacity",
-                  "Spearman knock capacity at the pads", "Spearman centre of mass below the line"],
-                 _per_shape(sim, (*GRASP_NAMES, "spearman", "spearman_interval", "spearman_epsilon",
-                                  "spearman_literal", "spearman_gripped", "spearman_knock",
-                                  "spearman_knock_gripped", "spearman_hang")))
+    out += table(["shape", "network", "analytic best", "intuitive", "random", *columns.values()],
+                 _per_shape(sim, (*GRASP_NAMES, *columns)))
     out += ["The model's verdict on the same four grasps: their median S (keypoint pairs are a "
             "sample of the surface, so where the intuitive pinch through the centroid scores "
             "above the best pair the network can at most tie it by the model):", ""]

@@ -17,9 +17,11 @@ and Fig. 10 of the paper.
   its share passes the rest to the next test object); Spearman's rho with the critical mass
   (within each object, pooled over the objects weighted by their grasps) of S, with its 95 %
   bootstrap interval (grasps resampled within each object: a few dozen grasps leave rho far
-  from exact), and, beside it, of the Ferrari-Canny epsilon and of the paper's literal measure
-  (``mechanics.literal_pair_stability``), so the report shows which of the three predicts the
-  physics best. Beside them, measures that need the simulation: S at the contacts the pads
+  from exact), and, beside it, of the Ferrari-Canny epsilon and, with ``literal_measure``
+  on, of the paper's literal measure (``mechanics.literal_pair_stability``: a 6-D convex hull
+  of 2 000 points a pair, about a fifth of the stage's time, so off by default to keep the
+  stage in its 10 minutes on the slowest two-core machine seen; ``spearman_literal`` is then
+  null), so the report shows which of them predicts the physics best. Beside them, measures that need the simulation: S at the contacts the pads
   actually made (``S_gripped``: flat pads meet the object where its normal lies along the
   closing axis, so this is S of the grasp the hand executed, not of the one planned); the
   model's capacity against the knock itself (``knock_capacity``: how large a push the model says
@@ -76,7 +78,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import StagePaths
-from stablegrasp.params import checked_count, rng
+from stablegrasp.params import Rule, check_value, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
@@ -640,6 +642,14 @@ def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
             for name, least in STAGE_COUNTS.items()}
 
 
+def literal_on(sim: dict[str, Any]) -> bool:
+    """Whether the stage takes the paper's literal measure of its validity pairs
+    (``literal_measure``; absent: off); anything but true or false is an InputError naming it."""
+    value = sim.get("literal_measure", False)
+    check_value("simulate.literal_measure", value, Rule("flag"), "params.yaml")
+    return value
+
+
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
     from stablegrasp.labelling import config_from_params
@@ -647,6 +657,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     from stablegrasp.refinement import RefinementConfig
 
     counts = stage_counts(params.get("simulate") or {})
+    literal = literal_on(params.get("simulate") or {})
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = _Builder(config_from_params(params["label"]),
@@ -672,7 +683,9 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         radius = float(np.linalg.norm(np.asarray(size)) / 2)
         for span, (c1, c2) in fig10_pairs(np.asarray(size)).items():
             builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
-    jobs = literal_measures(builder.jobs, builder.objects, builder.stability, counts["n_jobs"])
+    jobs = builder.jobs
+    if literal:
+        jobs = literal_measures(jobs, builder.objects, builder.stability, counts["n_jobs"])
     results = run_jobs(jobs, builder.objects, config, counts["n_jobs"])
     for j, r in zip(jobs, results):
         obj = builder.objects[j.obj]
