@@ -140,7 +140,7 @@ evaluate:
 
 simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
-  # Sized to the 10-minute budget on the slowest 2-core machine seen, a Xeon: 9 min 6 s and
+  # Sized to the 10-minute budget on the slowest 2-core machine seen, a Xeon: 8 min 43 s to
   # 9 min 26 s there (README, "The 10-minute budget"); 40 validity grasps with the literal
   # measure took 11 to 14 minutes there, 7 on the EPYC.
   objects_per_shape: 8         # test objects per shape for the four grasps (medians over them)

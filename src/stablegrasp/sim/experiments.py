@@ -21,9 +21,10 @@ and Fig. 10 of the paper.
   on, of the paper's literal measure (``mechanics.literal_pair_stability``: a 6-D convex hull
   of 2 000 points a pair, about a fifth of the stage's time, so off by default to keep the
   stage in its 10 minutes on the slowest two-core machine seen; ``spearman_literal`` is then
-  null), so the report shows which of them predicts the physics best. Beside them, measures that need the simulation: S at the contacts the pads
-  actually made (``S_gripped``: flat pads meet the object where its normal lies along the
-  closing axis, so this is S of the grasp the hand executed, not of the one planned); the
+  null), so the report shows which of them predicts the physics best. Beside them, measures
+  that need the simulation: S at the contacts the pads actually made (``S_gripped``: flat
+  pads meet the object where its normal lies along the closing axis, so this is S of the
+  grasp the hand executed, not of the one planned); the
   model's capacity against the knock itself (``knock_capacity``: how large a push the model says
   the pair resists along the wrench the ball applied, one ray of the domain S integrates over),
   which shows how much of the gap is the single direction the knock tests; and that capacity at
@@ -44,8 +45,9 @@ and Fig. 10 of the paper.
 * **The issue's claims** checked on these figures (``claims``): Fig. 10's ordering, rho at least
   ``SPEARMAN_CLAIM`` on every shape, the network at ``NETWORK_CLAIM`` of the analytic best and
   above the intuitive grasp, with the bisection's resolution (``critical_mass.resolution``).
-* Every bisection, and the literal measure of every validity pair, runs in a joblib worker
-  (``n_jobs``), results in input order, so the output is the same for any number of workers.
+* Every bisection, and the literal measure of every validity pair when taken, runs in a
+  joblib worker (``n_jobs``), results in input order, so the output is the same for any
+  number of workers.
 
 ``reports/metrics/simulate.json``: ``{"<shape>": {"network", "analytic_best", "intuitive",
 "random": kg (medians), "network_S", ... (their median S), "spearman",
@@ -174,8 +176,9 @@ def run_jobs(jobs: list[Job], objects: list[SimObject], config: SimConfig, n_job
 
 
 def literal_measures(jobs: list[Job], objects: list[SimObject], stability, n_jobs: int) -> list[Job]:
-    """``jobs`` with the paper's literal measure filled in for the validity ones (about 0.3 s a
-    pair, so in parallel); the measure is deterministic, so any number of workers agrees."""
+    """``jobs`` with the paper's literal measure filled in for the validity ones (about a second
+    of one core a pair, so in parallel); the measure is deterministic, so any number of workers
+    agrees."""
     from stablegrasp.mechanics import literal_pair_stability
 
     todo = [k for k, j in enumerate(jobs) if j.group == "validity"]
