@@ -142,7 +142,7 @@ simulate:
   # The knock experiment (stablegrasp.sim; every rule in its module docstrings, fixed before results).
   # Sized to the 10-minute budget on the slowest 2-core machine seen, a Xeon: 8 min 43 s to
   # 9 min 26 s there (README, "The 10-minute budget"); 40 validity grasps with the literal
-  # measure took 11 to 14 minutes there, 7 on the EPYC.
+  # measure took 11 to 14 minutes there, 5 to 7 on an EPYC (4 at these defaults).
   objects_per_shape: 8         # test objects per shape for the four grasps (medians over them)
   validity_grasps: 30          # keypoint pairs per shape (the issue's least), spread over the quantiles of S ...
   validity_objects: 1          # ... of this many of its objects (rho within each, pooled: S compares within one)

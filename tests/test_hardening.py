@@ -509,6 +509,8 @@ def test_every_stage_runs_through_run_stage():
      "params.yaml: simulate.knock_side must be one of away, near, got 'left'"),
     ("simulate", ("objects_per_shape: 8", "objects_per_shape: eight"),
      "params.yaml: simulate.objects_per_shape must be an integer >= 1, got 'eight'"),
+    ("simulate", ("literal_measure: false", "literal_measure: maybe"),
+     "params.yaml: simulate.literal_measure must be true or false, got 'maybe'"),
     ("generate", ("n_jobs: 2                    # parallel workers", "n_jobs: two  # parallel workers"),
      "params.yaml: generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
 ])
@@ -524,5 +526,5 @@ def test_stage_with_bad_params_prints_one_line_and_writes_nothing(tmp_path, stag
     assert done.returncode == 2
     assert done.stdout == b""
     [line] = done.stderr.decode().splitlines()
-    assert line.startswith(f"{stage}: error: ") and problem in line
+    assert line.startswith(f"{stage}: error: {problem}")  # the file named as every later check names it
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dvc.yaml", "params.yaml"]

@@ -91,6 +91,7 @@ def _with(key: str, value) -> dict:
     # speed.json used to get NaN and an empty table
     ("speed.source", "bogus", "speed.source must be one of sampled, stitched, got 'bogus'"),
     ("train.cloud_source", ["stitched"], "train.cloud_source must be one of sampled, stitched"),
+    ("simulate.literal_measure", "yes", "simulate.literal_measure must be true or false, got 'yes'"),
 ])
 def test_a_value_the_stages_read_unchecked_is_checked_when_read(tmp_path, key, value, problem):
     path = tmp_path / "params.yaml"

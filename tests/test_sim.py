@@ -578,15 +578,6 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert len(metrics["fig10"][0]["long"]["pad_point_counts"]) == 2
 
 
-def test_literal_measure_is_a_flag_and_off_unless_asked():
-    from stablegrasp.sim.experiments import literal_on
-
-    assert literal_on({}) is False and literal_on({"literal_measure": True}) is True
-    with pytest.raises(InputError, match=r"params.yaml: simulate.literal_measure must be true or "
-                                         r"false, got 'yes'"):
-        literal_on({"literal_measure": "yes"})
-
-
 def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):
     """predict's whole --json output is accepted (its top grasp), and a mesh centred at the
     origin is moved up with its grasp, the shift reported, instead of starting in the table."""

@@ -49,6 +49,7 @@ from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import StagePaths
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
+from stablegrasp.params import PARAMS_NAME
 from stablegrasp.model.targets import grasp_targets
 from stablegrasp.plots.common import save_figure
 from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
@@ -103,7 +104,7 @@ class EvaluationConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(group) - known
         if unknown:
-            raise InputError("params.yaml", f"unknown evaluate keys: {sorted(unknown)}")
+            raise InputError(PARAMS_NAME, f"unknown evaluate keys: {sorted(unknown)}")
         group.setdefault("positive_ratio", train.get("positive_ratio", cls.positive_ratio))
         group.setdefault("cloud_source", train.get("cloud_source", cls.cloud_source))
         group.setdefault("edge_tolerance", RefinementConfig.from_params(params).edge_tolerance)

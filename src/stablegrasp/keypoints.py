@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import rng
+from stablegrasp.params import PARAMS_NAME, rng
 from stablegrasp.shapes import SOURCES
 from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
 
@@ -119,7 +119,7 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
     try:
         check_request(count, method)
     except ValueError as exc:
-        raise InputError("params.yaml", f"keypoints.{exc}") from None
+        raise InputError(PARAMS_NAME, f"keypoints.{exc}") from None
     start = time.perf_counter()
     objects_dir = Path(objects_dir)
     index = load_json(objects_dir / "index.json")["objects"]
@@ -132,7 +132,7 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
                 try:
                     check_request(count, method, len(points))
                 except ValueError as exc:
-                    raise InputError("params.yaml", f"keypoints.{exc} of "
+                    raise InputError(PARAMS_NAME, f"keypoints.{exc} of "
                                                     f"{objects_dir / oid / source}.npy") from None
                 chosen = select_keypoints(points, normals, count, method,
                                           rng(seed, "keypoints", oid, source),

@@ -34,6 +34,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
+from stablegrasp.params import PARAMS_NAME
 from stablegrasp.shapes import KINDS, SOURCES
 from stablegrasp.storage import load_json, load_npy, load_npz, save_json, save_npz
 
@@ -54,7 +55,7 @@ def config_from_params(group: Mapping[str, Any]) -> StabilityConfig:
     try:
         return StabilityConfig.from_params(group)
     except (TypeError, ValueError) as exc:
-        raise InputError("params.yaml", str(exc).replace("StabilityConfig.", "label.", 1)) from None
+        raise InputError(PARAMS_NAME, str(exc).replace("StabilityConfig.", "label.", 1)) from None
 
 
 def read_keypoints(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -172,7 +173,7 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
             yield
         return
     if backend != "dask":
-        raise InputError("params.yaml", f"label.backend must be loky or dask, got {backend!r}")
+        raise InputError(PARAMS_NAME, f"label.backend must be loky or dask, got {backend!r}")
     from dask.distributed import Client, LocalCluster
 
     with contextlib.ExitStack() as stack:
@@ -180,7 +181,7 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
             try:
                 client = stack.enter_context(Client(scheduler))
             except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError
-                raise InputError("params.yaml", f"label.scheduler: no dask scheduler at "
+                raise InputError(PARAMS_NAME, f"label.scheduler: no dask scheduler at "
                                                 f"{scheduler!r}: {str(exc).splitlines()[0]}") from None
         else:
             cluster = stack.enter_context(LocalCluster(n_workers=n_jobs, threads_per_worker=1,

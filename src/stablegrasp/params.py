@@ -18,6 +18,11 @@ import yaml
 from stablegrasp.errors import InputError
 
 
+#: The project's parameter file, relative to the checkout (:func:`find_root`); every error names
+#: it so.
+PARAMS_NAME = "params.yaml"
+
+
 def find_root() -> Path:
     """The checkout this process works in: the nearest folder at or above the working directory
     that holds both ``dvc.yaml`` and ``params.yaml``, else the one the package lives in.
@@ -27,13 +32,13 @@ def find_root() -> Path:
     """
     here = Path.cwd()
     for folder in (here, *here.parents):
-        if (folder / "dvc.yaml").is_file() and (folder / "params.yaml").is_file():
+        if (folder / "dvc.yaml").is_file() and (folder / PARAMS_NAME).is_file():
             return folder
     return Path(__file__).resolve().parents[2]
 
 
 REPO_ROOT = find_root()
-PARAMS_FILE = REPO_ROOT / "params.yaml"
+PARAMS_FILE = REPO_ROOT / PARAMS_NAME
 
 
 class Rule(NamedTuple):
@@ -67,9 +72,10 @@ _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(
 
 #: The values of ``params.yaml`` that :func:`load_params` checks before any stage starts work, by
 #: dotted key (``*``: any name at that level), with those of :func:`choice_rules`. Absent keys are
-#: the stages' to default. The ``simulate`` group and the stability model's ``label`` numbers are
-#: checked by their configs (``SimConfig``, ``StabilityConfig``), ``train.model`` by the network
-#: it builds (``model.weights.build_l2g``).
+#: the stages' to default. The ``simulate`` group's scene numbers and counts and the stability
+#: model's ``label`` numbers are checked by their configs (``SimConfig``, ``StabilityConfig``) and
+#: ``sim.experiments.stage_counts``, ``train.model`` by the network it builds
+#: (``model.weights.build_l2g``).
 RULES: dict[str, Rule] = {
     "base.seed": _count(0),
     "generate.objects_per_shape": _count(1),
@@ -149,6 +155,7 @@ RULES: dict[str, Rule] = {
     "evaluate.reference_pairs": _count(1),
     "evaluate.rule_distance": _POSITIVE,
     "evaluate.rule_angle_deg": _number(0, 180, above=True),
+    "simulate.literal_measure": _FLAG,
     "speed.literal_pairs": _count(1),
 }
 
@@ -265,18 +272,19 @@ def check_values(params: dict[str, Any], path: str | Path) -> None:
 
 def load_params(path: str | Path | None = None) -> dict[str, Any]:
     """The whole of ``params.yaml`` as a dict (``path`` defaults to the repository's), its
-    values checked (``RULES``)."""
-    path = Path(path) if path is not None else PARAMS_FILE
+    values checked (``RULES``); errors name the file as given, the repository's as ``PARAMS_NAME``
+    (as the checks made later, in the stages, name it)."""
+    path, source = (PARAMS_FILE, PARAMS_NAME) if path is None else (Path(path), path)
     try:
         with open(path, encoding="utf-8") as fh:
             params = yaml.safe_load(fh)
     except OSError as exc:
-        raise InputError(path, f"cannot read parameters: {exc.strerror}") from None
+        raise InputError(source, f"cannot read parameters: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise InputError(path, f"not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise InputError(source, f"not valid YAML: {str(exc).splitlines()[0]}") from None
     if not isinstance(params, dict) or "base" not in params:
-        raise InputError(path, "expected a mapping with a 'base' group")
-    check_values(params, path)
+        raise InputError(source, "expected a mapping with a 'base' group")
+    check_values(params, source)
     return params
 
 

@@ -54,6 +54,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE
 from stablegrasp.labelling import config_from_params
 from stablegrasp.mechanics import StabilityConfig, pairs_stability
+from stablegrasp.params import PARAMS_NAME
 from stablegrasp.surface import contact_normal, edge_normals
 
 
@@ -94,7 +95,7 @@ class RefinementConfig:
         known = {f.name for f in dataclasses.fields(cls)} - {"density", "stability"}
         unknown = set(group) - known
         if unknown:
-            raise InputError("params.yaml", f"unknown predict keys: {sorted(unknown)}")
+            raise InputError(PARAMS_NAME, f"unknown predict keys: {sorted(unknown)}")
         density = float((params.get("generate") or {}).get("density", cls.density))
         return cls(**group, density=density,
                    stability=config_from_params(params.get("label") or {}))

@@ -20,6 +20,7 @@ import numpy as np
 import trimesh
 
 from stablegrasp.errors import InputError
+from stablegrasp.params import PARAMS_NAME
 
 KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagonal_prism",
          "two_hemispheres")
@@ -63,11 +64,11 @@ def check_size_ranges(ranges: object) -> None:
         group = ranges.get(kind) if isinstance(ranges, Mapping) else None
         missing = [name for name in names if not isinstance(group, Mapping) or name not in group]
         if missing:
-            raise InputError("params.yaml", f"generate.sizes.{kind} must give a range [low, high] "
+            raise InputError(PARAMS_NAME, f"generate.sizes.{kind} must give a range [low, high] "
                                             f"to {', '.join(names)}; {', '.join(missing)} missing")
         widest = narrowest_width(kind, {name: float(group[name][1]) for name in names})
         if widest > HAND_OPENING:
-            raise InputError("params.yaml", f"generate.sizes.{kind} makes objects up to "
+            raise InputError(PARAMS_NAME, f"generate.sizes.{kind} makes objects up to "
                                             f"{widest * 1000:.1f} mm across at their narrowest, "
                                             f"more than the hand's {HAND_OPENING * 1000:.0f} mm "
                                             f"opening")

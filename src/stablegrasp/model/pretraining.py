@@ -26,7 +26,7 @@ from stablegrasp.model.clouds import normalise
 from stablegrasp.model.deco import ContrastHead, DenoiseHead, DeCoEncoder
 from stablegrasp.model.split import split_objects
 from stablegrasp.model.weights import build_l2g, encoder_branches, save_state
-from stablegrasp.params import REPO_ROOT, int_seed
+from stablegrasp.params import PARAMS_NAME, REPO_ROOT, int_seed
 from stablegrasp.storage import load_json, load_npy
 
 log = logging.getLogger(__name__)
@@ -107,10 +107,10 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
     torch.manual_seed(int_seed(params["base"]["seed"], "pretrain"))
     clouds = load_training_clouds(params, objects_dir)
     if len(clouds) < 2:
-        raise InputError("params.yaml", f"pretraining contrasts clouds in batches of two or more, "
+        raise InputError(PARAMS_NAME, f"pretraining contrasts clouds in batches of two or more, "
                                         f"but pretrain.max_objects and train.split leave "
                                         f"{len(clouds)} training cloud")
-    net = build_l2g(tp["model"], "params.yaml", "train.model", clouds.shape[1])
+    net = build_l2g(tp["model"], PARAMS_NAME, "train.model", clouds.shape[1])
     encoder = net.encoder.train()
     denoise = DenoiseHead(encoder.local.width)
     contrast = ContrastHead(encoder.global_dim)

@@ -7,7 +7,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import rng
+from stablegrasp.params import PARAMS_NAME, rng
 
 SPLITS = ("train", "val", "test")
 
@@ -24,7 +24,7 @@ def split_objects(index: Mapping | Sequence[Mapping], fractions: Mapping[str, fl
     objects = index["objects"] if isinstance(index, Mapping) else index
     if not (isinstance(fractions, Mapping) and set(fractions) == set(SPLITS)
             and np.isclose(sum(float(fractions[s]) for s in SPLITS), 1.0)):
-        raise InputError("params.yaml", f"train.split must be the fractions {', '.join(SPLITS)} "
+        raise InputError(PARAMS_NAME, f"train.split must be the fractions {', '.join(SPLITS)} "
                                         f"adding up to 1, got {fractions!r}")
     by_kind: dict[str, list[str]] = {}
     for obj in objects:

@@ -31,7 +31,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.model.data import DataPaths, GraspDataModule, ObjectData, GraspDataset, collate
 from stablegrasp.model.l2g import L2G
 from stablegrasp.model.module import L2GModule, top_grasp_quality
-from stablegrasp.params import REPO_ROOT, int_seed
+from stablegrasp.params import PARAMS_NAME, REPO_ROOT, int_seed
 from stablegrasp.plots.training import plot_training_curves
 from stablegrasp.model.weights import build_l2g, load_pretrained_encoder, save_state
 from stablegrasp.storage import save_json
@@ -85,7 +85,7 @@ def store_errors(uri: str) -> Iterator[None]:
     try:
         yield
     except MlflowException as exc:
-        raise InputError("params.yaml", f"train.mlflow_uri {uri!r}: "
+        raise InputError(PARAMS_NAME, f"train.mlflow_uri {uri!r}: "
                                         f"{str(exc).strip().splitlines()[0]}") from None
 
 
@@ -171,11 +171,11 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     config = tp["model"]
     # A bad config fails before the data loads (about a minute), and leaves the seeded stream as is.
     with torch.random.fork_rng(devices=[]):
-        build_l2g(config, "params.yaml", "train.model")
+        build_l2g(config, PARAMS_NAME, "train.model")
     data = GraspDataModule(params, paths.data)
     data.setup()
     points = int(data.objects["train"][0].points.shape[0])
-    net = build_l2g(config, "params.yaml", "train.model", points)
+    net = build_l2g(config, PARAMS_NAME, "train.model", points)
     if tp["pretrained"]:
         load_pretrained_encoder(net, paths.pretrained)
     module = L2GModule(net, lr=float(tp["lr"]), weight_decay=float(tp["weight_decay"]),
@@ -198,7 +198,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
                                 callbacks=[checkpoint, history], log_every_n_steps=1,
                                 fast_dev_run=fast_dev_run, enable_model_summary=False)
         except (MisconfigurationException, ValueError, TypeError) as exc:
-            raise InputError("params.yaml", "train.accelerator, devices, num_nodes or strategy: "
+            raise InputError(PARAMS_NAME, "train.accelerator, devices, num_nodes or strategy: "
                                             f"{str(exc).splitlines()[0]}") from None
         with store_errors(tp["mlflow_uri"]):  # the store refuses (a file store) or is away
             logger.log_hyperparams(flatten(params))  # after the Trainer: a refused one logs no run

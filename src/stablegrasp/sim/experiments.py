@@ -80,7 +80,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import StagePaths
-from stablegrasp.params import Rule, check_value, checked_count, rng
+from stablegrasp.params import PARAMS_NAME, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
@@ -641,16 +641,10 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
 def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
     """The ``STAGE_COUNTS`` of the ``simulate`` params group; a missing or bad one is an
     InputError naming it."""
-    return {name: checked_count(f"simulate.{name}", sim.get(name), least, "params.yaml")
+    return {name: checked_count(f"simulate.{name}", sim.get(name), least, PARAMS_NAME)
             for name, least in STAGE_COUNTS.items()}
 
 
-def literal_on(sim: dict[str, Any]) -> bool:
-    """Whether the stage takes the paper's literal measure of its validity pairs
-    (``literal_measure``; absent: off); anything but true or false is an InputError naming it."""
-    value = sim.get("literal_measure", False)
-    check_value("simulate.literal_measure", value, Rule("flag"), "params.yaml")
-    return value
 
 
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
@@ -660,7 +654,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     from stablegrasp.refinement import RefinementConfig
 
     counts = stage_counts(params.get("simulate") or {})
-    literal = literal_on(params.get("simulate") or {})
+    literal = (params.get("simulate") or {}).get("literal_measure", False)  # a flag (params.RULES)
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = _Builder(config_from_params(params["label"]),

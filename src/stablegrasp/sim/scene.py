@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
 from stablegrasp.labelling import config_from_params
-from stablegrasp.params import finite_number, yaml_number
+from stablegrasp.params import PARAMS_NAME, finite_number, yaml_number
 from stablegrasp.shapes import HAND_OPENING, mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -129,7 +129,7 @@ class SimConfig:
     def __post_init__(self) -> None:
         """Every value checked, so that a bad ``params.yaml`` is one line, not a traceback."""
         def bad(name: str, problem: str) -> InputError:
-            return InputError("params.yaml", f"simulate.{name} must be {problem}, "
+            return InputError(PARAMS_NAME, f"simulate.{name} must be {problem}, "
                                              f"got {getattr(self, name)!r}")
 
         if self.knock_side not in KNOCK_SIDES:
