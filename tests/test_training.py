@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import http.server
 import json
 import logging
 import os
+import socket
+import threading
 
 import lightning as L
 import numpy as np
@@ -17,7 +20,8 @@ from stablegrasp.model import L2G
 from stablegrasp.model.data import GraspDataModule, GraspDataset, collate, load_object
 from stablegrasp.model.module import L2GModule, top_grasp_quality
 from stablegrasp.model.pretraining import MKL_CBWR, pretrain, reproducible_mkl
-from stablegrasp.model.training import TrainPaths, train
+from stablegrasp.model import training
+from stablegrasp.model.training import TrainPaths, require_server, train
 from stablegrasp.model.weights import load_l2g, load_pretrained_encoder
 
 
@@ -156,6 +160,54 @@ def test_a_bad_network_config_is_refused_before_the_data_is_read(tmp_path):
                                          "config: local_widths must be a non-empty list"):
         train(params, tp)
     assert not (tmp_path / "models").exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_an_absent_tracking_server_is_one_params_line_before_the_data_is_read(tmp_path):
+    """Nothing listens at the URI: one line at once (MLflow's client retried for about four
+    minutes, after the data had loaded); the data folder here does not exist."""
+    uri = f"http://127.0.0.1:{_free_port()}"
+    params = tiny_params(tmp_path)
+    params["train"]["mlflow_uri"] = uri
+    tp = TrainPaths(data=tmp_path / "missing", models=tmp_path / "models",
+                    metrics=tmp_path / "train.json", figures=tmp_path / "fig")
+    with pytest.raises(InputError) as err:
+        train(params, tp)
+    assert str(err.value).startswith(f"params.yaml: train.mlflow_uri {uri!r}: no server answers "
+                                     "within 10 s (")
+    assert "\n" not in str(err.value) and not (tmp_path / "models").exists()
+
+
+def test_a_tracking_server_that_answers_passes_and_one_that_hangs_is_refused(monkeypatch):
+    class Health(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 (the handler's name)
+            self.send_response(200 if self.path == "/health" else 404)
+            self.end_headers()
+
+        def log_message(self, *args):
+            pass
+
+    with http.server.ThreadingHTTPServer(("127.0.0.1", 0), Health) as server:
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        try:
+            require_server(f"http://127.0.0.1:{server.server_address[1]}/")
+            require_server(f"http://127.0.0.1:{server.server_address[1]}/proxy")  # a 404 answers too
+        finally:
+            server.shutdown()
+    monkeypatch.setattr(training, "SERVER_TIMEOUT", 0.5)
+    with socket.socket() as silent:  # accepts connections, never answers
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        uri = f"http://127.0.0.1:{silent.getsockname()[1]}"
+        with pytest.raises(InputError, match=rf"^params.yaml: train.mlflow_uri '{uri}': no server "
+                                             r"answers within 0.5 s \(timed out\)$"):
+            require_server(uri)
+    require_server("sqlite:///mlflow.db")  # not a server: MLflow's to judge
 
 
 def test_pretraining_on_fewer_than_two_clouds_is_a_params_error(tmp_path):

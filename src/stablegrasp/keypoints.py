@@ -133,7 +133,7 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
                     check_request(count, method, len(points))
                 except ValueError as exc:
                     raise InputError(PARAMS_NAME, f"keypoints.{exc} of "
-                                                    f"{objects_dir / oid / source}.npy") from None
+                                                  f"{objects_dir / oid / source}.npy") from None
                 chosen = select_keypoints(points, normals, count, method,
                                           rng(seed, "keypoints", oid, source),
                                           float(params["normal_weight"]))

@@ -182,7 +182,7 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
                 client = stack.enter_context(Client(scheduler))
             except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError
                 raise InputError(PARAMS_NAME, f"label.scheduler: no dask scheduler at "
-                                                f"{scheduler!r}: {str(exc).splitlines()[0]}") from None
+                                              f"{scheduler!r}: {str(exc).splitlines()[0]}") from None
         else:
             cluster = stack.enter_context(LocalCluster(n_workers=n_jobs, threads_per_worker=1,
                                                        dashboard_address=None))

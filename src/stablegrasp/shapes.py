@@ -65,13 +65,13 @@ def check_size_ranges(ranges: object) -> None:
         missing = [name for name in names if not isinstance(group, Mapping) or name not in group]
         if missing:
             raise InputError(PARAMS_NAME, f"generate.sizes.{kind} must give a range [low, high] "
-                                            f"to {', '.join(names)}; {', '.join(missing)} missing")
+                                          f"to {', '.join(names)}; {', '.join(missing)} missing")
         widest = narrowest_width(kind, {name: float(group[name][1]) for name in names})
         if widest > HAND_OPENING:
             raise InputError(PARAMS_NAME, f"generate.sizes.{kind} makes objects up to "
-                                            f"{widest * 1000:.1f} mm across at their narrowest, "
-                                            f"more than the hand's {HAND_OPENING * 1000:.0f} mm "
-                                            f"opening")
+                                          f"{widest * 1000:.1f} mm across at their narrowest, "
+                                          f"more than the hand's {HAND_OPENING * 1000:.0f} mm "
+                                          f"opening")
 
 
 def draw_sizes(kind: str, ranges: Mapping[str, Mapping[str, list]], rng: np.random.Generator

@@ -108,8 +108,8 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
     clouds = load_training_clouds(params, objects_dir)
     if len(clouds) < 2:
         raise InputError(PARAMS_NAME, f"pretraining contrasts clouds in batches of two or more, "
-                                        f"but pretrain.max_objects and train.split leave "
-                                        f"{len(clouds)} training cloud")
+                                      f"but pretrain.max_objects and train.split leave "
+                                      f"{len(clouds)} training cloud")
     net = build_l2g(tp["model"], PARAMS_NAME, "train.model", clouds.shape[1])
     encoder = net.encoder.train()
     denoise = DenoiseHead(encoder.local.width)

@@ -25,7 +25,7 @@ def split_objects(index: Mapping | Sequence[Mapping], fractions: Mapping[str, fl
     if not (isinstance(fractions, Mapping) and set(fractions) == set(SPLITS)
             and np.isclose(sum(float(fractions[s]) for s in SPLITS), 1.0)):
         raise InputError(PARAMS_NAME, f"train.split must be the fractions {', '.join(SPLITS)} "
-                                        f"adding up to 1, got {fractions!r}")
+                                      f"adding up to 1, got {fractions!r}")
     by_kind: dict[str, list[str]] = {}
     for obj in objects:
         by_kind.setdefault(obj["kind"], []).append(obj["id"])

@@ -76,6 +76,30 @@ def resolve_tracking_uri(uri: str, root: Path = REPO_ROOT) -> str:
     return uri
 
 
+#: Seconds an MLflow tracking server has to answer before ``train`` gives up on it (MLflow's own
+#: client retries an absent server for about four minutes).
+SERVER_TIMEOUT = 10.0
+
+
+def require_server(uri: str) -> None:
+    """For an ``http(s)://`` tracking URI, an InputError naming ``train.mlflow_uri`` unless
+    something answers at its ``/health`` (an MLflow server's) within ``SERVER_TIMEOUT``; any
+    HTTP answer will do (MLflow itself judges it). Other URIs are left to MLflow."""
+    from urllib.error import HTTPError, URLError
+    from urllib.request import urlopen
+
+    if not uri.startswith(("http://", "https://")):
+        return
+    try:
+        urlopen(uri.rstrip("/") + "/health", timeout=SERVER_TIMEOUT).close()
+    except HTTPError:
+        pass
+    except (URLError, OSError, ValueError) as exc:  # a timeout is an OSError
+        reason = getattr(exc, "reason", exc)
+        raise InputError(PARAMS_NAME, f"train.mlflow_uri {uri!r}: no server answers within "
+                                      f"{SERVER_TIMEOUT:g} s ({reason})") from None
+
+
 @contextlib.contextmanager
 def store_errors(uri: str) -> Iterator[None]:
     """Inside the block, MLflow's refusal of the tracking store is one line naming
@@ -86,7 +110,7 @@ def store_errors(uri: str) -> Iterator[None]:
         yield
     except MlflowException as exc:
         raise InputError(PARAMS_NAME, f"train.mlflow_uri {uri!r}: "
-                                        f"{str(exc).strip().splitlines()[0]}") from None
+                                      f"{str(exc).strip().splitlines()[0]}") from None
 
 
 class History(Callback):
@@ -172,6 +196,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     # A bad config fails before the data loads (about a minute), and leaves the seeded stream as is.
     with torch.random.fork_rng(devices=[]):
         build_l2g(config, PARAMS_NAME, "train.model")
+    require_server(tp["mlflow_uri"])  # before the data, not after MLflow's minutes of retries
     data = GraspDataModule(params, paths.data)
     data.setup()
     points = int(data.objects["train"][0].points.shape[0])
@@ -199,7 +224,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
                                 fast_dev_run=fast_dev_run, enable_model_summary=False)
         except (MisconfigurationException, ValueError, TypeError) as exc:
             raise InputError(PARAMS_NAME, "train.accelerator, devices, num_nodes or strategy: "
-                                            f"{str(exc).splitlines()[0]}") from None
+                                          f"{str(exc).splitlines()[0]}") from None
         with store_errors(tp["mlflow_uri"]):  # the store refuses (a file store) or is away
             logger.log_hyperparams(flatten(params))  # after the Trainer: a refused one logs no run
         trainer.fit(module, datamodule=data)

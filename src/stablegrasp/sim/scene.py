@@ -130,7 +130,7 @@ class SimConfig:
         """Every value checked, so that a bad ``params.yaml`` is one line, not a traceback."""
         def bad(name: str, problem: str) -> InputError:
             return InputError(PARAMS_NAME, f"simulate.{name} must be {problem}, "
-                                             f"got {getattr(self, name)!r}")
+                                           f"got {getattr(self, name)!r}")
 
         if self.knock_side not in KNOCK_SIDES:
             raise bad("knock_side", f"one of {', '.join(KNOCK_SIDES)}")
