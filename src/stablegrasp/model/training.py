@@ -85,7 +85,7 @@ def require_server(uri: str) -> None:
     """For an ``http(s)://`` tracking URI, an InputError naming ``train.mlflow_uri`` unless
     something answers at its ``/health`` (an MLflow server's) within ``SERVER_TIMEOUT``; any
     HTTP answer will do (MLflow itself judges it). Other URIs are left to MLflow."""
-    from urllib.error import HTTPError, URLError
+    from urllib.error import HTTPError
     from urllib.request import urlopen
 
     if not uri.startswith(("http://", "https://")):
@@ -94,7 +94,7 @@ def require_server(uri: str) -> None:
         urlopen(uri.rstrip("/") + "/health", timeout=SERVER_TIMEOUT).close()
     except HTTPError:
         pass
-    except (URLError, OSError, ValueError) as exc:  # a timeout is an OSError
+    except (OSError, ValueError) as exc:  # urllib's URLError and a timeout are OSErrors
         reason = getattr(exc, "reason", exc)
         raise InputError(PARAMS_NAME, f"train.mlflow_uri {uri!r}: no server answers within "
                                       f"{SERVER_TIMEOUT:g} s ({reason})") from None
