@@ -69,17 +69,28 @@ def test_unknown_backend_is_an_input_error(tmp_path):
                       label_group(backend="spark"))
 
 
-def test_unreachable_scheduler_is_an_input_error_and_writes_nothing(tmp_path):
+@pytest.mark.parametrize("silent", [False, True], ids=["refused", "silent"])
+def test_unreachable_scheduler_is_an_input_error_and_writes_nothing(tmp_path, monkeypatch, silent):
+    """A refused address and one that accepts but never speaks (a hung scheduler) both give the
+    one line within ``SERVICE_TIMEOUT``, whatever dask's own connect timeout (30 s here)."""
+    import socket
+
     import dask
 
+    from stablegrasp import labelling
     from stablegrasp.errors import InputError
 
     objects, keypoints = write_label_inputs(tmp_path / "data", per_kind=1)
-    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
-        with pytest.raises(InputError, match="^params.yaml: label.scheduler: no dask scheduler at "
-                                             "'tcp://127.0.0.1:9': "):
+    monkeypatch.setattr(labelling, "SERVICE_TIMEOUT", 1.0)
+    with socket.socket() as listener, dask.config.set({"distributed.comm.timeouts.connect": "30s"}):
+        listener.bind(("127.0.0.1", 0))
+        if silent:
+            listener.listen()
+        address = f"tcp://127.0.0.1:{listener.getsockname()[1]}"  # bound, not listening: refused
+        with pytest.raises(InputError, match=f"^params.yaml: label.scheduler: no dask scheduler at "
+                                             f"'{address}' within 1 s: "):
             label_dataset(objects, keypoints, tmp_path / "labels", tmp_path / "label.json", None,
-                          label_group(backend="dask", scheduler="tcp://127.0.0.1:9"))
+                          label_group(backend="dask", scheduler=address))
     assert not (tmp_path / "labels").exists() and not (tmp_path / "label.json").exists()
 
 

@@ -578,6 +578,31 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert len(metrics["fig10"][0]["long"]["pad_point_counts"]) == 2
 
 
+def test_stage_takes_no_literal_measure_when_the_flag_is_absent(tmp_path, monkeypatch):
+    """``simulate.literal_measure`` left out of the params means off: the jobs reach the
+    simulation without the paper's literal measure, which is never computed."""
+    from stablegrasp.sim import experiments
+
+    class Reached(Exception):
+        pass
+
+    def run_jobs(jobs, *args):
+        assert jobs and all(j.literal is None for j in jobs)
+        raise Reached
+
+    monkeypatch.setattr(experiments, "FIG10", experiments.FIG10[1:2])
+    centred = SimpleNamespace(predict=lambda points, top: [centre_grasp()])
+    monkeypatch.setattr(experiments, "_load_predictor", lambda paths, seed: centred)
+    monkeypatch.setattr(experiments, "literal_measures", lambda *args: pytest.fail("taken"))
+    monkeypatch.setattr(experiments, "run_jobs", run_jobs)
+    params = load_params()
+    params["simulate"].update(objects_per_shape=1, validity_grasps=3, zero_grasps=1,
+                              approach_angles=3)
+    del params["simulate"]["literal_measure"]
+    with pytest.raises(Reached):
+        experiments.simulate(params, experiments.Paths.under(write_dataset(tmp_path)))
+
+
 def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):
     """predict's whole --json output is accepted (its top grasp), and a mesh centred at the
     origin is moved up with its grasp, the shift reported, instead of starting in the table."""

@@ -199,7 +199,7 @@ def test_a_tracking_server_that_answers_passes_and_one_that_hangs_is_refused(mon
             require_server(f"http://127.0.0.1:{server.server_address[1]}/proxy")  # a 404 answers too
         finally:
             server.shutdown()
-    monkeypatch.setattr(training, "SERVER_TIMEOUT", 0.5)
+    monkeypatch.setattr(training, "SERVICE_TIMEOUT", 0.5)
     with socket.socket() as silent:  # accepts connections, never answers
         silent.bind(("127.0.0.1", 0))
         silent.listen()

@@ -17,6 +17,11 @@ from typing import Callable, Iterator
 #: The exit code of a command stopped by bad input.
 EXIT_BAD_INPUT = 2
 
+#: Seconds a service that the parameters name (an MLflow tracking server, a dask scheduler) has
+#: to answer before a stage stops with one line (MLflow's client retries an absent server for
+#: about four minutes, dask waits 30 s by default).
+SERVICE_TIMEOUT = 10.0
+
 
 class InputError(ValueError):
     """Bad user input: ``str(err)`` is one line, ``<file>: <problem>``."""

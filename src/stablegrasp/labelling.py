@@ -17,6 +17,7 @@ the work goes, from which the metrics' timing figures are taken.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import functools
 import hashlib
@@ -31,7 +32,7 @@ import joblib
 import numpy as np
 from tqdm import tqdm
 
-from stablegrasp.errors import InputError
+from stablegrasp.errors import SERVICE_TIMEOUT, InputError
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
 from stablegrasp.params import PARAMS_NAME
@@ -165,6 +166,19 @@ def _prune(out_dir: Path, ids: set[str]) -> None:
             shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
 
 
+async def _handshake(address: str) -> None:
+    """Open and close one dask comm to ``address`` within ``SERVICE_TIMEOUT``, handshake included
+    (dask's own ``connect`` times the connection but waits for the handshake without a limit, so
+    a scheduler that accepts and never answers would hang the stage)."""
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    comm = await asyncio.wait_for(connect(address, timeout=SERVICE_TIMEOUT,
+                                          **Security().get_connection_args("client")),
+                                  SERVICE_TIMEOUT)
+    await comm.close()
+
+
 @contextlib.contextmanager
 def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
     """joblib's parallel config for ``loky`` or ``dask`` (a Client on scheduler, or local)."""
@@ -179,10 +193,13 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
     with contextlib.ExitStack() as stack:
         if scheduler:
             try:
-                client = stack.enter_context(Client(scheduler))
+                asyncio.run(_handshake(scheduler))
+                client = stack.enter_context(Client(scheduler, timeout=SERVICE_TIMEOUT))
             except (OSError, ValueError, TypeError) as exc:  # TimeoutError is an OSError
+                reason = str(exc).splitlines()[0] if str(exc) else "no answer"
                 raise InputError(PARAMS_NAME, f"label.scheduler: no dask scheduler at "
-                                              f"{scheduler!r}: {str(exc).splitlines()[0]}") from None
+                                              f"{scheduler!r} within {SERVICE_TIMEOUT:g} s: "
+                                              f"{reason}") from None
         else:
             cluster = stack.enter_context(LocalCluster(n_workers=n_jobs, threads_per_worker=1,
                                                        dashboard_address=None))

@@ -27,7 +27,7 @@ from lightning.fabric.utilities.exceptions import MisconfigurationException
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 
-from stablegrasp.errors import InputError
+from stablegrasp.errors import SERVICE_TIMEOUT, InputError
 from stablegrasp.model.data import DataPaths, GraspDataModule, ObjectData, GraspDataset, collate
 from stablegrasp.model.l2g import L2G
 from stablegrasp.model.module import L2GModule, top_grasp_quality
@@ -76,14 +76,9 @@ def resolve_tracking_uri(uri: str, root: Path = REPO_ROOT) -> str:
     return uri
 
 
-#: Seconds an MLflow tracking server has to answer before ``train`` gives up on it (MLflow's own
-#: client retries an absent server for about four minutes).
-SERVER_TIMEOUT = 10.0
-
-
 def require_server(uri: str) -> None:
     """For an ``http(s)://`` tracking URI, an InputError naming ``train.mlflow_uri`` unless
-    something answers at its ``/health`` (an MLflow server's) within ``SERVER_TIMEOUT``; any
+    something answers at its ``/health`` (an MLflow server's) within ``SERVICE_TIMEOUT``; any
     HTTP answer will do (MLflow itself judges it). Other URIs are left to MLflow."""
     from urllib.error import HTTPError
     from urllib.request import urlopen
@@ -91,13 +86,13 @@ def require_server(uri: str) -> None:
     if not uri.startswith(("http://", "https://")):
         return
     try:
-        urlopen(uri.rstrip("/") + "/health", timeout=SERVER_TIMEOUT).close()
+        urlopen(uri.rstrip("/") + "/health", timeout=SERVICE_TIMEOUT).close()
     except HTTPError:
         pass
     except (OSError, ValueError) as exc:  # urllib's URLError and a timeout are OSErrors
         reason = getattr(exc, "reason", exc)
         raise InputError(PARAMS_NAME, f"train.mlflow_uri {uri!r}: no server answers within "
-                                      f"{SERVER_TIMEOUT:g} s ({reason})") from None
+                                      f"{SERVICE_TIMEOUT:g} s ({reason})") from None
 
 
 @contextlib.contextmanager

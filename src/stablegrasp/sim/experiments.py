@@ -645,8 +645,6 @@ def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
             for name, least in STAGE_COUNTS.items()}
 
 
-
-
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
     from stablegrasp.labelling import config_from_params
