@@ -154,6 +154,8 @@ stages:
       - src/stablegrasp/shapes.py
       - src/stablegrasp/storage.py
       - src/stablegrasp/plots/__init__.py
+      - src/stablegrasp/sim/__init__.py
+      - src/stablegrasp/sim/inputs.py
       - models/l2g.pt
       - models/l2g.json
       - models/split.json

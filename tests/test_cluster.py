@@ -94,6 +94,21 @@ def test_unreachable_scheduler_is_an_input_error_and_writes_nothing(tmp_path, mo
     assert not (tmp_path / "labels").exists() and not (tmp_path / "label.json").exists()
 
 
+def test_a_broken_input_read_in_a_worker_process_is_one_input_error(tmp_path):
+    """A keypoints file that is not a .npy, read by a loky worker, reaches the stage as the
+    worker's InputError naming it (it once broke joblib's process pool: the error did not
+    unpickle in the parent)."""
+    from stablegrasp.errors import InputError
+
+    objects, keypoints = write_label_inputs(tmp_path / "data", per_kind=2)
+    broken = keypoints / "rectangular_prism_001" / "stitched.npy"
+    broken.write_text("1 2 3\n", encoding="utf-8")
+    with pytest.raises(InputError, match=f"^{broken}: not a NumPy .npy file \\(no .npy header"):
+        label_dataset(objects, keypoints, tmp_path / "labels", tmp_path / "label.json", None,
+                      label_group(backend="loky"))  # n_jobs 2
+    assert not (tmp_path / "label.json").exists()
+
+
 @pytest.mark.slow
 def test_two_process_ddp_on_gloo_trains_a_step(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [

@@ -45,8 +45,22 @@ def test_pickled_object_array_is_refused(tmp_path):
 def test_text_with_npy_extension_is_refused(tmp_path):
     path = tmp_path / "text.npy"
     path.write_text("1 2 3\n")
-    with pytest.raises(InputError, match="text.npy"):
+    # not taken for a pickle, as NumPy takes a file without the .npy header
+    with pytest.raises(InputError, match=r"text.npy: not a NumPy .npy file \(no .npy header"):
         load_npy(path)
+    path.write_bytes(b"")
+    with pytest.raises(InputError, match="text.npy: the file is empty$"):
+        load_npy(path)
+
+
+def test_input_error_pickles_whole():
+    """As joblib's worker processes send it back to the stage."""
+    import pickle
+
+    for err in (InputError("a.npy", "the file is empty"), InputError(None, "no file")):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is InputError and str(back) == str(err)
+        assert (back.source, back.problem) == (err.source, err.problem)
 
 
 def test_npz_and_json_errors_name_the_file(tmp_path):

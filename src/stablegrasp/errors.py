@@ -31,6 +31,12 @@ class InputError(ValueError):
         self.problem = " ".join(str(problem).split())
         super().__init__(self.problem if self.source is None else f"{self.source}: {self.problem}")
 
+    def __reduce__(self):
+        """Pickled with both arguments, so that one raised in a joblib worker process reaches
+        the parent as itself (the default pickles the joined message alone, and the parent's
+        unpickling of the worker's result then broke the whole process pool)."""
+        return type(self), (self.source, self.problem)
+
 
 @contextlib.contextmanager
 def about(source: str | Path) -> Iterator[None]:

@@ -55,6 +55,7 @@ from stablegrasp.plots.common import save_figure
 from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
 from stablegrasp.refinement import RefinementConfig
 from stablegrasp.shapes import KINDS
+from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
 from stablegrasp.surface import snap_pair
 
@@ -186,16 +187,6 @@ def positive_grasps(S: np.ndarray, keypoints: np.ndarray, cloud: np.ndarray,
             for (a, b), t in zip(targets.positives, targets.positive_theta)]
 
 
-def _load_mesh(path: Path) -> trimesh.Trimesh:
-    try:
-        mesh = trimesh.load(path, force="mesh")
-    except (OSError, ValueError) as exc:
-        raise InputError(path, f"not a readable mesh: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(path, "not a triangle mesh")
-    return mesh
-
-
 def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths: Paths,
                     config: EvaluationConfig, stability_config: StabilityConfig
                     ) -> tuple[dict, list[Grasp], np.ndarray, tuple[float, float]]:
@@ -208,7 +199,7 @@ def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths
     take it.
     """
     meta = load_json(paths.objects / oid / "meta.json")
-    mesh = _load_mesh(paths.objects / oid / "mesh.obj")
+    mesh = load_mesh(paths.objects / oid / "mesh.obj")
     cloud = load_npy(paths.objects / oid / f"{config.cloud_source}.npy").T.astype(np.float64)
     keypoints = load_npy(paths.keypoints / oid / f"{config.cloud_source}.npy").astype(np.float64)
     S = load_npz(paths.labels / oid / f"{config.cloud_source}.npz")["S"]

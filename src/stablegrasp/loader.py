@@ -33,8 +33,6 @@ MAX_EXTENT_M = 3.0
 MIN_EXTENT_M = 1e-4
 #: Normals whose length is within this of 1 are renormalised; others are rejected.
 NORMAL_TOLERANCE = 0.05
-#: The first bytes of a ``.npy`` file.
-NPY_MAGIC = b"\x93NUMPY"
 #: How much of a ``.ply``/``.pcd`` file is read to check its header.
 HEADER_BYTES = 4096
 _WIDTHS = (3, 6)
@@ -113,14 +111,6 @@ def _check_nonempty(path: Path) -> None:
         raise InputError(path, "the file is empty")
 
 
-def _read_npy(path: Path) -> Cloud:
-    with open(path, "rb") as fh:
-        if fh.read(len(NPY_MAGIC)) != NPY_MAGIC:
-            raise InputError(path, "not a NumPy .npy file (no .npy header; text or another "
-                                   "format?)")
-    return load_cloud_array(load_npy(path), path)
-
-
 def _header_count(path: Path) -> int:
     """The number of points the ``.ply``/``.pcd`` header announces; checks the magic and, in
     an ASCII file, that there are that many data lines."""
@@ -194,4 +184,4 @@ def load_cloud(path: str | Path) -> Cloud:
     if suffix not in (".npy", ".ply", ".pcd"):
         raise InputError(path, f"unsupported file type {path.suffix or '(none)'!r}; expected "
                                ".npy, .ply or .pcd")
-    return _read_npy(path) if suffix == ".npy" else _read_open3d(path)
+    return load_cloud_array(load_npy(path), path) if suffix == ".npy" else _read_open3d(path)

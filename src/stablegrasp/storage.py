@@ -103,10 +103,24 @@ def load_json(path: str | Path) -> Any:
         raise InputError(path, f"not valid JSON ({exc})") from None
 
 
+#: The first bytes of a ``.npy`` file.
+NPY_MAGIC = b"\x93NUMPY"
+
+
 def load_npy(path: str | Path) -> np.ndarray:
     """Read a ``.npy`` without ever unpickling; any failure is an :class:`InputError`."""
     try:
-        return np.load(path, allow_pickle=False)
+        with open(path, "rb") as fh:
+            head = fh.read(len(NPY_MAGIC))
+            if not head:
+                raise InputError(path, "the file is empty")
+            if head != NPY_MAGIC:  # else NumPy would take it for a pickle
+                raise InputError(path, "not a NumPy .npy file (no .npy header; text or another "
+                                       "format?)")
+            fh.seek(0)
+            return np.load(fh, allow_pickle=False)
+    except InputError:
+        raise
     except EOFError:
         raise InputError(path, "empty or truncated .npy file") from None
     except OSError as exc:
