@@ -55,6 +55,7 @@ stages:
       - src/stablegrasp/mechanics/torsion.py
       - src/stablegrasp/plots/labels.py
       - src/stablegrasp/errors.py
+      - src/stablegrasp/layout.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/mechanics/literal.py
       - src/stablegrasp/params.py
@@ -111,6 +112,7 @@ stages:
       - src/stablegrasp/grasp.py
       - src/stablegrasp/plots/training.py
       - src/stablegrasp/errors.py
+      - src/stablegrasp/layout.py
       - src/stablegrasp/params.py
       - src/stablegrasp/plots/common.py
       - src/stablegrasp/shapes.py
@@ -239,6 +241,7 @@ stages:
       - src/stablegrasp/speed.py
       - src/stablegrasp/mechanics
       - src/stablegrasp/errors.py
+      - src/stablegrasp/layout.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/labelling.py
       - src/stablegrasp/params.py

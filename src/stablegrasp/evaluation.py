@@ -46,7 +46,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
 from stablegrasp.inference import Predictor, one_core
 from stablegrasp.labelling import config_from_params
-from stablegrasp.layout import StagePaths
+from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
 from stablegrasp.params import PARAMS_NAME
@@ -56,7 +56,7 @@ from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
 from stablegrasp.refinement import RefinementConfig
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim.inputs import load_mesh
-from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
+from stablegrasp.storage import atomic_path, load_json, load_npy, save_json
 from stablegrasp.surface import snap_pair
 
 log = logging.getLogger(__name__)
@@ -198,14 +198,12 @@ def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths
     calls. The object radius of the torque length is taken over the keypoints, as the labels
     take it.
     """
-    meta = load_json(paths.objects / oid / "meta.json")
+    center, mass, kind = read_meta(paths.objects / oid / "meta.json")
     mesh = load_mesh(paths.objects / oid / "mesh.obj")
     cloud = load_npy(paths.objects / oid / f"{config.cloud_source}.npy").T.astype(np.float64)
-    keypoints = load_npy(paths.keypoints / oid / f"{config.cloud_source}.npy").astype(np.float64)
-    S = load_npz(paths.labels / oid / f"{config.cloud_source}.npz")["S"]
-    center = np.asarray(meta["center_of_mass"], dtype=np.float64)
-    mass = float(meta["mass"])
-    points = keypoints[:3].T
+    raw, _, _ = read_keypoints(paths.keypoints / oid / f"{config.cloud_source}.npy")
+    points = raw.astype(np.float64)[:3].T
+    S = read_labels(paths.labels / oid / f"{config.cloud_source}.npz", len(points))["S"]
     radius = float(np.linalg.norm(points - center, axis=1).max())
 
     start = time.perf_counter()
@@ -229,7 +227,7 @@ def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths
     s_centroid = s_of(centroid[0].c1, centroid[0].c2) if centroid else 0.0
     positives = positive_grasps(S, points, cloud, config.positive_ratio)
     success, coverage = rule_scores(grasps, positives, config.top, config)
-    record = {"object": oid, "kind": meta["kind"], "s_predicted": s_predicted,
+    record = {"object": oid, "kind": kind, "s_predicted": s_predicted,
               "s_network": s_network, "s_centroid": s_centroid, "s_reference": s_reference,
               "s_label_best": float(S.max()),
               "stability_ratio": stability_ratio(s_predicted, s_reference),

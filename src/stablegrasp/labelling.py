@@ -33,6 +33,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stablegrasp.errors import SERVICE_TIMEOUT, InputError
+from stablegrasp.layout import read_keypoints, read_meta
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
 from stablegrasp.params import PARAMS_NAME
@@ -57,29 +58,6 @@ def config_from_params(group: Mapping[str, Any]) -> StabilityConfig:
         return StabilityConfig.from_params(group)
     except (TypeError, ValueError) as exc:
         raise InputError(PARAMS_NAME, str(exc).replace("StabilityConfig.", "label.", 1)) from None
-
-
-def read_keypoints(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(raw (6, n) array, points (n, 3) float64, outward normals (n, 3) float64) of one file."""
-    raw = load_npy(path)
-    if raw.ndim != 2 or raw.shape[0] != 6 or raw.shape[1] < 2 or not np.all(np.isfinite(raw)):
-        raise InputError(path, f"expected a finite (6, n) keypoint array, got {raw.shape}")
-    kp = raw.astype(np.float64)
-    return raw, kp[:3].T.copy(), kp[3:].T.copy()
-
-
-def read_meta(path: Path) -> tuple[np.ndarray, float, str]:
-    """(centre of mass (3,), mass, kind) from an object's meta.json."""
-    meta = load_json(path)
-    try:
-        com = np.asarray(meta["center_of_mass"], dtype=np.float64).reshape(3)
-        mass = float(meta["mass"])
-        kind = str(meta["kind"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(path, f"needs center_of_mass (3 numbers), mass and kind: {exc}") from None
-    if not (np.all(np.isfinite(com)) and np.isfinite(mass) and mass >= 0):
-        raise InputError(path, "center_of_mass and mass must be finite, mass non-negative")
-    return com, mass, kind
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,9 +1,16 @@
-"""Where the pipeline's stages read and write (``docs/data.md``), in one place."""
+"""Where the pipeline's stages read and write (``docs/data.md``), and the readers of the files
+that more than one stage reads (an object's ``meta.json``, its keypoints, its labels), each
+checked where its readers use it, so that a broken file is one line naming it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
+
+from stablegrasp.errors import InputError
+from stablegrasp.storage import load_json, load_npy, load_npz
 
 
 @dataclass(frozen=True)
@@ -26,3 +33,42 @@ class StagePaths:
                    labels=root / "data/labels", models=root / "models",
                    metrics=root / "reports/metrics" / f"{stage}.json",
                    figures=root / "reports/figures" / stage)
+
+
+def read_keypoints(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(raw (6, n) array, points (n, 3) float64, outward normals (n, 3) float64) of one file."""
+    raw = load_npy(path)
+    if raw.ndim != 2 or raw.shape[0] != 6 or raw.shape[1] < 2 or not np.all(np.isfinite(raw)):
+        raise InputError(path, f"expected a finite (6, n) keypoint array, got {raw.shape}")
+    kp = raw.astype(np.float64)
+    return raw, kp[:3].T.copy(), kp[3:].T.copy()
+
+
+def read_labels(path: Path, n: int) -> dict[str, np.ndarray]:
+    """The arrays of one labels file for ``n`` keypoints, checked where its readers use them:
+    S (n, n) and best_pair (2,) indices below n; anything else is an InputError naming it."""
+    labels = load_npz(path)
+    missing = [k for k in ("S", "best_pair") if k not in labels]
+    if missing:
+        raise InputError(path, f"lacks {' and '.join(missing)} (not a labels file?)")
+    S, best = labels["S"], labels["best_pair"]
+    if S.shape != (n, n):
+        raise InputError(path, f"S must be ({n}, {n}) for its {n} keypoints, got {S.shape}")
+    if best.shape != (2,) or not np.issubdtype(best.dtype, np.integer) or not np.all(
+            (best >= 0) & (best < n)):
+        raise InputError(path, f"best_pair must be two keypoint indices below {n}, got {best}")
+    return labels
+
+
+def read_meta(path: Path) -> tuple[np.ndarray, float, str]:
+    """(centre of mass (3,), mass, kind) from an object's meta.json."""
+    meta = load_json(path)
+    try:
+        com = np.asarray(meta["center_of_mass"], dtype=np.float64).reshape(3)
+        mass = float(meta["mass"])
+        kind = str(meta["kind"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(path, f"needs center_of_mass (3 numbers), mass and kind: {exc}") from None
+    if not (np.all(np.isfinite(com)) and np.isfinite(mass) and mass >= 0):
+        raise InputError(path, "center_of_mass and mass must be finite, mass non-negative")
+    return com, mass, kind

@@ -18,7 +18,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from stablegrasp.labelling import read_keypoints, read_meta  # noqa: E402
+from stablegrasp.layout import read_keypoints, read_meta  # noqa: E402
 from stablegrasp.mechanics import StabilityConfig, literal_pair_stability, object_labels  # noqa: E402
 from stablegrasp.params import rng  # noqa: E402
 from stablegrasp.shapes import KINDS  # noqa: E402

@@ -19,11 +19,12 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from stablegrasp.errors import InputError
+from stablegrasp.layout import read_keypoints, read_labels
 from stablegrasp.model.clouds import normalise
 from stablegrasp.model.split import split_objects
 from stablegrasp.model.targets import GraspTargets, grasp_targets
 from stablegrasp.params import REPO_ROOT, rng
-from stablegrasp.storage import load_json, load_npy, load_npz
+from stablegrasp.storage import load_json, load_npy
 
 
 @dataclass(frozen=True)
@@ -58,15 +59,12 @@ def load_object(paths: DataPaths, oid: str, kind: str, source: str, train: dict,
                 seed: int) -> ObjectData:
     """Read and prepare object ``oid`` from the ``source`` clouds (``train`` = params' group)."""
     cloud = load_npy(paths.objects / oid / f"{source}.npy")
-    keypoints = load_npy(paths.keypoints / oid / f"{source}.npy")
+    keypoints, _, _ = read_keypoints(paths.keypoints / oid / f"{source}.npy")
     index = load_npy(paths.keypoints / oid / f"{source}_index.npy").astype(np.int64)
-    label_file = paths.labels / oid / f"{source}.npz"
-    S = load_npz(label_file).get("S")
+    n = keypoints.shape[1]
+    S = read_labels(paths.labels / oid / f"{source}.npz", n)["S"]
     if cloud.ndim != 2 or cloud.shape[0] != 3:
         raise InputError(paths.objects / oid / f"{source}.npy", f"expected (3, n), got {cloud.shape}")
-    n = keypoints.shape[1]
-    if S is None or S.shape != (n, n):
-        raise InputError(label_file, f"expected S of shape ({n}, {n})")
     if index.shape != (n,) or index.min() < 0 or index.max() >= cloud.shape[1]:
         raise InputError(paths.keypoints / oid / f"{source}_index.npy", "bad keypoint indices")
     world = cloud.T.astype(np.float64)

@@ -79,7 +79,8 @@ from tqdm import tqdm
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
-from stablegrasp.layout import StagePaths
+from stablegrasp.labelling import config_from_params
+from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta
 from stablegrasp.params import PARAMS_NAME, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
@@ -87,7 +88,7 @@ from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolutio
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
 from stablegrasp.sim.trial import choose_approach, first_feasible, run_trial
-from stablegrasp.storage import atomic_path, load_json, load_npy, load_npz, save_json
+from stablegrasp.storage import atomic_path, load_json, load_npy, save_json
 
 log = logging.getLogger(__name__)
 
@@ -282,6 +283,19 @@ class _Builder:
         return added
 
 
+def recorded_object(mesh: trimesh.Trimesh, path: Path) -> SimObject:
+    """``mesh`` with the mass, centre of mass and inertia of the ``meta.json`` at ``path``; a
+    record without them, or with a non-finite one, is an InputError naming it."""
+    read_meta(path)  # mass and centre of mass
+    try:
+        obj = SimObject.from_record(mesh, load_json(path))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(path, f"needs inertia (9 numbers): {exc}") from None
+    if not np.all(np.isfinite(obj.inertia)):
+        raise InputError(path, "inertia must be finite")
+    return obj
+
+
 def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, params: dict,
                      predictor, validity_count: int, zero_count: int) -> int:
     """Add the four grasps of object ``oid``, ``validity_count`` validity grasps and
@@ -289,11 +303,10 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     source = params["train"]["cloud_source"]
     seed = int(params["base"]["seed"])
     mesh = load_mesh(paths.objects / oid / "mesh.obj")
-    meta = load_json(paths.objects / oid / "meta.json")
-    index = builder.add_object(oid, SimObject.from_record(mesh, meta))
-    keypoints = load_npy(paths.keypoints / oid / f"{source}.npy").astype(np.float64)
-    labels = load_npz(paths.labels / oid / f"{source}.npz")
+    index = builder.add_object(oid, recorded_object(mesh, paths.objects / oid / "meta.json"))
+    keypoints = read_keypoints(paths.keypoints / oid / f"{source}.npy")[0].astype(np.float64)
     points = keypoints[:3].T
+    labels = read_labels(paths.labels / oid / f"{source}.npz", len(points))
     center = builder.objects[index].center_of_mass
     radius = float(np.linalg.norm(points - center, axis=1).max())
     if predictor is not None:
@@ -647,7 +660,6 @@ def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
 
 def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
-    from stablegrasp.labelling import config_from_params
     from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
     from stablegrasp.refinement import RefinementConfig
 
