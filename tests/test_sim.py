@@ -25,6 +25,7 @@ from stablegrasp.sim.scene import (FINGER_OPEN, HAND_LINK, KNOCK_SIDES, SimConfi
                                    build_world)
 from stablegrasp.sim.trial import (carry_goal, failure_mode, grasp_and_carry, object_in_hand,
                                    pose_change, run_trial)
+from stablegrasp.storage import save_json
 
 
 @pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 3])
@@ -743,3 +744,33 @@ def test_object_in_hand_is_the_hand_frame_inverse_times_the_object_pose():
                                    atol=1e-12)
     finally:
         world.close()
+
+
+@pytest.mark.parametrize("change, problem", [
+    ({"inertia": None}, "needs inertia"),
+    ({"inertia": [[1, 0, 0], [0, 1, 0]]}, "needs inertia"),
+    ({"inertia": [[float("nan"), 0, 0], [0, 1, 0], [0, 0, 1]]}, "inertia must be finite"),
+    ({"mass": None}, "needs center_of_mass"),
+])
+def test_a_simulated_object_needs_its_whole_record(tmp_path, change, problem):
+    from stablegrasp.sim.experiments import recorded_object
+
+    mesh = trimesh.creation.box(extents=(0.04, 0.05, 0.06))
+    meta = {"kind": "rectangular_prism", "mass": 0.1, "center_of_mass": [0.0, 0.0, 0.0],
+            "inertia": np.eye(3).tolist()}
+    save_json(tmp_path / "meta.json", meta)
+    assert recorded_object(mesh, tmp_path / "meta.json").mass == pytest.approx(0.1)
+    save_json(tmp_path / "meta.json", {k: v for k, v in {**meta, **change}.items() if v is not None})
+    with pytest.raises(InputError, match=f"^{tmp_path / 'meta.json'}: {problem}"):
+        recorded_object(mesh, tmp_path / "meta.json")
+
+
+def test_simulate_runs_without_a_model_but_not_with_a_broken_one(tmp_path):
+    from stablegrasp.sim.experiments import Paths, _load_predictor
+
+    paths = Paths.under(tmp_path)
+    assert _load_predictor(paths, load_params()) is None
+    paths.models.mkdir(parents=True)
+    (paths.models / "l2g.pt").write_bytes(b"not a model")
+    with pytest.raises(InputError, match=r"models/l2g\.json: no such file"):
+        _load_predictor(paths, load_params())

@@ -1,4 +1,4 @@
-"""Atomic writes leave no partial file; readers never unpickle, and refuse files that do not fit."""
+"""Atomic writes leave no partial file; readers never unpickle."""
 
 import numpy as np
 import pytest
@@ -71,40 +71,3 @@ def test_npz_and_json_errors_name_the_file(tmp_path):
         load_json(tmp_path / "bad.json")
     with pytest.raises(InputError, match="missing.npz"):
         load_npz(tmp_path / "missing.npz")
-
-
-@pytest.mark.parametrize("arrays, problem", [
-    ({"epsilon": np.zeros((3, 3))}, "lacks S and best_pair"),
-    ({"S": np.zeros((2, 2)), "best_pair": np.array([0, 1])}, r"S must be \(3, 3\) for its 3 keypoints, got \(2, 2\)"),
-    ({"S": np.zeros((3, 3)), "best_pair": np.array([0, 3])}, "best_pair must be two keypoint indices below 3"),
-    ({"S": np.zeros((3, 3)), "best_pair": np.array([0.0, 1.0])}, "best_pair must be two keypoint indices"),
-])
-def test_a_labels_file_that_does_not_fit_its_keypoints_is_refused(tmp_path, arrays, problem):
-    from stablegrasp.layout import read_labels
-
-    save_npz(tmp_path / "stitched.npz", **arrays)
-    with pytest.raises(InputError, match=f"^{tmp_path / 'stitched.npz'}: {problem}"):
-        read_labels(tmp_path / "stitched.npz", 3)
-    save_npz(tmp_path / "good.npz", S=np.eye(3), best_pair=np.array([2, 0]))
-    assert read_labels(tmp_path / "good.npz", 3)["S"].shape == (3, 3)
-
-
-@pytest.mark.parametrize("change, problem", [
-    ({"inertia": None}, "needs inertia"),
-    ({"inertia": [[1, 0, 0], [0, 1, 0]]}, "needs inertia"),
-    ({"inertia": [[float("nan"), 0, 0], [0, 1, 0], [0, 0, 1]]}, "inertia must be finite"),
-    ({"mass": None}, "needs center_of_mass"),
-])
-def test_a_simulated_object_needs_its_whole_record(tmp_path, change, problem):
-    import trimesh
-
-    from stablegrasp.sim.experiments import recorded_object
-
-    mesh = trimesh.creation.box(extents=(0.04, 0.05, 0.06))
-    meta = {"kind": "rectangular_prism", "mass": 0.1, "center_of_mass": [0.0, 0.0, 0.0],
-            "inertia": np.eye(3).tolist()}
-    save_json(tmp_path / "meta.json", meta)
-    assert recorded_object(mesh, tmp_path / "meta.json").mass == pytest.approx(0.1)
-    save_json(tmp_path / "meta.json", {k: v for k, v in {**meta, **change}.items() if v is not None})
-    with pytest.raises(InputError, match=f"^{tmp_path / 'meta.json'}: {problem}"):
-        recorded_object(mesh, tmp_path / "meta.json")

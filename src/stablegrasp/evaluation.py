@@ -46,7 +46,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
 from stablegrasp.inference import Predictor, one_core
 from stablegrasp.labelling import config_from_params
-from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta
+from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta, read_split
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
 from stablegrasp.params import PARAMS_NAME
@@ -56,7 +56,7 @@ from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
 from stablegrasp.refinement import RefinementConfig
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim.inputs import load_mesh
-from stablegrasp.storage import atomic_path, load_json, load_npy, save_json
+from stablegrasp.storage import atomic_path, load_npy, save_json
 from stablegrasp.surface import snap_pair
 
 log = logging.getLogger(__name__)
@@ -280,10 +280,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     """
     config = EvaluationConfig.from_params(params)
     stability_config = config_from_params(params["label"])
-    split = load_json(paths.models / "split.json")
-    test_ids = split.get("test") if isinstance(split, dict) else None
-    if not test_ids:
-        raise InputError(paths.models / "split.json", "no 'test' list of object ids")
+    test_ids = read_split(paths.models / "split.json")["test"]
     predictor = Predictor.load(model or paths.models / "l2g.pt", params=params)
     lines_only = predictor.with_refinement(network_candidates=False)
     records, latencies, examples = [], [], {}

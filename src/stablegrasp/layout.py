@@ -1,11 +1,13 @@
 """Where the pipeline's stages read and write (``docs/data.md``), and the readers of the files
-that more than one stage reads (an object's ``meta.json``, its keypoints, its labels), each
+that more than one stage reads (an object's ``meta.json``, its keypoints, its labels, the
+training split), each
 checked where its readers use it, so that a broken file is one line naming it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
@@ -72,3 +74,20 @@ def read_meta(path: Path) -> tuple[np.ndarray, float, str]:
     if not (np.all(np.isfinite(com)) and np.isfinite(mass) and mass >= 0):
         raise InputError(path, "center_of_mass and mass must be finite, mass non-negative")
     return com, mass, kind
+
+
+def read_split(path: Path, known: Iterable[str] | None = None) -> dict[str, list[str]]:
+    """The object ids of ``models/split.json`` by part (train, val, test), its test list not
+    empty and, when ``known`` ids are given, all among them; anything else is an InputError
+    naming it."""
+    split = load_json(path)
+    if not (isinstance(split, dict) and all(
+            isinstance(ids, list) and all(isinstance(i, str) for i in ids) for ids in split.values())):
+        raise InputError(path, "expected lists of object ids by part (train, val, test)")
+    if not split.get("test"):
+        raise InputError(path, "no 'test' list of object ids")
+    unknown = [] if known is None else sorted(set(split["test"]) - set(known))
+    if unknown:
+        raise InputError(path, f"test ids not among the objects: {', '.join(unknown[:3])}"
+                               f"{f' and {len(unknown) - 3} more' if len(unknown) > 3 else ''}")
+    return split

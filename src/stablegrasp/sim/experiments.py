@@ -4,10 +4,11 @@ and Fig. 10 of the paper.
 * **Objects.** Per shape, the first ``objects_per_shape`` test objects of ``models/split.json``
   (in its order); without a split, a seeded choice per shape (``rng(seed, "simulate", kind)``)
   from ``data/objects/index.json``, logged as such.
-* **Four grasps** per object (``grasps``): network (when a trained model loads; otherwise null),
-  analytic best, intuitive, random antipodal. Per shape the medians over the objects, of the
-  critical mass and of S (the model's verdict on the same grasps: keypoint pairs are a sample
-  of the surface, so on a round object the intuitive pinch can score above the best pair).
+* **Four grasps** per object (``grasps``): network (null when there is no ``models/l2g.pt``; a
+  model that does not load is an error), analytic best, intuitive, random antipodal. Per shape
+  the medians over the objects, of the critical mass and of S (the model's verdict on the same
+  grasps: keypoint pairs are a sample of the surface, so on a round object the intuitive pinch
+  can score above the best pair).
 * **Validity.** ``validity_grasps`` keypoint pairs per shape that the Panda can execute, at
   evenly spaced ranks of S (a rank whose pair it cannot execute takes the nearest rank's that it
   can, up to ``VALIDITY_TRIES`` pairs: a grasp the Panda cannot execute says nothing about S),
@@ -80,7 +81,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.labelling import config_from_params
-from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta
+from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta, read_split
 from stablegrasp.params import PARAMS_NAME, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
@@ -199,7 +200,7 @@ def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]
     split_file = paths.models / "split.json"
     chosen: dict[str, list[str]] = {}
     if split_file.is_file():
-        test = load_json(split_file)["test"]
+        test = read_split(split_file, kind_of)["test"]
         for kind in KINDS:
             chosen[kind] = [oid for oid in test if kind_of.get(oid) == kind][:per_shape]
         return chosen
@@ -214,11 +215,11 @@ def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]
 def _load_predictor(paths: Paths, params: dict[str, Any]):
     from stablegrasp.inference import Predictor
 
-    try:
-        return Predictor.load(paths.models / "l2g.pt", params=params)
-    except InputError as exc:
-        log.warning("no network grasps: %s", exc)
+    model = paths.models / "l2g.pt"
+    if not model.is_file():
+        log.warning("%s missing: no network grasps", model)
         return None
+    return Predictor.load(model, params=params)  # a broken model is an InputError
 
 
 class _Builder:
