@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from stablegrasp.report import build_report, fmt
 from stablegrasp.shapes import KINDS
 
@@ -91,6 +93,16 @@ def test_ablation_rows_are_compared(tmp_path):
     report = tmp_path / "report.md"
     build_report(metrics, figures, {}, report, tmp_path / "m.json", ablations)
     assert "| mu-0.3 | label.mu=0.3 | done | – | 0.2 | – | – | – |" in report.read_text()
+
+
+def test_a_metrics_file_that_is_not_an_object_stops_the_report_and_writes_nothing(tmp_path):
+    from stablegrasp.errors import InputError
+
+    metrics, figures = _stage_metrics(tmp_path)
+    (metrics / "simulate.json").write_text("[1, 2]\n")
+    with pytest.raises(InputError, match=r"simulate\.json: expected a JSON object"):
+        build_report(metrics, figures, {}, tmp_path / "report.md", tmp_path / "m.json")
+    assert not (tmp_path / "report.md").exists() and not (tmp_path / "m.json").exists()
 
 
 def test_numbers_are_formatted_for_tables():

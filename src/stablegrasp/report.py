@@ -16,6 +16,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import yaml
 
+from stablegrasp.errors import InputError
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES
 from stablegrasp.storage import atomic_path, load_json, save_json
@@ -371,8 +372,14 @@ def params_section(params: Mapping[str, Any]) -> list[str]:
 
 
 def load_metrics(metrics_dir: Path) -> dict[str, Any]:
-    """Every ``<stage>.json`` in ``metrics_dir`` under its stage's name."""
-    return {p.stem: load_json(p) for p in sorted(Path(metrics_dir).glob("*.json"))}
+    """Every ``<stage>.json`` in ``metrics_dir`` under its stage's name; one that is not a JSON
+    object is an InputError naming it (a value of the wrong kind inside one reads as absent)."""
+    metrics = {}
+    for path in sorted(Path(metrics_dir).glob("*.json")):
+        metrics[path.stem] = load_json(path)
+        if not isinstance(metrics[path.stem], dict):
+            raise InputError(path, "expected a JSON object: a stage's metrics by name")
+    return metrics
 
 
 def build_report(metrics_dir: str | Path, figures_dir: str | Path, params: Mapping[str, Any],
