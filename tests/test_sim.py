@@ -484,9 +484,10 @@ def test_random_antipodal_pair_is_seeded_and_antipodal():
     from helpers_sim import box_keypoints
 
     keypoints = box_keypoints()
-    a = grasp_sets.random_antipodal_pair(keypoints, 0.5, np.random.default_rng(3))
-    assert a == grasp_sets.random_antipodal_pair(keypoints, 0.5, np.random.default_rng(3))
-    assert np.dot(keypoints[3:, a[0]], keypoints[3:, a[1]]) < -0.99
+    points, normals = keypoints[:3].T, keypoints[3:].T
+    a = grasp_sets.random_antipodal_pair(points, normals, 0.5, np.random.default_rng(3))
+    assert a == grasp_sets.random_antipodal_pair(points, normals, 0.5, np.random.default_rng(3))
+    assert np.dot(normals[a[0]], normals[a[1]]) < -0.99
 
 
 def test_measures_at_the_pads_are_the_model_at_the_contacts_the_hand_made():

@@ -49,8 +49,8 @@ from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta, read_split
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
-from stablegrasp.params import PARAMS_NAME
 from stablegrasp.model.targets import grasp_targets
+from stablegrasp.params import PARAMS_NAME
 from stablegrasp.plots.common import save_figure
 from stablegrasp.plots.predictor import draw_examples, draw_stability_ratios
 from stablegrasp.refinement import RefinementConfig
@@ -201,8 +201,7 @@ def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths
     center, mass, kind = read_meta(paths.objects / oid / "meta.json")
     mesh = load_mesh(paths.objects / oid / "mesh.obj")
     cloud = load_npy(paths.objects / oid / f"{config.cloud_source}.npy").T.astype(np.float64)
-    raw, _, _ = read_keypoints(paths.keypoints / oid / f"{config.cloud_source}.npy")
-    points = raw.astype(np.float64)[:3].T
+    _, points, _ = read_keypoints(paths.keypoints / oid / f"{config.cloud_source}.npy")
     S = read_labels(paths.labels / oid / f"{config.cloud_source}.npz", len(points))["S"]
     radius = float(np.linalg.norm(points - center, axis=1).max())
 

@@ -1,7 +1,7 @@
 """Where the pipeline's stages read and write (``docs/data.md``), and the readers of the files
 that more than one stage reads (an object's ``meta.json``, its keypoints, its labels, the
-training split), each
-checked where its readers use it, so that a broken file is one line naming it."""
+training split), each checked where its readers use it, so that a broken file is one line
+naming it."""
 
 from __future__ import annotations
 
@@ -64,7 +64,12 @@ def read_labels(path: Path, n: int) -> dict[str, np.ndarray]:
 
 def read_meta(path: Path) -> tuple[np.ndarray, float, str]:
     """(centre of mass (3,), mass, kind) from an object's meta.json."""
-    meta = load_json(path)
+    return check_meta(path, load_json(path))
+
+
+def check_meta(path: Path, meta: object) -> tuple[np.ndarray, float, str]:
+    """(centre of mass (3,), mass, kind) of the record ``meta`` read from ``path``; one without
+    them, or with a non-finite or negative one, is an InputError naming ``path``."""
     try:
         com = np.asarray(meta["center_of_mass"], dtype=np.float64).reshape(3)
         mass = float(meta["mass"])

@@ -59,16 +59,16 @@ def load_object(paths: DataPaths, oid: str, kind: str, source: str, train: dict,
                 seed: int) -> ObjectData:
     """Read and prepare object ``oid`` from the ``source`` clouds (``train`` = params' group)."""
     cloud = load_npy(paths.objects / oid / f"{source}.npy")
-    keypoints, _, _ = read_keypoints(paths.keypoints / oid / f"{source}.npy")
+    _, keypoints, _ = read_keypoints(paths.keypoints / oid / f"{source}.npy")
     index = load_npy(paths.keypoints / oid / f"{source}_index.npy").astype(np.int64)
-    n = keypoints.shape[1]
+    n = len(keypoints)
     S = read_labels(paths.labels / oid / f"{source}.npz", n)["S"]
     if cloud.ndim != 2 or cloud.shape[0] != 3:
         raise InputError(paths.objects / oid / f"{source}.npy", f"expected (3, n), got {cloud.shape}")
     if index.shape != (n,) or index.min() < 0 or index.max() >= cloud.shape[1]:
         raise InputError(paths.keypoints / oid / f"{source}_index.npy", "bad keypoint indices")
     world = cloud.T.astype(np.float64)
-    targets = grasp_targets(S, keypoints[:3].T.astype(np.float64), world,
+    targets = grasp_targets(S, keypoints, world,
                             train["positive_ratio"], train["negative_ratio"],
                             train["negatives"], rng(seed, "train", "negatives", oid))
     points, centre, scale = normalise(world)

@@ -81,7 +81,7 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.labelling import config_from_params
-from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta, read_split
+from stablegrasp.layout import StagePaths, check_meta, read_keypoints, read_labels, read_split
 from stablegrasp.params import PARAMS_NAME, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
@@ -287,9 +287,10 @@ class _Builder:
 def recorded_object(mesh: trimesh.Trimesh, path: Path) -> SimObject:
     """``mesh`` with the mass, centre of mass and inertia of the ``meta.json`` at ``path``; a
     record without them, or with a non-finite one, is an InputError naming it."""
-    read_meta(path)  # mass and centre of mass
+    meta = load_json(path)
+    check_meta(path, meta)  # mass and centre of mass
     try:
-        obj = SimObject.from_record(mesh, load_json(path))
+        obj = SimObject.from_record(mesh, meta)
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(path, f"needs inertia (9 numbers): {exc}") from None
     if not np.all(np.isfinite(obj.inertia)):
@@ -305,8 +306,7 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     seed = int(params["base"]["seed"])
     mesh = load_mesh(paths.objects / oid / "mesh.obj")
     index = builder.add_object(oid, recorded_object(mesh, paths.objects / oid / "meta.json"))
-    keypoints = read_keypoints(paths.keypoints / oid / f"{source}.npy")[0].astype(np.float64)
-    points = keypoints[:3].T
+    _, points, normals = read_keypoints(paths.keypoints / oid / f"{source}.npy")
     labels = read_labels(paths.labels / oid / f"{source}.npz", len(points))
     center = builder.objects[index].center_of_mass
     radius = float(np.linalg.norm(points - center, axis=1).max())
@@ -320,7 +320,7 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     builder.add("grasp", kind, "analytic_best", index, mesh, points[a], points[b], radius)
     c1, c2 = grasp_sets.intuitive_pair(mesh, center)
     builder.add("grasp", kind, "intuitive", index, mesh, c1, c2, radius)
-    pair = grasp_sets.random_antipodal_pair(keypoints, builder.stability.mu,
+    pair = grasp_sets.random_antipodal_pair(points, normals, builder.stability.mu,
                                             rng(seed, "simulate", oid, "random"))
     if pair is not None:
         builder.add("grasp", kind, "random", index, mesh, points[pair[0]], points[pair[1]], radius)

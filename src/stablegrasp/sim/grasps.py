@@ -59,15 +59,14 @@ def intuitive_pair(mesh: trimesh.Trimesh, center: np.ndarray) -> tuple[np.ndarra
     return center + reach[k] * dirs[k], center - reach[INTUITIVE_DIRECTIONS + k] * dirs[k]
 
 
-def random_antipodal_pair(keypoints: np.ndarray, mu: float, gen: np.random.Generator
-                          ) -> tuple[int, int] | None:
+def random_antipodal_pair(points: np.ndarray, normals: np.ndarray, mu: float,
+                          gen: np.random.Generator) -> tuple[int, int] | None:
     """A random keypoint pair (i, j) in force closure that fits the hand; None if none does.
 
-    keypoints : (6, n) rows x, y, z, nx, ny, nz (``docs/data.md``).
+    points, normals : (n, 3) the keypoints and their outward normals.
     """
     from stablegrasp.mechanics import force_closure
 
-    points, normals = keypoints[:3].T, keypoints[3:].T
     i, j = np.triu_indices(points.shape[0], k=1)
     for k in gen.permutation(len(i)):
         a, b = int(i[k]), int(j[k])
