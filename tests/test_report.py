@@ -105,6 +105,79 @@ def test_a_metrics_file_that_is_not_an_object_stops_the_report_and_writes_nothin
     assert not (tmp_path / "report.md").exists() and not (tmp_path / "m.json").exists()
 
 
+def _break(key_path, value):
+    """An edit of one stage's metrics: the value at ``key_path`` (stage first) set to ``value``,
+    or removed where ``value`` is ``...``."""
+    def edit(metrics):
+        stage, *keys = key_path
+        path = metrics / f"{stage}.json"
+        data = json.loads(path.read_text())
+        node = data
+        for key in keys[:-1]:
+            node = node[key]
+        if value is ...:
+            del node[keys[-1]]
+        else:
+            node[keys[-1]] = value
+        path.write_text(json.dumps(data))
+    return edit
+
+
+@pytest.mark.parametrize("key_path, value, message", [
+    (("generate", "by_kind"), [], r"generate\.json: by_kind must be a JSON object, got \[\]"),
+    (("generate", "sources"), 3, r"generate\.json: sources must be a list, got 3"),
+    (("generate", "by_kind", "sphere", "sizes", "radius"), [0.1],
+     r"sizes\.radius must be 2 numbers"),
+    (("generate", "by_kind", "sphere", "stitched_to_mesh_m", "median"), "x",
+     r"by_kind\.sphere\.stitched_to_mesh_m\.median must be a number, got \"x\""),
+    (("simulate", "claims", "fig10"), ..., r"simulate\.json: lacks claims\.fig10"),
+    (("simulate", "claims", "spearman", "met"), 3, r"claims\.spearman\.met must be a list"),
+    (("simulate", "fig10", 0), 1, r"simulate\.json: fig10\.0 must be a JSON object, got 1"),
+    (("simulate", "fig10", 0, "short", "spin_inertia"), "a",
+     r"fig10\.0\.short\.spin_inertia must be a number"),
+    (("simulate", "sphere"), 4, r"simulate\.json: sphere must be a JSON object"),
+    (("predictor", "latency_ms"), "fast", r"predictor\.json: latency_ms must be a number"),
+])
+def test_a_value_of_the_wrong_kind_stops_the_report_naming_its_file_and_keys(
+        tmp_path, key_path, value, message):
+    from stablegrasp.errors import InputError
+
+    metrics, figures = _stage_metrics(tmp_path)
+    _break(key_path, value)(metrics)
+    with pytest.raises(InputError, match=message):
+        build_report(metrics, figures, {}, tmp_path / "report.md", tmp_path / "m.json")
+    assert not (tmp_path / "report.md").exists() and not (tmp_path / "m.json").exists()
+
+
+@pytest.mark.parametrize("rows, message", [
+    ({}, r"ablations\.json: experiments must be a list"),
+    ([3], r"ablations\.json: experiments\.0 must be a JSON object"),
+    ([{"name": "a", "metrics": {"reports/metrics/label.json": 7}}],
+     r"experiments\.0\.metrics\.reports/metrics/label\.json must be a JSON object"),
+    ([{"name": "a", "commit": 5}], r"experiments\.0\.commit must be a string"),
+])
+def test_a_broken_ablations_file_stops_the_report_naming_it(tmp_path, rows, message):
+    from stablegrasp.errors import InputError
+
+    metrics, figures = _stage_metrics(tmp_path)
+    ablations = tmp_path / "ablations.json"
+    ablations.write_text(json.dumps(rows))
+    with pytest.raises(InputError, match=message):
+        build_report(metrics, figures, {}, tmp_path / "report.md", tmp_path / "m.json", ablations)
+    assert not (tmp_path / "report.md").exists()
+
+
+def test_null_reads_as_absent_and_a_printed_value_is_shown_as_the_file_holds_it(tmp_path):
+    metrics, figures = _stage_metrics(tmp_path)
+    _break(("predictor", "latency_ms"), None)(metrics)
+    _break(("simulate", "sphere", "spearman"), "n/a")(metrics)
+    report = tmp_path / "report.md"
+    build_report(metrics, figures, {}, report, tmp_path / "m.json")
+    text = report.read_text()
+    assert "Inference: median – ms a cloud" in text
+    assert "| sphere | – | – | – | – | n/a |" in text
+
+
 def test_numbers_are_formatted_for_tables():
     assert fmt(None) == fmt(float("nan")) == "–"
     assert fmt(True) == "yes" and fmt(1234.5) == "1234" and fmt(0.123456) == "0.123" and fmt(3.0) == "3"

@@ -9,6 +9,7 @@ its own). It computes nothing new: every number on the page is one a stage measu
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from pathlib import Path
@@ -26,6 +27,87 @@ PAPER_ANALYTIC_S = 600.0
 PAPER_NETWORK_S = 0.5
 
 Metrics = Mapping[str, Any]
+
+
+class Record(Mapping[str, Any]):
+    """A JSON object of the metrics file at ``path``, or one nested in it at ``keys``, that names
+    the file and the keys when a value is of the wrong kind, so that a broken metrics file is
+    one line, never a traceback of the report.
+
+    A nested object comes back as a Record and a list as a list of them. ``get(key, default)``
+    with a default refuses a value of another kind than the default's (an object, a list, a
+    string; null reads as absent); ``require(key, kind)`` also refuses an absent one,
+    ``records(key)`` a list of anything but objects, and ``numbers(key, count)`` anything but
+    ``count`` numbers; :func:`_number` reads a number or None where it is absent. A value that a
+    table only prints is printed as the file holds it.
+    """
+
+    def __init__(self, data: Mapping[str, Any], path: Path, keys: tuple[str, ...] = ()) -> None:
+        self._data, self.path, self.keys = data, Path(path), keys
+
+    def __getitem__(self, key: str) -> Any:
+        return _wrap(self._data[key], self.path, (*self.keys, key))
+
+    def __iter__(self):
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __repr__(self) -> str:
+        return repr(self._data)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """``self[key]``, ``default`` where it is absent or null."""
+        if self._data.get(key) is None:
+            return default
+        return self[key] if default is None else self.require(key, type(default))
+
+    def require(self, key: str, kind: type) -> Any:
+        """``self[key]``, which must be there and of ``kind`` (dict, list, str or float: any
+        number)."""
+        name = ".".join((*self.keys, key))
+        if key not in self._data:
+            raise InputError(self.path, f"lacks {name}")
+        value = self[key]
+        accepted, what = _KINDS[kind]
+        if not isinstance(value, accepted) or (kind is float and isinstance(value, bool)):
+            raise InputError(self.path, f"{name} must be {what}, got "
+                                        f"{json.dumps(self._data[key])[:40]}")
+        return value
+
+    def records(self, key: str) -> list["Record"]:
+        """``self[key]``, a list of objects; [] where it is absent or null."""
+        rows = self.get(key, [])
+        for i, row in enumerate(rows):
+            if not isinstance(row, Record):
+                raise InputError(self.path, f"{'.'.join((*self.keys, key, str(i)))} must be a "
+                                            f"JSON object, got {json.dumps(row)[:40]}")
+        return rows
+
+    def numbers(self, key: str, count: int) -> list[float]:
+        """``self[key]``, which must be a list of ``count`` numbers."""
+        values = self.require(key, list)
+        if len(values) != count or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            raise InputError(self.path, f"{'.'.join((*self.keys, key))} must be {count} numbers, "
+                                        f"got {json.dumps(self._data[key])[:40]}")
+        return values
+
+
+#: What ``Record.require`` accepts for each kind, and what it calls it.
+_KINDS = {dict: (Mapping, "a JSON object"), list: (list, "a list"), str: (str, "a string"),
+          float: ((int, float), "a number")}
+
+
+def _wrap(value: Any, path: Path, keys: tuple[str, ...]) -> Any:
+    """``value`` read from ``path`` at ``keys``: an object as a Record, a list element by
+    element."""
+    if isinstance(value, dict):
+        return Record(value, path, keys)
+    if isinstance(value, list):
+        return [_wrap(v, path, (*keys, str(i))) for i, v in enumerate(value)]
+    return value
 
 
 def fmt(value: Any, digits: int = 3) -> str:
@@ -61,12 +143,25 @@ def figure(report_dir: Path, path: Path, caption: str) -> list[str]:
 
 
 def _get(metrics: Metrics, *keys: str, default: Any = None) -> Any:
+    """``metrics[k1][k2]...``, ``default`` where a key is absent; on the way, a value that is
+    not an object is an InputError naming its file (:meth:`Record.get`)."""
     node: Any = metrics
-    for key in keys:
-        if not isinstance(node, Mapping) or key not in node:
-            return default
-        node = node[key]
-    return node
+    for key in keys[:-1]:
+        node = node.get(key, {})
+    return node.get(keys[-1], default)
+
+
+def _records(metrics: Metrics, key: str) -> list[Record]:
+    """The list of objects at ``key`` (:meth:`Record.records`); [] under a stage with no
+    metrics."""
+    return metrics.records(key) if isinstance(metrics, Record) else []
+
+
+def _number(metrics: Metrics, *keys: str) -> float | None:
+    """The number at ``keys`` under ``metrics``, None where it is absent or null; any other kind
+    is an InputError naming its file."""
+    parent = _get(metrics, *keys[:-1], default={}) if len(keys) > 1 else metrics
+    return None if parent.get(keys[-1]) is None else parent.require(keys[-1], float)
 
 
 def _per_shape(by_kind: Metrics, keys: tuple[str, ...]) -> list[list[Any]]:
@@ -77,21 +172,25 @@ def _per_shape(by_kind: Metrics, keys: tuple[str, ...]) -> list[list[Any]]:
 def dataset_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     gen, kp = m.get("generate", {}), m.get("keypoints", {})
     out = ["## The dataset", ""]
+    sources = ", ".join(map(str, gen.get("sources", [])))
     out += [f"{fmt(gen.get('objects'))} objects ({len(KINDS)} shapes), two dense clouds of "
-            f"{fmt(gen.get('points'))} points each ({', '.join(gen.get('sources', []))}), and "
+            f"{fmt(gen.get('points'))} points each ({sources}), and "
             f"{fmt(kp.get('count'))} keypoints per cloud ({kp.get('method', '–')}). Generated in "
             f"{fmt(gen.get('seconds'))} s, keypoints in {fmt(kp.get('seconds'))} s, on this "
             "machine's two cores.", ""]
     rows = []
     for kind in KINDS:
         k = _get(gen, "by_kind", kind, default={})
-        sizes = ", ".join(f"{name} {lo:.2f}–{hi:.2f}" if "ratio" in name
-                          else f"{name} {lo * 100:.1f}–{hi * 100:.1f} cm"
-                          for name, (lo, hi) in sorted(k.get("sizes", {}).items()))
+        drawn, sizes = k.get("sizes", {}), []
+        for name in sorted(drawn):
+            lo, hi = drawn.numbers(name, 2)
+            sizes.append(f"{name} {lo:.2f}–{hi:.2f}" if "ratio" in name
+                         else f"{name} {lo * 100:.1f}–{hi * 100:.1f} cm")
         dist = k.get("stitched_to_mesh_m", {})
-        rows.append([kind, k.get("objects"), sizes,
-                     None if dist.get("median") is None else dist["median"] * 1000,
-                     None if dist.get("p95") is None else dist["p95"] * 1000])
+        median, p95 = _number(dist, "median"), _number(dist, "p95")
+        rows.append([kind, k.get("objects"), ", ".join(sizes),
+                     None if median is None else median * 1000,
+                     None if p95 is None else p95 * 1000])
     out += table(["shape", "objects", "sizes drawn", "stitched to mesh, median (mm)",
                   "p95 (mm)"], rows)
     out += figure(report_dir, figures / "dataset" / "contact_sheet.png",
@@ -129,33 +228,35 @@ def labels_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
 
 
 def _shapes(names: Sequence[str]) -> str:
-    return ", ".join(n.replace("_", " ") for n in names) or "none"
+    return ", ".join(str(n).replace("_", " ") for n in names) or "none"
 
 
-def claims_lines(claims: Metrics | None) -> list[str]:
+def claims_lines(claims: Metrics) -> list[str]:
     """The issue's three claims as the simulate stage checked them (``sim.experiments.claims``)."""
     if not claims:
         return []
-    fig10, rho, net = claims["fig10"], claims["spearman"], claims["network"]
+    fig10, rho, net = (claims.require(k, dict) for k in ("fig10", "spearman", "network"))
+    met, below, met_net, near = (part.require(k, list) for part, k in (
+        (rho, "met"), (rho, "interval_below"), (net, "met"), (net, "within_resolution")))
     shapes = len(KINDS)
     return [f"The claims of the paper that this experiment checks, on the figures below (the "
-            f"bisection tells critical masses apart to {fmt(claims['resolution'])} kg):", "",
-            f"* **Fig. 10:** the longer span holds the heavier ball in {fig10['longer_holds_more']}"
-            f" of {fig10['boxes']} boxes, and S agrees with the ordering in {fig10['S_agrees']}.",
-            f"* **rho(S, critical mass) at least {fmt(rho['threshold'])}:** on "
-            f"{len(rho['met'])} of {shapes} shapes ({_shapes(rho['met'])}); the whole 95 % "
-            f"interval lies below it on {len(rho['interval_below'])} "
-            f"({_shapes(rho['interval_below'])}).",
-            f"* **The network's grasp at least {fmt(net['of_best'])} of the analytic best's "
-            f"critical mass and above the intuitive grasp's:** on {len(net['met'])} of {shapes} "
-            f"shapes ({_shapes(net['met'])}); of the others, within the bisection's resolution "
-            f"of it on {len(net['within_resolution'])} ({_shapes(net['within_resolution'])}).", ""]
+            f"bisection tells critical masses apart to {fmt(claims.get('resolution'))} kg):", "",
+            f"* **Fig. 10:** the longer span holds the heavier ball in "
+            f"{fmt(fig10.get('longer_holds_more'))} of {fmt(fig10.get('boxes'))} boxes, and S "
+            f"agrees with the ordering in {fmt(fig10.get('S_agrees'))}.",
+            f"* **rho(S, critical mass) at least {fmt(rho.get('threshold'))}:** on "
+            f"{len(met)} of {shapes} shapes ({_shapes(met)}); the whole 95 % "
+            f"interval lies below it on {len(below)} ({_shapes(below)}).",
+            f"* **The network's grasp at least {fmt(net.get('of_best'))} of the analytic best's "
+            f"critical mass and above the intuitive grasp's:** on {len(met_net)} of {shapes} "
+            f"shapes ({_shapes(met_net)}); of the others, within the bisection's resolution "
+            f"of it on {len(near)} ({_shapes(near)}).", ""]
 
 
 def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     sim = m.get("simulate", {})
     out = ["## The physics: critical ball mass in pybullet", ""]
-    out += claims_lines(sim.get("claims"))
+    out += claims_lines(sim.get("claims", {}))
     if sim.get("claims"):
         out += ["How far the claims hang on the knock's aim (`simulate.aim_along_axis`, "
                 "`simulate.aim_below`) and side (`simulate.knock_side`) is measured apart, by "
@@ -216,9 +317,10 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                  [[k, *(_get(sim, k, "validity_failures", mode) for mode in FAILURES),
                    _get(sim, k, "spearman_spin_inertia")] for k in KINDS])
     rows = []
-    for row in sim.get("fig10", []):
+    for row in _records(sim, "fig10"):
         paper = row.get("paper", {})
-        rows.append([row.get("index"), " x ".join(f"{v * 100:g}" for v in row.get("size", [])),
+        size = row.numbers("size", 3) if row.get("size") is not None else []
+        rows.append([row.get("index"), " x ".join(f"{v * 100:g}" for v in size),
                      paper.get("short"), paper.get("long"), _get(row, "short", "critical_mass"),
                      _get(row, "long", "critical_mass"), _get(row, "short", "S"),
                      _get(row, "long", "S"), row.get("longer_holds_more"), row.get("S_agrees"),
@@ -254,7 +356,7 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
 
 def _inertia(row: Metrics, span: str) -> float | None:
     """A Fig. 10 row's moment of inertia about the grasp line of ``span``, in 1e-5 kg m^2."""
-    value = _get(row, span, "spin_inertia")
+    value = _number(row, span, "spin_inertia")
     return None if value is None else value * 1e5
 
 
@@ -297,7 +399,7 @@ def predictor_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
 def speed_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     speed, pred, lab = m.get("speed", {}), m.get("predictor", {}), m.get("label", {})
     med = speed.get("median", {})
-    latency, network = pred.get("latency_ms"), pred.get("latency_network_ms")
+    latency, network = _number(pred, "latency_ms"), _number(pred, "latency_network_ms")
     out = ["## Speed, side by side on this machine", "",
            "Seconds per scene (one object, its 50 keypoints: 1225 pairs), one core, warm; the "
            "literal method timed on a sample of pairs and scaled to all of them:", ""]
@@ -325,7 +427,7 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
         return out + ["The ablation queue has not been run in this checkout: `make ablations` "
                       "runs it (the README's Ablations section) and this section then compares "
                       "the experiments.", ""]
-    profile = next((r.get("params") or {} for r in rows if r.get("name") == "baseline"), {})
+    profile = next((r.get("params", {}) for r in rows if r.get("name") == "baseline"), {})
     out += ["Each experiment is the defaults with one change, on the reduced profile "
             f"{', '.join(f'`{k}={v}`' for k, v in profile.items()) or '(none)'} (the README's "
             "Ablations section). On that profile the network trains on a few dozen objects: its "
@@ -340,11 +442,12 @@ def ablations_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
 
     table_rows = []
     for row in rows:
-        metrics = {Path(name).stem: value for name, value in (row.get("metrics") or {}).items()}
-        change = {k: v for k, v in (row.get("params") or {}).items() if k not in profile}
+        stages = row.get("metrics", {})
+        metrics = {Path(name).stem: stages.get(name, {}) for name in stages}
+        change = {k: v for k, v in row.get("params", {}).items() if k not in profile}
         table_rows.append([row.get("name"),
                            ", ".join(f"{k}={v}" for k, v in change.items()) or "none",
-                           row.get("state", "done"), (row.get("commit") or "")[:7] or None,
+                           row.get("state", "done"), row.get("commit", "")[:7] or None,
                            _mean(_get(metrics, "label", "holding_fraction")),
                            _mean(_get(metrics, "label", "mean_best_S")),
                            mean_over_shapes(metrics, "simulate", "spearman"),
@@ -373,7 +476,8 @@ def params_section(params: Mapping[str, Any]) -> list[str]:
 
 def load_metrics(metrics_dir: Path) -> dict[str, Any]:
     """Every ``<stage>.json`` in ``metrics_dir`` under its stage's name; one that is not a JSON
-    object is an InputError naming it (a value of the wrong kind inside one reads as absent)."""
+    object is an InputError naming it (a value of the wrong kind inside one is named where the
+    report reads it: :class:`Record`)."""
     metrics = {}
     for path in sorted(Path(metrics_dir).glob("*.json")):
         metrics[path.stem] = load_json(path)
@@ -388,13 +492,17 @@ def build_report(metrics_dir: str | Path, figures_dir: str | Path, params: Mappi
     """Write the merged metrics and the report; returns the merged metrics."""
     report_path, figures_dir = Path(report_path), Path(figures_dir)
     metrics = load_metrics(Path(metrics_dir))
+    view: dict[str, Any] = {stage: Record(data, Path(metrics_dir) / f"{stage}.json")
+                            for stage, data in metrics.items()}
     if ablations_path is not None and Path(ablations_path).exists():
         metrics["ablations"] = load_json(ablations_path)
+        view["ablations"] = Record({"experiments": metrics["ablations"]},
+                                   Path(ablations_path)).records("experiments")
     lines = ["# stablegrasp: report", "",
              "Rebuilt by `dvc repro` from the pipeline's own measurements on this machine; every "
              "number below is in `reports/metrics.json`.", ""]
     for section in SECTIONS:
-        lines += section(metrics, figures_dir, report_path.parent)
+        lines += section(view, figures_dir, report_path.parent)
     lines += params_section(params)
     save_json(merged_path, metrics)
     with atomic_path(report_path, ".md") as tmp:
