@@ -83,6 +83,30 @@ def test_resume_recompute_and_prune(tmp_path):
     assert not (tmp_path / "labels" / "rectangular_prism_001").exists()
 
 
+def test_a_resumed_run_takes_times_from_the_record_and_drops_malformed_entries(tmp_path, caplog):
+    _dataset(tmp_path)
+    objects, keypoints, times = tmp_path / "objects", tmp_path / "keypoints", tmp_path / "times.json"
+
+    def run():
+        return label_dataset(objects, keypoints, tmp_path / "labels", tmp_path / "metrics.json",
+                             None, GROUP, times_path=times)
+
+    first = run()
+    record = json.loads(times.read_text())
+    assert first["seconds_per_cloud"]["timed"] == 4 and len(record) == 4
+    assert run()["seconds_per_cloud"] == first["seconds_per_cloud"]  # all four from the record
+    keys = sorted(record)
+    record[keys[0]] = 5
+    record[keys[1]] = {**record[keys[1]], "seconds": "fast"}
+    record[keys[2]] = {**record[keys[2]], "coarse_error": [[0.1]]}
+    times.write_text(json.dumps(record))
+    with caplog.at_level("WARNING"):
+        resumed = run()
+    assert resumed["computed"] == 0 and resumed["seconds_per_cloud"]["timed"] == 1
+    assert "dropped 3 malformed entries" in caplog.text
+    assert sorted(json.loads(times.read_text())) == [keys[3]]
+
+
 @pytest.mark.slow
 def test_dask_backend_gives_the_loky_labels(tmp_path):
     from dask.distributed import LocalCluster

@@ -23,6 +23,7 @@ import functools
 import hashlib
 import json
 import logging
+import math
 import shutil
 import time
 from pathlib import Path
@@ -249,7 +250,9 @@ def _metrics(summaries: list[dict[str, Any]], wall: float, config: StabilityConf
 
 def _read_times(path: Path | None) -> dict[str, dict[str, Any]]:
     """The time record (``{"<id>/<source>": {"fingerprint", "seconds", "coarse_error"}}``);
-    empty where there is none or it is unreadable (it is only a measurement)."""
+    empty where there is none or it is unreadable, and without its entries that are not
+    well formed (:func:`_well_formed_time`), with a warning: it is only a measurement, and a
+    cloud without one is timed when it is next computed."""
     if path is None or not path.exists():
         return {}
     try:
@@ -257,7 +260,37 @@ def _read_times(path: Path | None) -> dict[str, dict[str, Any]]:
     except InputError:
         log.warning("%s: unreadable time record, starting a new one", path)
         return {}
-    return record if isinstance(record, dict) else {}
+    if not isinstance(record, dict):
+        log.warning("%s: not a time record (a JSON object), starting a new one", path)
+        return {}
+    kept = {key: entry for key, entry in record.items() if _well_formed_time(entry)}
+    if len(kept) < len(record):
+        log.warning("%s: dropped %d malformed entries of the time record", path,
+                    len(record) - len(kept))
+    return kept
+
+
+def _well_formed_time(entry: Any) -> bool:
+    """Whether ``entry`` has a string fingerprint, a finite non-negative ``seconds`` and, as
+    ``coarse_error``, null or rows of one finite error per refinement level."""
+    if not (isinstance(entry, dict) and isinstance(entry.get("fingerprint"), str)
+            and "coarse_error" in entry):
+        return False
+    seconds, rows = entry.get("seconds"), entry["coarse_error"]
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not (
+            math.isfinite(seconds) and seconds >= 0):
+        return False
+    if rows is None:
+        return True
+    if not isinstance(rows, list):
+        return False
+    try:
+        errors = np.asarray(rows, dtype=float)
+    except (TypeError, ValueError):  # ragged rows, or not numbers
+        return False
+    width = len(mconfig.REFINE_LEVELS) - 1
+    return errors.size == 0 or (errors.ndim == 2 and errors.shape[1] == width
+                                and bool(np.all(np.isfinite(errors))))
 
 
 def _timed(row: dict[str, Any], times: dict[str, dict[str, Any]]) -> dict[str, Any]:
