@@ -23,6 +23,7 @@ stages:
     deps:
       - stages/keypoints.py
       - src/stablegrasp/keypoints.py
+      - src/stablegrasp/layout.py
       - src/stablegrasp/shapes.py
       - src/stablegrasp/plots/dataset.py
       - src/stablegrasp/plots/common.py
@@ -87,6 +88,7 @@ stages:
       - src/stablegrasp/model/clouds.py
       - src/stablegrasp/model/split.py
       - src/stablegrasp/errors.py
+      - src/stablegrasp/layout.py
       - src/stablegrasp/model/l2g.py
       - src/stablegrasp/model/weights.py
       - src/stablegrasp/params.py

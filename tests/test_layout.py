@@ -38,3 +38,25 @@ def test_a_split_that_lists_no_known_test_objects_is_refused(tmp_path, split, pr
         read_split(tmp_path / "split.json", known={"a", "b"})
     save_json(tmp_path / "split.json", {"train": ["b"], "test": ["a"]})
     assert read_split(tmp_path / "split.json", known={"a", "b"})["test"] == ["a"]
+
+
+@pytest.mark.parametrize("index, problem", [
+    ([{"id": "a", "kind": "sphere"}], r'expected \{"objects": \[\{"id": \.\.\., "kind": \.\.\.\}, \.\.\.\]\}'),
+    ({"objects": 5}, r'expected \{"objects"'),
+    ({"objects": [{"id": 3, "kind": "sphere"}]}, r'expected \{"objects"'),
+    ({"objects": [{"id": "a"}]}, r'expected \{"objects"'),
+    ({"objects": [{"id": "../a", "kind": "sphere"}]}, r"object id '\.\./a' is not a plain folder name"),
+    ({"objects": [{"id": "..", "kind": "sphere"}]}, r"object id '\.\.' is not a plain folder name"),
+    ({"objects": [{"id": "a", "kind": "cube"}]}, "unknown kind 'cube' \\(the shapes: sphere, "),
+    ({"objects": [{"id": "a", "kind": "sphere"}, {"id": "a", "kind": "cylinder"}]},
+     "object id 'a' is listed more than once"),
+])
+def test_an_index_that_is_not_a_list_of_objects_of_known_shapes_is_refused(tmp_path, index, problem):
+    from stablegrasp.layout import read_index
+
+    save_json(tmp_path / "index.json", index)
+    with pytest.raises(InputError, match=f"^{tmp_path / 'index.json'}: {problem}"):
+        read_index(tmp_path / "index.json")
+    good = [{"id": "sphere_000", "kind": "sphere"}, {"id": "cylinder_000", "kind": "cylinder"}]
+    save_json(tmp_path / "index.json", {"objects": good})
+    assert read_index(tmp_path / "index.json") == good

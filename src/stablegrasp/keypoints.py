@@ -26,9 +26,10 @@ from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from stablegrasp.errors import InputError
+from stablegrasp.layout import read_index
 from stablegrasp.params import PARAMS_NAME, rng
 from stablegrasp.shapes import SOURCES
-from stablegrasp.storage import atomic_dir, load_json, load_npy, save_json, save_npy
+from stablegrasp.storage import atomic_dir, load_npy, save_json, save_npy
 
 METHODS = ("feature_fps", "fps", "random")
 #: ``keypoints.normal_weight`` when the caller gives none.
@@ -122,7 +123,7 @@ def keypoints_dataset(objects_dir: str | Path, out_dir: str | Path, params: Mapp
         raise InputError(PARAMS_NAME, f"keypoints.{exc}") from None
     start = time.perf_counter()
     objects_dir = Path(objects_dir)
-    index = load_json(objects_dir / "index.json")["objects"]
+    index = read_index(objects_dir / "index.json")
     with atomic_dir(out_dir) as tmp:
         for entry in tqdm(index, desc="keypoints", unit="object", disable=None):
             oid = entry["id"]

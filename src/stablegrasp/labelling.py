@@ -34,7 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stablegrasp.errors import SERVICE_TIMEOUT, InputError
-from stablegrasp.layout import read_keypoints, read_meta
+from stablegrasp.layout import read_index, read_keypoints, read_meta
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
 from stablegrasp.params import PARAMS_NAME
@@ -315,12 +315,7 @@ def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: s
     """
     objects_dir, keypoints_dir, out_dir = Path(objects_dir), Path(keypoints_dir), Path(out_dir)
     config = config_from_params(group)
-    index = load_json(objects_dir / "index.json")
-    try:
-        objects = [(str(o["id"]), str(o["kind"])) for o in index["objects"]]
-    except (KeyError, TypeError) as exc:
-        raise InputError(objects_dir / "index.json", f"expected objects with id and kind: {exc}"
-                         ) from None
+    objects = [(o["id"], o["kind"]) for o in read_index(objects_dir / "index.json")]
     _prune(out_dir, {oid for oid, _ in objects})
     tasks = [(oid, source) for oid, _ in objects for source in SOURCES]
     n_jobs = int(group.get("n_jobs", 1))

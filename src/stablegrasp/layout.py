@@ -1,7 +1,7 @@
 """Where the pipeline's stages read and write (``docs/data.md``), and the readers of the files
-that more than one stage reads (an object's ``meta.json``, its keypoints, its labels, the
-training split), each checked where its readers use it, so that a broken file is one line
-naming it."""
+that more than one stage reads (the objects' index, an object's ``meta.json``, its keypoints,
+its labels, the training split), each checked where its readers use it, so that a broken file
+is one line naming it."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from typing import Iterable
 import numpy as np
 
 from stablegrasp.errors import InputError
+from stablegrasp.shapes import KINDS
 from stablegrasp.storage import load_json, load_npy, load_npz
 
 
@@ -35,6 +36,30 @@ class StagePaths:
                    labels=root / "data/labels", models=root / "models",
                    metrics=root / "reports/metrics" / f"{stage}.json",
                    figures=root / "reports/figures" / stage)
+
+
+def read_index(path: Path) -> list[dict[str, str]]:
+    """The objects of ``data/objects/index.json``, in its order: each a dict with an ``id``, a
+    plain name (a folder under ``data/``, used once), and a ``kind`` among the shapes; anything
+    else is an InputError naming it."""
+    index = load_json(path)
+    objects = index.get("objects") if isinstance(index, dict) else None
+    if not isinstance(objects, list) or not all(
+            isinstance(o, dict) and isinstance(o.get("id"), str) and isinstance(o.get("kind"), str)
+            for o in objects):
+        raise InputError(path, 'expected {"objects": [{"id": ..., "kind": ...}, ...]}')
+    bad = next((o["id"] for o in objects if o["id"] in ("", ".", "..")
+                or Path(o["id"]).name != o["id"] or "\\" in o["id"]), None)
+    if bad is not None:
+        raise InputError(path, f"object id {bad!r} is not a plain folder name")
+    unknown = next((o["kind"] for o in objects if o["kind"] not in KINDS), None)
+    if unknown is not None:
+        raise InputError(path, f"unknown kind {unknown!r} (the shapes: {', '.join(KINDS)})")
+    ids = [o["id"] for o in objects]
+    if len(set(ids)) < len(ids):
+        twice = next(i for i in ids if ids.count(i) > 1)
+        raise InputError(path, f"object id {twice!r} is listed more than once")
+    return objects
 
 
 def read_keypoints(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

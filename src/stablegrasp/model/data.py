@@ -19,12 +19,12 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from stablegrasp.errors import InputError
-from stablegrasp.layout import read_keypoints, read_labels
+from stablegrasp.layout import read_index, read_keypoints, read_labels
 from stablegrasp.model.clouds import normalise
 from stablegrasp.model.split import split_objects
 from stablegrasp.model.targets import GraspTargets, grasp_targets
 from stablegrasp.params import REPO_ROOT, rng
-from stablegrasp.storage import load_json, load_npy
+from stablegrasp.storage import load_npy
 
 
 @dataclass(frozen=True)
@@ -173,10 +173,8 @@ class GraspDataModule(L.LightningDataModule):
         self.train_params = params["train"]
         self.seed = int(params["base"]["seed"])
         self.paths = paths
-        index = load_json(paths.objects / "index.json")
-        if not isinstance(index, dict) or "objects" not in index:
-            raise InputError(paths.objects / "index.json", "expected {\"objects\": [...]}")
-        self.kinds = {o["id"]: o["kind"] for o in index["objects"]}
+        index = read_index(paths.objects / "index.json")
+        self.kinds = {o["id"]: o["kind"] for o in index}
         self.split = split_objects(index, self.train_params["split"], self.seed)
         self.objects: dict[str, list[ObjectData]] = {}
 

@@ -22,12 +22,13 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from stablegrasp.errors import InputError
+from stablegrasp.layout import read_index
 from stablegrasp.model.clouds import normalise
 from stablegrasp.model.deco import ContrastHead, DenoiseHead, DeCoEncoder
 from stablegrasp.model.split import split_objects
 from stablegrasp.model.weights import build_l2g, encoder_branches, save_state
 from stablegrasp.params import PARAMS_NAME, REPO_ROOT, int_seed
-from stablegrasp.storage import load_json, load_npy
+from stablegrasp.storage import load_npy
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +87,7 @@ def pretext_losses(encoder: DeCoEncoder, denoise: DenoiseHead, contrast: Contras
 def load_training_clouds(params: dict[str, Any], objects_dir: Path) -> torch.Tensor:
     """The normalised clouds (T, N, 3) of the training split (``pretrain.max_objects`` > 0 caps T)."""
     tp, pp = params["train"], params["pretrain"]
-    index = load_json(objects_dir / "index.json")
+    index = read_index(objects_dir / "index.json")
     ids = split_objects(index, tp["split"], int(params["base"]["seed"]))["train"]
     if pp["max_objects"]:
         ids = ids[:: max(1, math.ceil(len(ids) / pp["max_objects"]))]

@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from stablegrasp.layout import read_index
 from stablegrasp.plots.common import SHAPE_COLOURS, plt, save_figure
 from stablegrasp.shapes import KINDS
-from stablegrasp.storage import load_json, load_npy
+from stablegrasp.storage import load_npy
 
 #: Length of the drawn normals as a fraction of the object's largest extent.
 NORMAL_LENGTH = 0.15
@@ -45,7 +46,7 @@ def contact_sheet(objects_dir: str | Path, keypoints_dir: str | Path, path: str 
     """Draw the first ``per_kind`` objects of each kind (their ``source`` cloud and keypoints)
     to the PNG ``path``; returns it."""
     objects_dir, keypoints_dir = Path(objects_dir), Path(keypoints_dir)
-    index = load_json(objects_dir / "index.json")["objects"]
+    index = read_index(objects_dir / "index.json")
     fig = plt.figure(figsize=(2.8 * len(KINDS), 3.0 * per_kind))
     for col, kind in enumerate(KINDS):
         ids = [e["id"] for e in index if e["kind"] == kind][:per_kind]

@@ -81,7 +81,8 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.labelling import config_from_params
-from stablegrasp.layout import StagePaths, check_meta, read_keypoints, read_labels, read_split
+from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
+                                read_split)
 from stablegrasp.params import PARAMS_NAME, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
@@ -195,7 +196,7 @@ def literal_measures(jobs: list[Job], objects: list[SimObject], stability, n_job
 
 def test_objects(paths: Paths, per_shape: int, seed: int) -> dict[str, list[str]]:
     """Per kind, the ids of its first ``per_shape`` test objects (see the module docstring)."""
-    index = load_json(paths.objects / "index.json")["objects"]
+    index = read_index(paths.objects / "index.json")
     kind_of = {o["id"]: o["kind"] for o in index}
     split_file = paths.models / "split.json"
     chosen: dict[str, list[str]] = {}
