@@ -66,38 +66,45 @@ class Record(Mapping[str, Any]):
     def require(self, key: str, kind: type) -> Any:
         """``self[key]``, which must be there and of ``kind`` (dict, list, str or float: any
         number)."""
-        name = ".".join((*self.keys, key))
         if key not in self._data:
-            raise InputError(self.path, f"lacks {name}")
-        value = self[key]
-        accepted, what = _KINDS[kind]
-        if not isinstance(value, accepted) or (kind is float and isinstance(value, bool)):
-            raise InputError(self.path, f"{name} must be {what}, got "
-                                        f"{json.dumps(self._data[key])[:40]}")
-        return value
+            raise InputError(self.path, f"lacks {'.'.join((*self.keys, key))}")
+        test, what = _KINDS[kind]
+        if not test(self._data[key]):
+            raise self._wrong(key, what, self._data[key])
+        return self[key]
 
     def records(self, key: str) -> list["Record"]:
         """``self[key]``, a list of objects; [] where it is absent or null."""
         rows = self.get(key, [])
-        for i, row in enumerate(rows):
-            if not isinstance(row, Record):
-                raise InputError(self.path, f"{'.'.join((*self.keys, key, str(i)))} must be a "
-                                            f"JSON object, got {json.dumps(row)[:40]}")
+        for i, row in enumerate(self._data.get(key) or []):
+            if not isinstance(row, dict):
+                raise self._wrong(f"{key}.{i}", "a JSON object", row)
         return rows
 
     def numbers(self, key: str, count: int) -> list[float]:
         """``self[key]``, which must be a list of ``count`` numbers."""
         values = self.require(key, list)
-        if len(values) != count or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            raise InputError(self.path, f"{'.'.join((*self.keys, key))} must be {count} numbers, "
-                                        f"got {json.dumps(self._data[key])[:40]}")
+        if len(values) != count or not all(map(_is_number, values)):
+            raise self._wrong(key, f"{count} numbers", self._data[key])
         return values
 
+    def _wrong(self, key: str, what: str, value: Any) -> InputError:
+        """The error for ``value`` at ``key`` (dotted below this record), which is not ``what``."""
+        return InputError(self.path, f"{'.'.join((*self.keys, key))} must be {what}, got "
+                                     f"{json.dumps(value)[:40]}")
 
-#: What ``Record.require`` accepts for each kind, and what it calls it.
-_KINDS = {dict: (Mapping, "a JSON object"), list: (list, "a list"), str: (str, "a string"),
-          float: ((int, float), "a number")}
+
+def _is_number(value: Any) -> bool:
+    """A JSON number: an int or float, not a bool (NaN included: a stage may write one)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+#: What ``Record.require`` accepts for each kind: a test of the value as read, and its name.
+_KINDS: dict[type, tuple[Callable[[Any], bool], str]] = {
+    dict: (lambda v: isinstance(v, dict), "a JSON object"),
+    list: (lambda v: isinstance(v, list), "a list"),
+    str: (lambda v: isinstance(v, str), "a string"),
+    float: (_is_number, "a number")}
 
 
 def _wrap(value: Any, path: Path, keys: tuple[str, ...]) -> Any:
