@@ -23,7 +23,6 @@ import functools
 import hashlib
 import json
 import logging
-import math
 import shutil
 import time
 from pathlib import Path
@@ -37,7 +36,7 @@ from stablegrasp.errors import SERVICE_TIMEOUT, InputError
 from stablegrasp.layout import read_index, read_keypoints, read_meta
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
-from stablegrasp.params import PARAMS_NAME
+from stablegrasp.params import PARAMS_NAME, finite_number
 from stablegrasp.shapes import KINDS, SOURCES
 from stablegrasp.storage import load_json, load_npy, load_npz, save_json, save_npz
 
@@ -277,8 +276,7 @@ def _well_formed_time(entry: Any) -> bool:
             and "coarse_error" in entry):
         return False
     seconds, rows = entry.get("seconds"), entry["coarse_error"]
-    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not (
-            math.isfinite(seconds) and seconds >= 0):
+    if not (finite_number(seconds) and seconds >= 0):
         return False
     if rows is None:
         return True
