@@ -38,7 +38,7 @@ from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels,
 from stablegrasp.mechanics import config as mconfig
 from stablegrasp.params import PARAMS_NAME, finite_number
 from stablegrasp.shapes import KINDS, SOURCES
-from stablegrasp.storage import load_json, load_npy, load_npz, save_json, save_npz
+from stablegrasp.storage import load_json, load_npz, save_json, save_npz
 
 log = logging.getLogger(__name__)
 
