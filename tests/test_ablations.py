@@ -60,16 +60,19 @@ def test_wait_returns_once_every_experiment_finished(ablations, monkeypatch):
 def test_wait_asks_again_when_exp_show_fails_for_a_moment(ablations, monkeypatch):
     import subprocess
 
-    answers = iter([subprocess.CalledProcessError(1, ["dvc"]), sample("finished")])
+    answers = [subprocess.CalledProcessError(1, ["dvc"]), sample("queued"), sample("finished")]
+    asked = []
 
     def show():
-        answer = next(answers)
+        answer = answers[len(asked)]
+        asked.append(answer)
         if isinstance(answer, Exception):
             raise answer
         return answer
 
     monkeypatch.setattr(ablations, "exp_show", show)
     ablations.wait(["mu-0.8", "mu-2"], poll_s=0.0)
+    assert asked == answers  # it asked again after the failure, and waited for the queue
 
 
 def test_every_ablation_sets_existing_params_on_the_reduced_profile(ablations):

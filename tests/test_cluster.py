@@ -13,13 +13,12 @@ import numpy as np
 import pytest
 
 from helpers_cluster import DDP_DEVICES, write_label_inputs
+from helpers_labels import assert_same_labels, labels_of
 from stablegrasp.labelling import label_dataset
 from stablegrasp.params import load_params
 from stablegrasp.storage import load_npz
 
 HELPER = Path(__file__).with_name("helpers_cluster.py")
-#: Label arrays that must agree bit for bit.
-EXACT = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
 
 
 def label_group(**changes) -> dict:
@@ -27,10 +26,6 @@ def label_group(**changes) -> dict:
     group = copy.deepcopy(load_params()["label"])
     group.update(n_directions=64, n_jobs=2, **changes)
     return group
-
-
-def labels_of(folder: Path) -> dict[str, dict[str, np.ndarray]]:
-    return {str(p.relative_to(folder)): load_npz(p) for p in sorted(folder.rglob("*.npz"))}
 
 
 @pytest.mark.slow
@@ -48,25 +43,12 @@ def test_dask_labels_equal_loky(tmp_path):
             metrics = label_dataset(objects, keypoints, out / "labels", out / "label.json", None,
                                     label_group(backend=backend, scheduler=scheduler))
             assert metrics["backend"] == backend and metrics["computed"] == metrics["clouds"] == 8
-            runs[run] = labels_of(out / "labels")
-    loky = runs.pop("loky")
+            runs[run] = out / "labels"
+    loky = labels_of(runs["loky"])
     assert len(loky) == 8
     assert any(arrays["S"].max() > 0 for arrays in loky.values()), "nothing can hold: vacuous"
-    for run, labels in runs.items():
-        assert sorted(labels) == sorted(loky), run
-        for name in loky:
-            for key in EXACT:
-                np.testing.assert_array_equal(loky[name][key], labels[name][key],
-                                              err_msg=f"{run}: {name} {key}")
-
-
-def test_unknown_backend_is_an_input_error(tmp_path):
-    from stablegrasp.errors import InputError
-
-    objects, keypoints = write_label_inputs(tmp_path / "data", per_kind=1)
-    with pytest.raises(InputError, match="backend"):
-        label_dataset(objects, keypoints, tmp_path / "labels", tmp_path / "label.json", None,
-                      label_group(backend="spark"))
+    for run in ("dask-local", "dask-address"):
+        assert_same_labels(runs["loky"], runs[run])
 
 
 @pytest.mark.parametrize("silent", [False, True], ids=["refused", "silent"])

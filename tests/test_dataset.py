@@ -135,7 +135,6 @@ def test_stitching_reruns_from_the_saved_depth_images(tiny_dataset):
 @pytest.mark.slow
 def test_same_seed_gives_identical_bytes_whatever_the_workers(tmp_path):
     gen = tiny_generate_params()
-    gen["sizes"] = {k: v for k, v in gen["sizes"].items()}
     first = dataset.generate_dataset(tmp_path / "a", gen, 7, n_jobs=1)
     dataset.generate_dataset(tmp_path / "b", gen, 7, n_jobs=2)
     other = dataset.generate_dataset(tmp_path / "c", gen, 8, n_jobs=1)

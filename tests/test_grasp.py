@@ -1,10 +1,13 @@
 """The 7-DoF grasp frame of L2G."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from stablegrasp.grasp import Grasp, approach_angles, grasp_axis, grasp_rotation
+from stablegrasp.sim.inputs import grasp_from_json
 
 
 @pytest.mark.parametrize("theta", [0.0, 0.4, np.pi / 2, 2.5, np.pi])
@@ -36,6 +39,12 @@ def test_json_round_trips_the_pose():
     assert set(js) == {"c1", "c2", "angle", "width", "score", "stability", "position", "quaternion"}
     assert js["stability"] is None  # not checked: JSON null, never NaN
     assert Grasp(g.c1, g.c2, 1.2, stability=12.5).to_json()["stability"] == 12.5
+    # Written and read back as critical-mass reads a grasp file: the same grasp and pose.
+    back = grasp_from_json(json.loads(json.dumps(js)), "grasp.json")
+    np.testing.assert_array_equal(back.c1, g.c1)
+    np.testing.assert_array_equal(back.c2, g.c2)
+    assert back.theta == g.theta
+    np.testing.assert_allclose(back.rotation, g.rotation, atol=1e-12)
 
 
 def test_coincident_contacts_are_rejected():

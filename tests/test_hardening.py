@@ -160,6 +160,27 @@ def test_load_cloud_array_accepts_only_valid_clouds(array):
 
 
 @FUZZ
+@given(seed=st.integers(0, 2**32 - 1), count=st.integers(MIN_POINTS, 300),
+       width=st.sampled_from([3, 6]), transposed=st.booleans(),
+       dtype=st.sampled_from([np.float32, np.float64]), size=st.floats(0.005, 1.0))
+def test_load_cloud_array_accepts_valid_clouds_either_way_round(seed, count, width, transposed,
+                                                                dtype, size):
+    """The other half of the fuzz test above, whose random arrays are almost never clouds."""
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-size / 2, size / 2, size=(count, 3))
+    normals = rng.normal(size=(count, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    array = (points if width == 3 else np.hstack([points, normals])).astype(dtype)
+    cloud = load_cloud_array(array.T if transposed else array, "valid.npy")
+    assert cloud.points.shape == (count, 3) and cloud.points.dtype == np.float64
+    np.testing.assert_allclose(cloud.points, points, rtol=1e-6, atol=1e-7)
+    if width == 3:
+        assert cloud.normals is None
+    else:
+        np.testing.assert_allclose(cloud.normals, normals, atol=1e-6)
+
+
+@FUZZ
 @given(data=st.binary(min_size=1, max_size=600),
        suffix=st.sampled_from([".npy", ".ply", ".pcd"]),
        header=st.sampled_from([b"", b"\x93NUMPY", b"ply\n", b"VERSION 0.7\n"]))
@@ -286,7 +307,6 @@ def test_cloud_commands_reject_empty_and_missing_files(command, model_path, cwd,
     assert_rejected(cloud_argv(command, missing, model_path), missing, capfd, cwd)
 
 
-@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 def _flat_cloud(count: int = 500) -> np.ndarray:
     """``(count, 3)`` points of a square in the plane z = 1 cm: no 3-D hull, no orientable normals."""
     flat = np.random.default_rng(0).uniform(-0.02, 0.02, size=(count, 3))

@@ -36,13 +36,16 @@ def test_prediction_is_deterministic_and_follows_the_input_frame(saved_model):
     cloud = box_cloud()
     first = predictor.predict(cloud, top=4, refine=False)
     again = predictor.predict(cloud, top=4, refine=False)
+    assert len(first) == len(again) == 4
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a.c1, b.c1)
         np.testing.assert_array_equal(a.c2, b.c2)
+        assert a.score == b.score and a.theta == b.theta
     shift = np.array([1.0, -2.0, 0.5])
     moved = predictor.predict(cloud + shift, top=4, refine=False)
     # The network is scale-free; the physics check is not (S needs metres), so it is off here.
     millimetres = predictor.predict(cloud * 1000.0, top=4, refine=False)
+    assert len(moved) == len(millimetres) == 4
     for a, b, c in zip(first, moved, millimetres):
         np.testing.assert_allclose(b.c1, a.c1 + shift, atol=1e-9)
         np.testing.assert_allclose(b.c2, a.c2 + shift, atol=1e-5)
@@ -62,7 +65,8 @@ def test_any_cloud_size(saved_model, count):
 
 
 def test_the_model_weights_decide_the_grasps(saved_model, tmp_path):
-    """A reloaded model predicts what the original network predicts (the state dict round trip)."""
+    """Other weights give other grasps, and a reloaded model predicts what its network predicts
+    (the state dict round trip)."""
     from helpers_inference import build_network, save_model, SMALL_CONFIG
 
     net = build_network()
@@ -72,9 +76,14 @@ def test_the_model_weights_decide_the_grasps(saved_model, tmp_path):
     path = save_model(tmp_path / "other", net, SMALL_CONFIG)
     direct = Predictor(net=net, points=TEST_POINTS, seed=1).predict(box_cloud(), top=3, refine=False)
     loaded = Predictor.load(path, seed=1).predict(box_cloud(), top=3, refine=False)
+    original = Predictor.load(saved_model, seed=1).predict(box_cloud(), top=3, refine=False)
+    assert len(direct) == len(loaded) == len(original) == 3
     for a, b in zip(direct, loaded):
+        np.testing.assert_array_equal(a.c1, b.c1)
         np.testing.assert_allclose(a.c2, b.c2, atol=1e-6)
         assert a.score == pytest.approx(b.score, abs=1e-6)
+    assert not all(np.allclose(a.c2, o.c2) and a.score == pytest.approx(o.score)
+                   for a, o in zip(direct, original))
 
 
 def _corrupt(path):
@@ -126,10 +135,11 @@ def test_missing_model_file(tmp_path):
         Predictor.load(tmp_path / "none.pt", seed=1)
 
 
-@pytest.mark.parametrize("points", [np.zeros((5, 2)), np.zeros((0, 3)), np.full((4, 3), np.nan),
-                                    np.ones((10, 3))])
-def test_bad_clouds_are_rejected(points):
-    with pytest.raises(InputError):
+@pytest.mark.parametrize("points, reason", [
+    (np.zeros((5, 2)), "must be an \\(n, 3\\) array"), (np.zeros((0, 3)), "is empty"),
+    (np.full((4, 3), np.nan), "NaN or infinite"), (np.ones((10, 3)), "all coincide")])
+def test_bad_clouds_are_rejected(points, reason):
+    with pytest.raises(InputError, match=reason):
         validate_cloud(points)
 
 
@@ -151,7 +161,6 @@ def _write_ply(path, points):
 
 @pytest.mark.parametrize("fmt", ["npy_3xn", "npy_nx3", "ply"])
 def test_cli_predict_json(saved_model, tmp_path, capsys, fmt):
-    pytest.importorskip("stablegrasp.loader")
     cloud = box_cloud(400)
     path = tmp_path / ("cloud.ply" if fmt == "ply" else "cloud.npy")
     if fmt == "ply":
@@ -179,7 +188,6 @@ def test_cli_predict_json(saved_model, tmp_path, capsys, fmt):
 
 
 def test_cli_predict_text_and_plot(saved_model, tmp_path, capsys):
-    pytest.importorskip("stablegrasp.loader")
     path = tmp_path / "cloud.npy"
     np.save(path, box_cloud(300))
     png = tmp_path / "out" / "grasps.png"
@@ -191,7 +199,6 @@ def test_cli_predict_text_and_plot(saved_model, tmp_path, capsys):
 
 @pytest.mark.parametrize("case", ["missing_cloud", "text_as_npy", "missing_model", "bad_top"])
 def test_cli_predict_bad_input(saved_model, tmp_path, capsys, case):
-    pytest.importorskip("stablegrasp.loader")
     cloud = tmp_path / "cloud.npy"
     np.save(cloud, box_cloud(300))
     args = ["predict", cloud, "--model", saved_model, "--json"]
@@ -215,7 +222,6 @@ def test_cli_bad_model_in_a_fresh_process_prints_nothing_on_stdout(saved_model, 
     import subprocess
     import sys
 
-    pytest.importorskip("stablegrasp.loader")
     cloud = tmp_path / "cloud.npy"
     np.save(cloud, box_cloud(300))
     saved_model.write_bytes(b"garbage")
@@ -261,7 +267,9 @@ def test_one_core_limits_torch_and_blas_and_restores_them():
     from stablegrasp.inference import one_core
 
     torch.set_num_threads(2)
+    before = [pool["num_threads"] for pool in threadpool_info()]
     with one_core():
         assert torch.get_num_threads() == 1
         assert all(pool["num_threads"] == 1 for pool in threadpool_info())
     assert torch.get_num_threads() == 2
+    assert [pool["num_threads"] for pool in threadpool_info()] == before

@@ -1,4 +1,4 @@
-"""The label stage: files and metrics, resuming, pruning, the dask backend, and the CLI."""
+"""The label stage: files and metrics, resuming, pruning, and the CLI (the dask backend: test_cluster)."""
 
 from __future__ import annotations
 
@@ -105,24 +105,6 @@ def test_a_resumed_run_takes_times_from_the_record_and_drops_malformed_entries(t
     assert resumed["computed"] == 0 and resumed["seconds_per_cloud"]["timed"] == 1
     assert "dropped 3 malformed entries" in caplog.text
     assert sorted(json.loads(times.read_text())) == [keys[3]]
-
-
-@pytest.mark.slow
-def test_dask_backend_gives_the_loky_labels(tmp_path):
-    from dask.distributed import LocalCluster
-
-    _dataset(tmp_path / "a", count=8)
-    _dataset(tmp_path / "b", count=8)
-    _run(tmp_path / "a", {**GROUP, "n_jobs": 2})
-    with LocalCluster(n_workers=1, processes=False, dashboard_address=None) as cluster:
-        metrics = _run(tmp_path / "b", {**GROUP, "backend": "dask",
-                                        "scheduler": cluster.scheduler_address})
-    assert metrics["backend"] == "dask" and metrics["computed"] == 4
-    for f in sorted((tmp_path / "a" / "labels").rglob("*.npz")):
-        a, b = load_npz(f), load_npz(tmp_path / "b" / f.relative_to(tmp_path / "a"))
-        np.testing.assert_array_equal(a["S"], b["S"])
-        np.testing.assert_array_equal(a["epsilon"], b["epsilon"])
-        assert str(a["fingerprint"]) == str(b["fingerprint"])
 
 
 def test_bad_input_is_one_line(tmp_path):

@@ -256,16 +256,16 @@ def test_literal_method_baseline():
 
 
 def test_config_validation_and_params():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^StabilityConfig.mu must be a positive number"):
         StabilityConfig(mu=-1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^StabilityConfig.torque_length must be a number or one of"):
         StabilityConfig(torque_length="span")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^StabilityConfig.torsion_alpha must be a number of at least 1"):
         StabilityConfig(torsion_alpha=0.5)
     cfg = StabilityConfig.from_params({"torsion_k": "1.0e4", "n_max": 20, "n_jobs": 2,
                                        "torque_length": 0.05})
     assert cfg.torsion_k == 1.0e4 and cfg.n_max == 20.0 and cfg.torque_length == 0.05
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^p2 must be a finite 3-vector$"):
         pair_stability([0, 0, 0], [1, 0, 0], [0, 0, np.nan], [-1, 0, 0], center=[0, 0, 0],
                        mass=0.1, config=CFG)
 

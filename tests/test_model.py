@@ -235,7 +235,7 @@ def test_a_network_for_more_points_than_the_clouds_have_is_one_line():
         mode()
         assert net(unit_cloud(2, fewest))["c1"].shape == (2, TINY["candidates"], 3)
         # On k points a point would be its own k-th neighbour without a word; on fewer, torch fails.
-        with pytest.raises(RuntimeError):
+        with pytest.raises(RuntimeError, match="selected index k out of range"):
             net(unit_cloud(2, TINY["global_k"] - 1))
     config = {**TINY, "projection_neighbours": 12}
     assert build_l2g(config, "params.yaml", "train.model", 12).fewest_points == 12

@@ -18,14 +18,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers_labels import EXACT, LABEL_FILES, assert_same_labels, labels_of
 from helpers_pipeline import run_data_stages, run_label_stage, tiny_params
-from stablegrasp.shapes import SOURCES
-from stablegrasp.storage import load_npz
 
 HELPER = Path(__file__).with_name("helpers_pipeline.py")
-#: Label arrays that depend only on the inputs.
-EXACT = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
-LABEL_FILES = {f"{source}.npz" for source in SOURCES}
 #: How long the killed run may take to write its first labels, and how many it must write.
 KILL_TIMEOUT_S, KILL_AFTER = 120.0, 3
 
@@ -34,21 +30,6 @@ def files_of(folder: Path) -> dict[str, bytes]:
     """Every file under ``folder``: relative path -> bytes."""
     return {str(p.relative_to(folder)): p.read_bytes()
             for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def labels_of(folder: Path) -> dict[str, dict[str, np.ndarray]]:
-    """The labels files under ``folder`` (not a writer's hidden temporary files), loaded."""
-    return {str(p.relative_to(folder)): load_npz(p) for p in sorted(folder.rglob("*.npz"))
-            if p.name in LABEL_FILES}
-
-
-def assert_same_labels(a: Path, b: Path) -> None:
-    first, second = labels_of(a), labels_of(b)
-    assert sorted(first) == sorted(second) and first
-    for name in first:
-        for key in EXACT:
-            np.testing.assert_array_equal(first[name][key], second[name][key],
-                                          err_msg=f"{name}: {key}")
 
 
 def _uninterrupted_run(root: Path) -> Path:
@@ -76,11 +57,6 @@ def test_two_runs_write_identical_data(reference, second_run):
         assert len(a) > 6 and sorted(a) == sorted(b), stage
         differ = [name for name in a if a[name] != b[name]]
         assert not differ, f"{stage}: different bytes in {differ[:5]}"
-
-
-@pytest.mark.slow
-def test_two_runs_give_equal_labels(reference, second_run):
-    assert_same_labels(reference / "labels", second_run / "labels")
 
 
 @pytest.mark.slow

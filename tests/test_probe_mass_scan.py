@@ -7,7 +7,7 @@ import pytest
 
 from helpers_scripts import load_script
 from stablegrasp.errors import InputError
-from stablegrasp.sim.experiments import FIG10, fig10_box
+from stablegrasp.sim.experiments import FIG10
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +32,12 @@ def test_it_takes_the_held_validity_grasps_of_the_shapes_and_the_fig10_grasps_of
 def test_a_fig10_row_is_rebuilt_as_its_box_and_its_grasp_as_written(tool):
     index, size, _, _ = FIG10[1]
     rebuilt = tool.rebuilt_object(f"box_{index}", 700.0)
-    expected = fig10_box(np.asarray(size), 700.0)[1]
-    assert rebuilt.mass == pytest.approx(expected.mass)
-    np.testing.assert_allclose(rebuilt.vertices, expected.vertices)
+    # The box of that row's size, resting on the table, centred on the z axis, of that density.
+    np.testing.assert_allclose(rebuilt.vertices.min(axis=0), [-size[0] / 2, -size[1] / 2, 0.0],
+                               atol=1e-12)
+    np.testing.assert_allclose(rebuilt.vertices.max(axis=0), [size[0] / 2, size[1] / 2, size[2]])
+    assert rebuilt.mass == pytest.approx(700.0 * np.prod(size))
+    np.testing.assert_allclose(rebuilt.center_of_mass, [0.0, 0.0, size[2] / 2], atol=1e-12)
     grasp = tool.rebuilt_grasp(row("fig10", "box", "box_2"))
     np.testing.assert_allclose(grasp.c1, [0.01, 0.0, 0.03])
     assert grasp.theta == pytest.approx(1.5708)

@@ -21,11 +21,15 @@ from stablegrasp.sim import FAILURES, robot
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh
-from stablegrasp.sim.scene import (FINGER_OPEN, HAND_LINK, KNOCK_SIDES, SimConfig, SimObject,
-                                   build_world)
+from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, GRASP_LINK, KNOCK_SIDES, SimConfig,
+                                   SimObject, build_world)
 from stablegrasp.sim.trial import (carry_goal, failure_mode, grasp_and_carry, object_in_hand,
                                    pose_change, run_trial)
 from stablegrasp.storage import save_json
+
+
+#: ``panda_hand``'s link index in pybullet_data's Panda (the palm; the fingers' links follow it).
+PANDA_HAND_LINK = 8
 
 
 @pytest.mark.parametrize("theta", [np.pi / 2, np.pi / 3])
@@ -40,7 +44,8 @@ def test_panda_hand_closes_along_grasp_axis_with_palm_towards_approach(theta):
         robot.set_arm(world, plan.q_grasp, FINGER_OPEN)
         left, right, hand, target = (
             np.asarray(p.getLinkState(world.robot, k, computeForwardKinematics=True,
-                                      physicsClientId=world.client)[4]) for k in (9, 10, HAND_LINK, 11))
+                                      physicsClientId=world.client)[4])
+            for k in (*FINGER_JOINTS, PANDA_HAND_LINK, GRASP_LINK))
     finally:
         world.close()
     x_axis, approach = grasp.rotation[:, 0], grasp.rotation[:, 2]

@@ -35,13 +35,6 @@ def test_atomic_dir_replaces_whole_directory(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
-def test_pickled_object_array_is_refused(tmp_path):
-    path = tmp_path / "evil.npy"
-    np.save(path, np.array([{"a": 1}], dtype=object), allow_pickle=True)
-    with pytest.raises(InputError, match="evil.npy.*pickle"):
-        load_npy(path)
-
-
 def test_text_with_npy_extension_is_refused(tmp_path):
     path = tmp_path / "text.npy"
     path.write_text("1 2 3\n")

@@ -22,7 +22,7 @@ from stablegrasp.model.module import L2GModule, top_grasp_quality
 from stablegrasp.model.pretraining import MKL_CBWR, pretrain, reproducible_mkl
 from stablegrasp.model import training
 from stablegrasp.model.training import TrainPaths, require_server, train
-from stablegrasp.model.weights import load_l2g, load_pretrained_encoder
+from stablegrasp.model.weights import encoder_branches, load_l2g, load_pretrained_encoder, load_state
 
 
 def module_for(params: dict) -> L2GModule:
@@ -232,7 +232,13 @@ def test_pretrain_writes_loadable_branches(tmp_path):
     assert (tmp_path / "again.pt").read_bytes() == (tmp_path / "deco.pt").read_bytes()
     net = L2G(**params["train"]["model"])
     before = net.encoder.fuse_local.weight.clone()
+    fresh = {k: v.clone() for k, v in encoder_branches(net).items()}
     load_pretrained_encoder(net, tmp_path / "deco.pt")
+    saved = load_state(tmp_path / "deco.pt")
+    loaded = encoder_branches(net)
+    # Every branch tensor is now the file's, and pretraining changed the weights it learned.
+    assert set(loaded) == set(saved) and all(torch.equal(loaded[k], saved[k]) for k in saved)
+    assert any(not torch.equal(loaded[k], fresh[k]) for k in saved if k.endswith("weight"))
     assert torch.equal(net.encoder.fuse_local.weight, before)
 
 

@@ -41,10 +41,6 @@ DEFAULT_MODEL = REPO_ROOT / "models" / "l2g.pt"
 DEFAULT_POINTS = 2000
 #: The names of the random stream that resamples a cloud, under ``base.seed``.
 RESAMPLE_STREAM = ("inference", "resample")
-#: The network's outputs used here (eval mode), and their shapes for B clouds and M candidates:
-#: c1 snapped to cloud points and their indices into the cloud.
-OUTPUT_SHAPES = {"c1_index": ("B", "M"), "c2": ("B", "M", 3), "cos_theta": ("B", "M"),
-                 "score": ("B", "M")}
 
 
 def metadata_path(model_path: str | Path) -> Path:
@@ -57,7 +53,9 @@ class Predictor:
     """A trained network ready to predict.
 
     net : the L2G ``nn.Module`` (in eval mode); forward maps ``(B, N, 3)`` float32 normalised
-        points to the dict of :data:`OUTPUT_SHAPES`.
+        points to a dict of which the predictor reads, for M candidates: ``c1_index`` ``(B, M)``
+        (c1 snapped to a cloud point, its index), ``c2`` ``(B, M, 3)``, ``cos_theta`` ``(B, M)``
+        and ``score`` ``(B, M)``.
     points : N, the cloud size the network takes.
     seed : ``base.seed``; the resampling stream derives from it.
     refinement : the physics check of the candidates (module docstring); None, or ``refine``

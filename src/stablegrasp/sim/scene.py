@@ -69,7 +69,6 @@ PANDA_URDF = "franka_panda/panda.urdf"
 PLANE_URDF = "plane.urdf"
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
 FINGER_JOINTS = (9, 10)
-HAND_LINK = 8
 GRASP_LINK = 11
 #: Finger opening per finger at rest, m (half the hand's opening).
 FINGER_OPEN = HAND_OPENING / 2

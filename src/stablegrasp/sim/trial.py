@@ -48,7 +48,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stablegrasp.grasp import DEGENERATE, Grasp
-from stablegrasp.sim import FAILURES, robot
+from stablegrasp.sim import robot
 from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, LINK_FROM_GRASP, SimConfig,
                                    SimObject, World, build_world, ramp_and_ball)
 
@@ -71,8 +71,8 @@ class TrialResult:
     ``pad_normals`` (outward), two rows of 3 in that frame, the contacts the pads made once the
     object was held (None when it was not), and ``pad_point_counts``, how many contact points
     pybullet gave each (its contact manifold: a pad meeting a flat face at one point has no patch
-    to add torsion to its spinning friction); ``failure``, one of ``FAILURES``, how the grasp
-    gave way (None when it did not)."""
+    to add torsion to its spinning friction); ``failure``, one of ``stablegrasp.sim.FAILURES``,
+    how the grasp gave way (None when it did not)."""
 
     ball_mass: float | None
     feasible: bool
@@ -341,7 +341,7 @@ def object_in_hand(world: World) -> np.ndarray:
 
 def failure_mode(reference: np.ndarray, now: np.ndarray, config: SimConfig) -> str:
     """How the object's pose in the hand, ``reference`` then ``now`` (4, 4; ``object_in_hand``),
-    gave way: one of ``FAILURES`` (see the module docstring)."""
+    gave way: one of ``stablegrasp.sim.FAILURES`` (see the module docstring)."""
     moved, turned = pose_change(reference, now)
     if moved / config.slip_tolerance >= turned / np.radians(config.turn_tolerance_deg):
         return "slip"
