@@ -168,7 +168,7 @@ def test_load_cloud_array_accepts_valid_clouds_either_way_round(seed, count, wid
     """The other half of the fuzz test above, whose random arrays are almost never clouds."""
     rng = np.random.default_rng(seed)
     points = rng.uniform(-size / 2, size / 2, size=(count, 3))
-    normals = rng.normal(size=(count, 3))
+    normals = points - points.mean(axis=0) + rng.normal(scale=size / 10, size=(count, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     array = (points if width == 3 else np.hstack([points, normals])).astype(dtype)
     cloud = load_cloud_array(array.T if transposed else array, "valid.npy")
@@ -497,6 +497,15 @@ def test_installed_command_prints_one_line_and_nothing_on_stdout(model_path, goo
         assert len(err.strip().splitlines()) == 1, f"{argv}: stderr {err!r}"
         assert bad.name in err and "Traceback" not in err
     assert list(cwd.iterdir()) == [] and not marker.exists()
+
+
+def test_installed_critical_mass_prints_its_answer_alone(good_mesh, good_grasp, cwd):
+    """A successful run: the answer on stdout, nothing on stderr (pybullet's import prints its
+    build time there unless silenced)."""
+    done = subprocess.run([str(STABLEGRASP), "critical-mass", str(good_mesh), "--grasp",
+                           str(good_grasp)], cwd=cwd, capture_output=True, timeout=120)
+    assert done.returncode == 0 and done.stderr == b"", done.stderr
+    assert done.stdout.decode().startswith("critical mass: ")
 
 
 def test_the_contract_checker_can_fail(cwd, tmp_path, capfd):

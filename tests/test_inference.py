@@ -100,6 +100,15 @@ def _wrong_keys(path):
     torch.save({"unrelated.weight": torch.zeros(2, 2)}, path)
 
 
+def _nan_weights(path):
+    state = torch.load(path, weights_only=True)
+    torch.save({k: v * float("nan") if v.is_floating_point() else v for k, v in state.items()}, path)
+
+
+def _pickled_module(path):
+    torch.save(torch.nn.Linear(2, 2), path)
+
+
 def _no_metadata(path):
     metadata_path(path).unlink()
 
@@ -120,6 +129,8 @@ def _no_points(path):
 
 @pytest.mark.parametrize("spoil, needle", [
     (_corrupt, "state_dict"), (_pickle_object, "state_dict"), (_wrong_keys, "does not match"),
+    (_nan_weights, "tensors hold NaN or infinite weights (first: "),
+    (_pickled_module, "not a PyTorch state_dict: a pickle of something other than tensors"),
     (_no_metadata, "l2g.json"), (_bad_metadata, "config"),
     (_too_few_points, "config needs clouds of at least"), (_no_points, "'points' must be"),
 ])
@@ -128,6 +139,7 @@ def test_bad_model_files_are_one_line_input_errors(saved_model, spoil, needle):
     with pytest.raises(InputError) as err:
         Predictor.load(saved_model, seed=1)
     assert needle in str(err.value) and "\n" not in str(err.value)
+    assert "weights_only" not in str(err.value)  # torch's advice to unpickle it anyway
 
 
 def test_missing_model_file(tmp_path):
@@ -195,6 +207,25 @@ def test_cli_predict_text_and_plot(saved_model, tmp_path, capsys):
     assert code == 0, err
     assert len(out.strip().splitlines()) in (2, 3) and "score" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_plot_writes_only_a_png_and_through_a_link(saved_model, tmp_path, capsys):
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, box_cloud(300))
+    before = cloud.read_bytes()
+    (tmp_path / "folder.png").mkdir()
+    png_only = "--plot writes a PNG: give a file name that ends in .png"
+    for target, problem in ((cloud, png_only), (tmp_path / "grasps.jpg", png_only),
+                            (tmp_path / "folder.png", "is there and is not a regular file; "
+                                                      "--plot does not replace it")):
+        code, out, err = _run(capsys, "predict", cloud, "--model", saved_model, "--plot", target)
+        assert code == 2 and out == "" and err == f"stablegrasp: error: {target}: {problem}\n"
+    assert cloud.read_bytes() == before and not (tmp_path / "grasps.jpg").exists()
+    (tmp_path / "link.png").symlink_to(tmp_path / "real.png")
+    code, _, err = _run(capsys, "predict", cloud, "--model", saved_model, "--plot", tmp_path / "link.png")
+    assert code == 0, err
+    assert (tmp_path / "link.png").is_symlink()
+    assert (tmp_path / "real.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize("case", ["missing_cloud", "text_as_npy", "missing_model", "bad_top"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+import warnings
 
 import numpy as np
 import open3d as o3d
@@ -139,3 +140,45 @@ def test_truncated_ascii_files_are_refused(tmp_path, suffix):
     truncated = tmp_path / f"short{suffix}"
     truncated.write_bytes(good.read_bytes()[:-1000])
     _rejects(truncated, f"short{suffix}", "truncated", "for the 200 points")
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".pcd"])
+def test_a_forged_binary_point_count_is_refused_before_open3d_reads(tmp_path, suffix):
+    """open3d would allocate for the count the header announces (24 GB for 10**9 points)."""
+    good = tmp_path / f"good{suffix}"
+    o3d.io.write_point_cloud(str(good), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(POINTS)))
+    data = good.read_bytes()
+    count = (b"element vertex 200", b"element vertex 1000000000") if suffix == ".ply" else \
+        (b"POINTS 200", b"POINTS 1000000000")
+    forged = tmp_path / f"forged{suffix}"
+    forged.write_bytes(data.replace(*count, 1))
+    header_end = data.index(b"\n", data.index(b"end_header" if suffix == ".ply" else b"DATA")) + 1
+    body = len(data) - header_end  # open3d writes doubles to PLY, floats to PCD
+    _rejects(forged, f"forged{suffix}", f"truncated file: {body} bytes of data for the 1000000000 "
+                                        f"points of {body // len(POINTS)} bytes")
+
+
+@pytest.mark.parametrize("fields, problem", [
+    (("x", "y"), "the points have no z field (fields: x y)"),
+    (("x", "y", "z", "nx", "ny"), "the normal fields nx ny but not all of nx ny nz"),
+])
+def test_ply_fields_open3d_would_fill_with_garbage_are_refused(tmp_path, fields, problem):
+    head = "".join(f"property float {name}\n" for name in fields)
+    path = tmp_path / "fields.ply"
+    rows = np.hstack([POINTS, NORMALS])[:, :len(fields)]
+    path.write_text(f"ply\nformat ascii 1.0\nelement vertex {len(rows)}\n{head}end_header\n"
+                    + "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in rows))
+    _rejects(path, "fields.ply", problem)
+
+
+def test_inward_normals_are_refused_and_outward_ones_taken():
+    assert loader.load_cloud_array(np.hstack([POINTS, NORMALS])).normals is not None
+    _rejects(np.hstack([POINTS, -NORMALS]), "the normals point inwards at 100% of the points")
+
+
+def test_coordinates_inf_apart_are_one_line_without_a_warning():
+    far = POINTS.copy()
+    far[0, 1], far[1, 1] = 1e308, -1e308
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _rejects(far, "extent inf exceeds 3.0 m")

@@ -84,6 +84,9 @@ def test_estimated_normals_are_unit_and_outward(kind):
     assert np.linalg.norm(normals, axis=1) == pytest.approx(1.0)
     agree = np.einsum("ij,ij->i", normals, mesh.face_normals[faces])
     assert np.mean(agree > 0) > 0.97
+    # Far from the origin (site coordinates) the same normals: Qhull sees the points centred.
+    np.testing.assert_allclose(sensing.estimate_normals(points + [1e6, -2e6, 5e5]), normals,
+                               atol=1e-6)
 
 
 def test_stitched_cloud_of_a_box_lies_on_it_covers_it_and_points_outward():

@@ -20,7 +20,7 @@ from stablegrasp.params import load_params
 from stablegrasp.sim import FAILURES, robot
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import critical_mass
-from stablegrasp.sim.inputs import grasp_from_json, load_mesh
+from stablegrasp.sim.inputs import grasp_from_json, load_mesh, object_mass
 from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, GRASP_LINK, KNOCK_SIDES, SimConfig,
                                    SimObject, build_world)
 from stablegrasp.sim.trial import (carry_goal, failure_mode, grasp_and_carry, object_in_hand,
@@ -307,6 +307,30 @@ def test_load_mesh_rejects_bad_files(tmp_path):
     open_box.export(tmp_path / "open.obj")
     with pytest.raises(InputError, match="watertight"):
         load_mesh(tmp_path / "open.obj")
+    mixed = trimesh.creation.box(extents=[0.03, 0.03, 0.03])
+    mixed.faces[:6] = mixed.faces[:6, ::-1]  # closed, but half its faces turned inside out
+    mixed.export(tmp_path / "mixed.obj")
+    with pytest.raises(InputError, match="mixed.obj: has faces wound both ways"):
+        load_mesh(tmp_path / "mixed.obj")
+    pair = trimesh.util.concatenate([trimesh.creation.box(extents=[0.03] * 3),
+                                     trimesh.creation.box(extents=[0.03] * 3).apply_translation([0.1, 0, 0])])
+    pair.export(tmp_path / "pair.obj")
+    with pytest.raises(InputError, match="pair.obj: holds 2 separate bodies"):
+        load_mesh(tmp_path / "pair.obj")
+    (tmp_path / "folder.obj").mkdir()
+    with pytest.raises(InputError, match=r"folder.obj: not a regular file \(a folder\)"):
+        load_mesh(tmp_path / "folder.obj")
+
+
+def test_object_masses_outside_what_the_simulation_resolves_are_refused():
+    box = trimesh.creation.box(extents=[0.05, 0.05, 0.05])  # 125 cm^3
+    assert object_mass(None, box, 700.0, "box.obj") == pytest.approx(0.0875)
+    assert object_mass(0.2, box, 700.0, "box.obj") == 0.2
+    for mass in (0.003, 1e308, -1.0, 0.0, float("nan")):
+        with pytest.raises(InputError, match="^--mass: must be a mass in kg from 0.01 to 1000"):
+            object_mass(mass, box, 700.0, "box.obj")
+    with pytest.raises(InputError, match=r"^box.obj: weighs 0.00035 kg at generate.density 2.8"):
+        object_mass(None, box, 2.8, "box.obj")
 
 
 @pytest.mark.parametrize("data, problem", [
@@ -316,6 +340,10 @@ def test_load_mesh_rejects_bad_files(tmp_path):
     ({"c1": [0, 0, float("nan")], "c2": [1, 0, 0], "angle": 1.0}, "non-finite"),
     ({"c1": [0, 0, 0], "c2": [0, 0, 0], "angle": 1.0}, "coincide"),
     ({"c1": "abc", "c2": [1, 0, 0], "angle": 1.0}, "three numbers"),
+    ({"c1": [0, 0, 0], "c2": [1, 0, 0], "angle": True}, "angle must be a number, got true"),
+    ({"c1": [0, False, 0], "c2": [1, 0, 0], "angle": 1.0}, "c1 must be a list of three numbers"),
+    ({"c1": [0, 0, 0], "c2": ["1", 0, 0], "angle": 1.0}, r'c2 must .* got \["1", 0, 0\]'),
+    ({"c1": [0, 0, 0], "c2": [1, 0, 0], "angle": 10**400}, "too large for a float"),
 ])
 def test_grasp_json_is_validated(data, problem):
     with pytest.raises(InputError, match=problem):
@@ -610,23 +638,29 @@ def test_stage_takes_no_literal_measure_when_the_flag_is_absent(tmp_path, monkey
         experiments.simulate(params, experiments.Paths.under(write_dataset(tmp_path)))
 
 
-def test_cli_reads_predict_output_and_rests_the_mesh_on_the_table(tmp_path, capsys):
-    """predict's whole --json output is accepted (its top grasp), and a mesh centred at the
-    origin is moved up with its grasp, the shift reported, instead of starting in the table."""
-    trimesh.creation.box(extents=BOX).export(tmp_path / "box.obj")
-    top = dict(zip(("c1", "c2"), ([BOX[0] / 2, 0.0, 0.0], [-BOX[0] / 2, 0.0, 0.0])), angle=np.pi / 2)
-    far = {**top, "c1": [0.3, 0.0, 0.0]}
-    (tmp_path / "pred.json").write_text(json.dumps({"grasps": [top, far]}), encoding="utf-8")
-    argv = ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "pred.json"),
-            "--json", "--mass", "0.025"]
-    assert main(argv) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["table_shift"] == pytest.approx(BOX[2] / 2)
-    # points come back in the user's frame: the box spans z in [-3, 3] cm, pads at x = +-1.5 cm
-    assert abs(out["impact_point"][2]) < BOX[2] / 2
-    assert all(abs(z) < BOX[2] / 2 and abs(abs(x) - BOX[0] / 2) < 2e-3
-               for x, _, z in out["pad_points"])
-    assert out["held"] is True and out["critical_mass"] > 0.0
+def test_cli_reads_predict_output_and_stands_the_mesh_on_the_table(tmp_path, capsys):
+    """predict's whole --json output is accepted (its top grasp), and a mesh anywhere (here
+    centred at the origin, in the table, and 150 m away) is moved with its grasp to stand on the
+    table at the origin, the shift reported and the points given back in the mesh's frame."""
+    results = []
+    for where in ([0.0, 0.0, 0.0], [150.0, -40.0, 0.0]):
+        trimesh.creation.box(extents=BOX).apply_translation(where).export(tmp_path / "box.obj")
+        top = {"c1": [where[0] + BOX[0] / 2, where[1], 0.0],
+               "c2": [where[0] - BOX[0] / 2, where[1], 0.0], "angle": np.pi / 2}
+        far = {**top, "c1": [where[0] + 0.3, where[1], 0.0]}
+        (tmp_path / "pred.json").write_text(json.dumps({"grasps": [top, far]}), encoding="utf-8")
+        argv = ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "pred.json"),
+                "--json", "--mass", "0.025"]
+        assert main(argv) == 0
+        out = json.loads(capsys.readouterr().out)
+        np.testing.assert_allclose(out["table_shift"], [-where[0], -where[1], BOX[2] / 2], atol=1e-9)
+        # points come back in the user's frame: the box spans z in [-3, 3] cm, pads at x = +-1.5 cm
+        assert abs(out["impact_point"][2]) < BOX[2] / 2
+        assert all(abs(z) < BOX[2] / 2 and abs(abs(x - where[0]) - BOX[0] / 2) < 2e-3
+                   for x, _, z in out["pad_points"])
+        assert out["held"] is True and out["critical_mass"] > 0.0
+        results.append(out["critical_mass"])
+    assert results[0] == results[1]
 
 
 @pytest.mark.parametrize("grasp, problem", [

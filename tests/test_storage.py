@@ -1,10 +1,13 @@
 """Atomic writes leave no partial file; readers never unpickle."""
 
+import os
+
 import numpy as np
 import pytest
 
 from stablegrasp.errors import InputError
-from stablegrasp.storage import atomic_dir, atomic_path, load_json, load_npy, load_npz, save_json, save_npy, save_npz
+from stablegrasp.storage import (atomic_dir, atomic_path, load_json, load_npy, load_npz, regular_file,
+                                 save_json, save_npy, save_npz)
 
 
 def test_npy_round_trip(tmp_path):
@@ -64,3 +67,45 @@ def test_npz_and_json_errors_name_the_file(tmp_path):
         load_json(tmp_path / "bad.json")
     with pytest.raises(InputError, match="missing.npz"):
         load_npz(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize("reader", [load_json, load_npy, load_npz])
+def test_readers_take_only_regular_files(tmp_path, reader):
+    """A folder, a pipe (which may never answer) or a device (/dev/zero never ends) is refused
+    before it is read."""
+    os.mkfifo(tmp_path / "pipe.json")
+    (tmp_path / "folder.json").mkdir()
+    for path, what in ((tmp_path / "pipe.json", "a device, a pipe or a socket"),
+                       ("/dev/zero", "a device, a pipe or a socket"),
+                       (tmp_path / "folder.json", "a folder")):
+        with pytest.raises(InputError, match=f"not a regular file \\({what}\\)$"):
+            reader(path)
+    with pytest.raises(InputError, match="missing.json: no such file$"):
+        reader(tmp_path / "missing.json")
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")
+    with pytest.raises(InputError, match="loop: cannot read: Too many levels of symbolic links"):
+        reader(tmp_path / "loop")
+    (tmp_path / "ok.json").write_text("{}")
+    assert regular_file(tmp_path / "ok.json") == 2
+
+
+def test_a_forged_npy_shape_is_refused_before_it_is_allocated(tmp_path):
+    path = tmp_path / "forged.npy"
+    with open(path, "wb") as fh:  # a header for 10**14 points (2.4 PB) before 400 points' bytes
+        np.lib.format.write_array_header_1_0(fh, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (10**14, 3)})
+        fh.write(np.zeros((400, 3)).tobytes())
+    with pytest.raises(InputError, match=r"forged.npy: truncated .npy file: its header promises "
+                                         r"2400000000000128 bytes \(shape \(100000000000000, 3\)\)"):
+        load_npy(path)
+    np.save(path, np.zeros((400, 3)))
+    path.write_bytes(path.read_bytes()[:-8])  # one float short
+    with pytest.raises(InputError, match="truncated .npy file: its header promises 9728 bytes"):
+        load_npy(path)
+
+
+def test_json_nested_too_deeply_is_one_line(tmp_path):
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(InputError, match="deep.json: not valid JSON here \\(nested too deeply\\)$"):
+        load_json(path)

@@ -29,6 +29,18 @@ def _emit(payload: dict, as_json: bool, text: str) -> None:
     typer.echo(json.dumps(payload, indent=2) if as_json else text)
 
 
+def _plot_target(plot: Path) -> Path:
+    """The file ``--plot`` writes: ``plot``, or the file a link there points to. Refused before
+    any work if it does not end in ``.png`` (so it is never the cloud or a model) or is there
+    but is no regular file (a folder, a device such as /dev/null)."""
+    if plot.suffix.lower() != ".png":
+        raise InputError(plot, "--plot writes a PNG: give a file name that ends in .png")
+    target = plot.resolve()
+    if target.exists() and not target.is_file():
+        raise InputError(plot, "is there and is not a regular file; --plot does not replace it")
+    return target
+
+
 @app.command()
 def label(
     cloud: Path = typer.Argument(..., help="A cloud: .npy (3xn, nx3, 6xn, nx6), .ply or .pcd."),
@@ -81,6 +93,7 @@ def predict(
     from stablegrasp.inference import Predictor
     from stablegrasp.loader import load_cloud
 
+    target = None if plot is None else _plot_target(plot)
     points = load_cloud(cloud).points
     predictor = Predictor.load(model)
     with about(cloud):
@@ -90,7 +103,7 @@ def predict(
         from stablegrasp.plots.predictor import draw_grasps
 
         try:
-            save_figure(draw_grasps(points, grasps, title=cloud.name), plot)
+            save_figure(draw_grasps(points, grasps, title=cloud.name), target)
         except OSError as exc:
             raise InputError(plot, f"cannot write the plot: {exc.strerror or exc}") from None
     lines = [f"{'#':>2} {'S':>7} {'score':>6} {'width mm':>8} {'angle deg':>9}  c1 (m)  c2 (m)"]
@@ -98,6 +111,8 @@ def predict(
               f"{np.array2string(np.asarray(g.c1), precision=4)}  "
               f"{np.array2string(np.asarray(g.c2), precision=4)}"
               for i, g in enumerate(grasps, start=1)]
+    if not grasps:
+        typer.echo(f"stablegrasp: no grasp found on {cloud}", err=True)
     _emit({"grasps": [g.to_json() for g in grasps]}, as_json, "\n".join(lines))
 
 
@@ -111,27 +126,36 @@ def critical_mass(
 ) -> None:
     """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda.
 
-    MESH and grasp share one frame, in metres, z up; both are moved vertically together so that
-    the mesh rests on the table (z = 0), and the JSON reports that shift as table_shift."""
+    MESH and grasp share one frame, in metres, z up; both are moved together so that the mesh
+    stands on the table at the origin (lowest point at z = 0, the middle of its horizontal
+    extent at x = y = 0), and the JSON reports that shift as table_shift (x, y, z)."""
+    import numpy as np
+
     from stablegrasp.params import load_params
     from stablegrasp.sim.critical_mass import critical_mass as bisect_mass
-    from stablegrasp.sim.inputs import check_grasp_on_mesh, load_grasp, load_mesh, rest_on_table
-    from stablegrasp.sim.scene import SimConfig, SimObject
+    from stablegrasp.sim.inputs import (check_grasp_on_mesh, load_grasp, load_mesh, object_mass,
+                                        place_on_table)
+    from stablegrasp.sim.scene import SimConfig, SimObject, silenced
 
+    with silenced(2):  # pybullet's import prints its build time on stderr
+        import pybullet  # noqa: F401
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
     check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
-    shape, the_grasp, shift = rest_on_table(shape, the_grasp)
+    shape, the_grasp, shift = place_on_table(shape, the_grasp)
     params = load_params()
-    if mass is not None and not (mass > 0 and mass < float("inf")):
-        raise InputError("--mass", f"must be a positive number of kg, got {mass}")
-    object_mass = float(mass) if mass is not None else float(shape.volume * params["generate"]["density"])
-    result = bisect_mass(SimObject.from_mesh(shape, object_mass), the_grasp,
-                         SimConfig.from_params(params)).translated([0.0, 0.0, -shift])
-    payload = {**result.to_json(), "object_mass": object_mass, "table_shift": shift}
+    weight = object_mass(mass, shape, params["generate"]["density"], mesh)
+    result = bisect_mass(SimObject.from_mesh(shape, weight), the_grasp,
+                         SimConfig.from_params(params)).translated(-shift)
+    payload = {**result.to_json(), "object_mass": weight, "table_shift": shift.tolist()}
     held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
     gave_way = f"; a heavier ball made it {result.failure}" if result.failure else ""
-    moved = f"; mesh and grasp moved {shift * 1000:+.1f} mm in z to rest on the table" if shift else ""
+    if result.held and not result.impacted:  # every ball takes the first one's path
+        gave_way += "; the ball never touched the object" + (
+            "" if result.failure else ", so this is only the top of simulate.mass_bounds")
+    millimetres = np.round(shift * 1000.0, 1) + 0.0  # + 0.0: no "-0.0"
+    moved = (f"; mesh and grasp moved ({', '.join(f'{v:+.1f}' for v in millimetres)}) mm to "
+             "stand on the table at the origin" if np.any(millimetres) else "")
     _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg "
                             f"(held before the ball: {held}{gave_way}){moved}")
 

@@ -5,8 +5,8 @@ optionally nx, ny, nz; never unpickled), ``.ply`` or ``.pcd`` (through open3d, w
 normals), or taken from an array already in memory. Whatever its origin it must be finite, have
 at least :data:`MIN_POINTS` points, look like metres (an extent between :data:`MIN_EXTENT_M` and
 :data:`MAX_EXTENT_M`), and carry unit normals where it has any (small deviations are
-renormalised). Every failure is an :class:`~stablegrasp.errors.InputError`: one line naming the
-file and the problem.
+renormalised) that point outwards, away from the points' mean, at most points. Every failure is
+an :class:`~stablegrasp.errors.InputError`: one line naming the file and the problem.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Iterator
 import numpy as np
 
 from stablegrasp.errors import InputError
-from stablegrasp.storage import load_npy
+from stablegrasp.storage import load_npy, regular_file
 
 #: Fewest points a cloud may have (the keypoint stage keeps 50).
 MIN_POINTS = 50
@@ -75,7 +75,8 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
                                  "have non-finite coordinates (NaN or inf)")
     if len(points) < MIN_POINTS:
         raise InputError(source, f"only {len(points)} points; at least {MIN_POINTS} are needed")
-    extent = float(np.max(np.ptp(points, axis=0)))
+    with np.errstate(over="ignore"):  # 1e308 and -1e308 are inf apart: refused as too large
+        extent = float(np.max(np.ptp(points, axis=0)))
     if extent > MAX_EXTENT_M:
         raise InputError(source, f"extent {extent:.3g} exceeds {MAX_EXTENT_M} m; coordinates "
                                  "must be metres (millimetres? divide by 1000)")
@@ -91,6 +92,10 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
             raise InputError(source, f"{np.count_nonzero(bad)} normals are not unit vectors "
                                      f"(lengths {norms.min():.3g} to {norms.max():.3g})")
         normals = normals / norms[:, None]
+        inward = np.mean(np.einsum("ij,ij->i", normals, points - points.mean(axis=0)) < 0.0)
+        if inward > 0.5:
+            raise InputError(source, f"the normals point inwards at {inward:.0%} of the points; "
+                                     "S needs outward normals (flip them)")
     return Cloud(points, normals, Path(source))
 
 
@@ -104,38 +109,91 @@ def load_cloud_array(array: np.ndarray, source: str | Path = "<array>") -> Cloud
     return _validated(array[:, :3], array[:, 3:] if array.shape[1] == 6 else None, source)
 
 
-def _check_nonempty(path: Path) -> None:
-    if not path.is_file():
-        raise InputError(path, "no such file" if not path.exists() else "not a regular file")
-    if path.stat().st_size == 0:
-        raise InputError(path, "the file is empty")
+#: Bytes of each PLY property type.
+_PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2,
+                   "int16": 2, "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4,
+                   "float": 4, "float32": 4, "double": 8, "float64": 8}
+#: The names a point's normal has in each format.
+_NORMAL_FIELDS = {".ply": ("nx", "ny", "nz"), ".pcd": ("normal_x", "normal_y", "normal_z")}
+
+
+def _ply_layout(head: str) -> tuple[list[str], int | None, bool]:
+    """The vertex properties a PLY header names, the bytes of one vertex (None with a list
+    property), and whether the data are ASCII."""
+    fields: list[str] = []
+    size: int | None = 0
+    element = None
+    for words in map(str.split, head.splitlines()):
+        if words[:1] == ["end_header"]:
+            break
+        if words[:1] == ["element"]:
+            element = words[1] if len(words) > 1 else None
+        elif words[:1] == ["property"] and element == "vertex" and len(words) >= 3:
+            fields.append(words[-1])
+            bytes_ = _PLY_TYPE_BYTES.get(words[1]) if words[1] != "list" else None
+            size = None if size is None or bytes_ is None else size + bytes_
+    return fields, size, re.search(r"^format\s+ascii\b", head, flags=re.M) is not None
+
+
+def _pcd_layout(head: str) -> tuple[list[str], int | None, bool]:
+    """The fields a PCD header names, the bytes of one point (None where the header does not
+    say, or the data are compressed), and whether the data are ASCII."""
+    lines = {words[0]: words[1:] for words in map(str.split, head.splitlines()) if words}
+    fields = lines.get("FIELDS", [])
+    data = (lines.get("DATA") or [""])[0]
+    try:
+        sizes = [int(v) for v in lines["SIZE"]]
+        counts = [int(v) for v in lines.get("COUNT", ["1"] * len(sizes))]
+        size = sum(a * b for a, b in zip(sizes, counts)) if data == "binary" else None
+    except (KeyError, ValueError):
+        size = None
+    return fields, size, data == "ascii"
 
 
 def _header_count(path: Path) -> int:
-    """The number of points the ``.ply``/``.pcd`` header announces; checks the magic and, in
-    an ASCII file, that there are that many data lines."""
+    """The number of points the ``.ply``/``.pcd`` header announces. Checks the magic; that the
+    points have x, y and z and all three normal fields or none (open3d fills a missing field with
+    whatever its memory held); and that the file is long enough for that many points: in an ASCII
+    file that many data lines, in a binary one that many points' bytes (a forged count would
+    otherwise have open3d allocate for it)."""
     with open(path, "rb") as fh:
         head = fh.read(HEADER_BYTES).decode("latin-1")
-    if path.suffix.lower() == ".ply":
+    suffix = path.suffix.lower()
+    if suffix == ".ply":
         if not head.startswith("ply"):
             raise InputError(path, "not a PLY file (it does not start with 'ply')")
         match = re.search(r"^element\s+vertex\s+(\d+)", head, flags=re.M)
+        fields, point_bytes, ascii = _ply_layout(head)
     else:
         lines = [ln for ln in head.splitlines() if ln.strip() and not ln.startswith("#")]
         if not lines or lines[0].split()[0] not in ("VERSION", "FIELDS"):
             raise InputError(path, "not a PCD file (no VERSION or FIELDS header line)")
         match = re.search(r"^POINTS\s+(\d+)", head, flags=re.M)
+        fields, point_bytes, ascii = _pcd_layout(head)
     if match is None:
         raise InputError(path, "the header does not say how many points the file holds")
     count = int(match.group(1))
-    ascii_end = re.search(r"^(format\s+ascii\b.*?^end_header|DATA\s+ascii)[^\n]*\n", head,
-                          flags=re.M | re.S)
-    if ascii_end is not None:
-        body = path.read_bytes()[len(ascii_end.group(0).encode("latin-1")) + ascii_end.start():]
+    missing = [axis for axis in "xyz" if axis not in fields]
+    if missing:
+        raise InputError(path, f"the points have no {', '.join(missing)} field (fields: "
+                               f"{' '.join(fields) or 'none'})")
+    normals = [name for name in _NORMAL_FIELDS[suffix] if name in fields]
+    if normals and len(normals) < 3:
+        raise InputError(path, f"the points have the normal fields {' '.join(normals)} but not "
+                               f"all of {' '.join(_NORMAL_FIELDS[suffix])}")
+    end = re.search(r"^(?:end_header|DATA\s+\S+)[^\n]*\n", head, flags=re.M)
+    if end is None:
+        raise InputError(path, f"the header does not end within its first {HEADER_BYTES} bytes")
+    data_start = len(head[:end.end()].encode("latin-1"))
+    if ascii:
+        body = path.read_bytes()[data_start:]
         rows = sum(1 for line in body.splitlines() if line.strip())
         if rows < count:
             raise InputError(path, f"truncated file: {rows} data lines for the {count} points "
                                    "its header announces")
+    elif point_bytes is not None and data_start + count * point_bytes > path.stat().st_size:
+        raise InputError(path, f"truncated file: {path.stat().st_size - data_start} bytes of data "
+                               f"for the {count} points of {point_bytes} bytes its header announces")
     return count
 
 
@@ -179,7 +237,8 @@ def _read_open3d(path: Path) -> Cloud:
 def load_cloud(path: str | Path) -> Cloud:
     """Read and validate the cloud at ``path`` (``.npy``, ``.ply`` or ``.pcd``)."""
     path = Path(path)
-    _check_nonempty(path)
+    if regular_file(path) == 0:
+        raise InputError(path, "the file is empty")
     suffix = path.suffix.lower()
     if suffix not in (".npy", ".ply", ".pcd"):
         raise InputError(path, f"unsupported file type {path.suffix or '(none)'!r}; expected "

@@ -13,6 +13,7 @@ count. The underside on the table is never seen, as with real cameras.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -179,15 +180,17 @@ def estimate_normals(points: np.ndarray, neighbours: int = DEFAULT_NEIGHBOURS) -
     open3d cannot orient (flat, cocircular) are an :class:`InputError` naming no file.
     """
     points = np.asarray(points, dtype=np.float64)
-    cloud = _o3d_normals(points, neighbours)
+    centred = points - points.mean(axis=0)  # far from the origin, Qhull runs out of precision
+    cloud = _o3d_normals(centred, neighbours)
     try:
         cloud.orient_normals_consistent_tangent_plane(int(neighbours))
     except RuntimeError as exc:  # Qhull: coplanar, cocircular or too few points
-        problem = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(None, f"cannot estimate normals (the points are degenerate: "
-                               f"{problem[:120]})") from None
+        code = re.search(r"QH\d+", str(exc))
+        raise InputError(None, "cannot estimate normals: the points are degenerate (on a line, "
+                               "a plane or a sphere, or too few distinct points; Qhull "
+                               f"{code.group(0) if code else type(exc).__name__})") from None
     normals = _unit(np.asarray(cloud.normals))
-    outward = np.einsum("ij,ij->i", normals, points - points.mean(axis=0))
+    outward = np.einsum("ij,ij->i", normals, centred)
     return -normals if np.count_nonzero(outward < 0) > np.count_nonzero(outward > 0) else normals
 
 

@@ -11,6 +11,7 @@ import contextlib
 import json
 import os
 import shutil
+import stat
 import tempfile
 import zipfile
 from pathlib import Path
@@ -93,22 +94,60 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def regular_file(path: str | Path) -> int:
+    """The size in bytes of the regular file at ``path``; an :class:`InputError` if there is
+    none, or it is a folder, a device or a pipe (reading ``/dev/zero`` never ends, a pipe may
+    never answer)."""
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except OSError as exc:
+        raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(info.st_mode):
+        what = "a folder" if stat.S_ISDIR(info.st_mode) else "a device, a pipe or a socket"
+        raise InputError(path, f"not a regular file ({what})")
+    return info.st_size
+
+
 def load_json(path: str | Path) -> Any:
     """Read JSON; a missing or malformed file is an :class:`InputError`."""
+    regular_file(path)
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc.strerror}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(path, f"not valid JSON ({exc})") from None
+    except RecursionError:
+        raise InputError(path, "not valid JSON here (nested too deeply)") from None
 
 
 #: The first bytes of a ``.npy`` file.
 NPY_MAGIC = b"\x93NUMPY"
+_PICKLED = "holds Python objects (a pickle); only numeric arrays are accepted"
+
+
+def _npy_header(fh, path: str | Path, size: int) -> None:
+    """Check the ``.npy`` header at ``fh`` (at its start) against the file's ``size``: a header
+    promising more bytes than the file holds (a truncated file, or a forged shape that would ask
+    for petabytes) is an :class:`InputError`; ``fh`` is left at the start."""
+    version = np.lib.format.read_magic(fh)
+    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                   else np.lib.format.read_array_header_2_0)
+    shape, _, dtype = read_header(fh)
+    if dtype.hasobject:
+        raise InputError(path, _PICKLED)
+    promised = fh.tell() + int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if promised > size:
+        raise InputError(path, f"truncated .npy file: its header promises {promised} bytes "
+                               f"(shape {shape}), the file holds {size}")
+    fh.seek(0)
 
 
 def load_npy(path: str | Path) -> np.ndarray:
     """Read a ``.npy`` without ever unpickling; any failure is an :class:`InputError`."""
+    size = regular_file(path)
     try:
         with open(path, "rb") as fh:
             head = fh.read(len(NPY_MAGIC))
@@ -118,6 +157,7 @@ def load_npy(path: str | Path) -> np.ndarray:
                 raise InputError(path, "not a NumPy .npy file (no .npy header; text or another "
                                        "format?)")
             fh.seek(0)
+            _npy_header(fh, path, size)
             return np.load(fh, allow_pickle=False)
     except InputError:
         raise
@@ -128,12 +168,13 @@ def load_npy(path: str | Path) -> np.ndarray:
     except ValueError as exc:
         msg = str(exc)
         if "pickle" in msg.lower():
-            msg = "holds Python objects (a pickle); only numeric arrays are accepted"
-        raise InputError(path, f"not a numeric .npy array: {msg}") from None
+            msg = _PICKLED
+        raise InputError(path, f"not a numeric .npy array: {' '.join(msg.split())}") from None
 
 
 def load_npz(path: str | Path) -> dict[str, np.ndarray]:
     """Read every array of a ``.npz`` without unpickling; failure is an :class:`InputError`."""
+    regular_file(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}

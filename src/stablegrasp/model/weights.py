@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import io
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ import torch
 from stablegrasp.errors import InputError
 from stablegrasp.model.l2g import L2G
 from stablegrasp.params import integer
-from stablegrasp.storage import atomic_path, load_json
+from stablegrasp.storage import atomic_path, load_json, regular_file
 
 
 def save_state(state: dict[str, torch.Tensor], path: str | Path) -> None:
@@ -29,15 +30,21 @@ def save_state(state: dict[str, torch.Tensor], path: str | Path) -> None:
 def load_state(path: str | Path) -> dict[str, torch.Tensor]:
     """A state dict read with ``weights_only=True`` (never unpickling code); any failure is an
     :class:`InputError` naming ``path``."""
+    regular_file(path)
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
+    except pickle.UnpicklingError:  # torch's own text advises unpickling it anyway: not here
+        raise InputError(path, "not a PyTorch state_dict: a pickle of something other than "
+                               "tensors, or not a PyTorch file at all (never unpickled)") from None
     except Exception as exc:  # torch raises many types for a corrupt or foreign file
-        problem = " ".join(str(exc).split())[:200] or type(exc).__name__
+        problem = " ".join(str(exc).split()).split(". ")[0][:200] or type(exc).__name__
         raise InputError(path, f"not a readable PyTorch state_dict ({problem})") from None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise InputError(path, "not a state_dict: expected a mapping of names to tensors")
+    broken = [name for name, v in state.items() if v.is_floating_point() and not v.isfinite().all()]
+    if broken:
+        raise InputError(path, f"{len(broken)} tensors hold NaN or infinite weights (first: "
+                               f"{broken[0]})")
     return state
 
 

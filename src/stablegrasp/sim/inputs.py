@@ -10,6 +10,7 @@ The grasp file may hold one grasp or the whole output of ``stablegrasp predict -
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ import trimesh
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
-from stablegrasp.storage import load_json
+from stablegrasp.storage import load_json, regular_file
 
 GRASP_KEYS = ("c1", "c2", "angle")
 #: A contact farther than this from the mesh's surface (m) means the grasp is not on the mesh.
@@ -26,13 +27,17 @@ CONTACT_TOLERANCE = 0.01
 MAX_EXTENT = 1.0
 #: Slack on the angle's range [0, pi] for rounding in a written file.
 ANGLE_SLACK = 1e-6
+#: The object masses (kg) the simulation takes. Lighter, pybullet does not resolve the contacts
+#: of the object with the Panda's fingers, which weigh 0.1 kg each: a 5 cm box of 3, 5 and 7 g
+#: came out thrown, held to 0.03 kg and held to 0.27 kg (the pipeline's lightest object is 10 g).
+#: Heavier, the object's inertia overflows long before; two pads hold nothing near it anyway.
+MASS_RANGE = (0.01, 1000.0)
 
 
 def load_mesh(path: str | Path) -> trimesh.Trimesh:
     """A watertight mesh with outward faces from any file trimesh reads."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "no such mesh file")
+    regular_file(path)
     try:
         mesh = trimesh.load(path, force="mesh", process=True)
     except Exception as exc:  # trimesh raises many types for unreadable files
@@ -43,6 +48,12 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
         raise InputError(path, "has non-finite vertex coordinates")
     if not mesh.is_watertight:
         raise InputError(path, "is not watertight (mass and inertia need a closed surface)")
+    if not mesh.is_winding_consistent:
+        raise InputError(path, "has faces wound both ways (some facing in, some out): mass and "
+                               "inertia need one orientation")
+    if mesh.body_count > 1:
+        raise InputError(path, f"holds {mesh.body_count} separate bodies; the simulation grasps "
+                               "one object")
     extent = float(np.max(mesh.extents))
     if extent > MAX_EXTENT:
         raise InputError(path, f"is {extent:g} m across; meshes are read in metres (is it in millimetres?)")
@@ -58,14 +69,17 @@ def grasp_from_json(data: object, source: str | Path) -> Grasp:
     missing = [k for k in GRASP_KEYS if k not in data]
     if missing:
         raise InputError(source, f"grasp lacks {', '.join(missing)}")
+    for key, count in (("c1", 3), ("c2", 3), ("angle", None)):
+        value = data[key]
+        if not (_is_number(value) if count is None else isinstance(value, list)
+                and len(value) == count and all(map(_is_number, value))):
+            what = "a number" if count is None else "a list of three numbers"
+            raise InputError(source, f"{key} must be {what}, got {json.dumps(value)[:60]}")
     try:
-        c1 = np.asarray(data["c1"], dtype=np.float64)
-        c2 = np.asarray(data["c2"], dtype=np.float64)
+        c1, c2 = (np.array(data[key], dtype=np.float64) for key in ("c1", "c2"))
         angle = float(data["angle"])
-    except (TypeError, ValueError):
-        raise InputError(source, "c1 and c2 must be three numbers each, angle a number") from None
-    if c1.shape != (3,) or c2.shape != (3,):
-        raise InputError(source, "c1 and c2 must be three numbers each")
+    except OverflowError:
+        raise InputError(source, "grasp holds a number too large for a float") from None
     if not (np.all(np.isfinite(c1)) and np.all(np.isfinite(c2)) and np.isfinite(angle)):
         raise InputError(source, "grasp holds a non-finite number")
     if np.linalg.norm(c1 - c2) < DEGENERATE:
@@ -73,6 +87,11 @@ def grasp_from_json(data: object, source: str | Path) -> Grasp:
     if not -ANGLE_SLACK <= angle <= np.pi + ANGLE_SLACK:
         raise InputError(source, f"angle must be in [0, pi] (pi/2 is from straight above), got {angle:g}")
     return Grasp(c1, c2, angle)
+
+
+def _is_number(value: object) -> bool:
+    """A JSON number: an int or a float, not true or false."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def load_grasp(path: str | Path) -> Grasp:
@@ -86,15 +105,34 @@ def load_grasp(path: str | Path) -> Grasp:
     return grasp_from_json(data, path)
 
 
-def rest_on_table(mesh: trimesh.Trimesh, grasp: Grasp) -> tuple[trimesh.Trimesh, Grasp, float]:
-    """Move mesh and grasp together vertically so that the mesh's lowest point is on the table
-    (z = 0, ``docs/data.md``); returns both moved and the shift ``dz`` in metres."""
-    dz = -float(mesh.bounds[0, 2])
-    if dz == 0.0:
-        return mesh, grasp, 0.0
-    shift = np.array([0.0, 0.0, dz])
+def object_mass(mass: float | None, mesh: trimesh.Trimesh, density: float,
+                mesh_path: str | Path) -> float:
+    """The object's mass in kg: ``mass`` (``--mass``) or, if None, the mesh's volume times
+    ``density``; outside :data:`MASS_RANGE` it is an :class:`InputError`."""
+    low, high = MASS_RANGE
+    if mass is not None:
+        if not low <= mass <= high:
+            raise InputError("--mass", f"must be a mass in kg from {low:g} to {high:g}, got {mass}")
+        return float(mass)
+    weight = float(mesh.volume * density)
+    if not low <= weight <= high:
+        raise InputError(mesh_path, f"weighs {weight:.3g} kg at generate.density {density:g} "
+                                    f"kg/m^3; the simulation takes {low:g} to {high:g} kg "
+                                    "(give --mass, or is the mesh in other units?)")
+    return weight
+
+
+def place_on_table(mesh: trimesh.Trimesh, grasp: Grasp) -> tuple[trimesh.Trimesh, Grasp, np.ndarray]:
+    """Move mesh and grasp together so that the mesh stands on the table at the origin: its
+    lowest point at z = 0 (``docs/data.md``) and the middle of its horizontal extent at x = y = 0
+    (the scene is built around the object; far out it would leave the table, and float32
+    physics loses its precision). Returns both moved and the shift ``(3,)`` in metres."""
+    low, high = mesh.bounds
+    shift = np.array([-(low[0] + high[0]) / 2, -(low[1] + high[1]) / 2, -low[2]])
+    if not np.any(shift):
+        return mesh, grasp, shift
     moved = mesh.copy().apply_translation(shift)
-    return moved, Grasp(grasp.c1 + shift, grasp.c2 + shift, grasp.theta), dz
+    return moved, Grasp(grasp.c1 + shift, grasp.c2 + shift, grasp.theta), shift
 
 
 def check_grasp_on_mesh(mesh: trimesh.Trimesh, grasp: Grasp, mesh_path: str | Path,

@@ -36,7 +36,7 @@ Choices, fixed before any result was seen (``../shared/design/evaluation.md``):
   lateral friction 1, no rolling or spinning friction.
 
 Every world is a fresh ``DIRECT`` client; pybullet's C code prints to fd 1, so connecting and
-loading run inside :func:`quiet_stdout`.
+loading run inside :func:`silenced`.
 """
 
 from __future__ import annotations
@@ -220,7 +220,7 @@ def convex_pieces(mesh: trimesh.Trimesh) -> tuple[np.ndarray, ...]:
         return (np.asarray(hull.vertices, dtype=np.float64),)
     import pybullet as p
 
-    with tempfile.TemporaryDirectory() as tmp, quiet_stdout():
+    with tempfile.TemporaryDirectory() as tmp, silenced():
         src, dst, log = (os.path.join(tmp, n) for n in ("in.obj", "out.obj", "log.txt"))
         mesh.export(src)
         client = p.connect(p.DIRECT)
@@ -244,17 +244,19 @@ def _read_pieces(path: str) -> tuple[np.ndarray, ...]:
 
 
 @contextlib.contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Send fd 1 (where pybullet's C code prints) to /dev/null for the duration."""
-    sys.stdout.flush()
-    saved = os.dup(1)
+def silenced(fd: int = 1) -> Iterator[None]:
+    """Send file descriptor ``fd`` to /dev/null for the duration: 1, where pybullet's C code
+    prints; 2, where its import prints its build time."""
+    stream = sys.stdout if fd == 1 else sys.stderr
+    stream.flush()
+    saved = os.dup(fd)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(devnull, 1)
+        os.dup2(devnull, fd)
         yield
     finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
+        stream.flush()
+        os.dup2(saved, fd)
         os.close(saved)
         os.close(devnull)
 
@@ -325,7 +327,7 @@ def build_world(obj: SimObject, config: SimConfig, visual: bool = False) -> Worl
     import pybullet_data
 
     tmpdir = tempfile.TemporaryDirectory()
-    with quiet_stdout():
+    with silenced():
         client = p.connect(p.DIRECT)
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=client)
