@@ -125,7 +125,6 @@ def load_json(path: str | Path) -> Any:
 
 #: The first bytes of a ``.npy`` file.
 NPY_MAGIC = b"\x93NUMPY"
-_PICKLED = "holds Python objects (a pickle); only numeric arrays are accepted"
 
 
 def _npy_header(fh, path: str | Path, size: int) -> None:
@@ -137,7 +136,7 @@ def _npy_header(fh, path: str | Path, size: int) -> None:
                    else np.lib.format.read_array_header_2_0)
     shape, _, dtype = read_header(fh)
     if dtype.hasobject:
-        raise InputError(path, _PICKLED)
+        raise InputError(path, "holds Python objects (a pickle); only numeric arrays are accepted")
     promised = fh.tell() + int(np.prod(shape, dtype=object)) * dtype.itemsize
     if promised > size:
         raise InputError(path, f"truncated .npy file: its header promises {promised} bytes "
@@ -165,11 +164,8 @@ def load_npy(path: str | Path) -> np.ndarray:
         raise InputError(path, "empty or truncated .npy file") from None
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc.strerror or exc}") from None
-    except ValueError as exc:
-        msg = str(exc)
-        if "pickle" in msg.lower():
-            msg = _PICKLED
-        raise InputError(path, f"not a numeric .npy array: {' '.join(msg.split())}") from None
+    except ValueError as exc:  # object arrays, refused by their header, never get here
+        raise InputError(path, f"not a numeric .npy array: {' '.join(str(exc).split())}") from None
 
 
 def load_npz(path: str | Path) -> dict[str, np.ndarray]:
