@@ -206,9 +206,15 @@ def integer(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
+def number(value: Any) -> bool:
+    """``value`` is an int or a float, not a bool: a number as JSON and YAML read it (NaN and
+    infinity included)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def finite_number(value: Any) -> bool:
     """``value`` is a finite int or float (not a bool)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    return number(value) and math.isfinite(value)
 
 
 def _in_bounds(value: Any, rule: Rule) -> bool:

@@ -18,6 +18,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import yaml
 
 from stablegrasp.errors import InputError
+from stablegrasp.params import number
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES
 from stablegrasp.storage import atomic_path, load_json, save_json
@@ -84,7 +85,7 @@ class Record(Mapping[str, Any]):
     def numbers(self, key: str, count: int) -> list[float]:
         """``self[key]``, which must be a list of ``count`` numbers."""
         values = self.require(key, list)
-        if len(values) != count or not all(map(_is_number, values)):
+        if len(values) != count or not all(map(number, values)):
             raise self._wrong(key, f"{count} numbers", self._data[key])
         return values
 
@@ -94,17 +95,12 @@ class Record(Mapping[str, Any]):
                                      f"{json.dumps(value)[:40]}")
 
 
-def _is_number(value: Any) -> bool:
-    """A JSON number: an int or float, not a bool (NaN included: a stage may write one)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 #: What ``Record.require`` accepts for each kind: a test of the value as read, and its name.
 _KINDS: dict[type, tuple[Callable[[Any], bool], str]] = {
     dict: (lambda v: isinstance(v, dict), "a JSON object"),
     list: (lambda v: isinstance(v, list), "a list"),
     str: (lambda v: isinstance(v, str), "a string"),
-    float: (_is_number, "a number")}
+    float: (number, "a number")}
 
 
 def _wrap(value: Any, path: Path, keys: tuple[str, ...]) -> Any:

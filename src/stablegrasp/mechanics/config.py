@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
-from stablegrasp.params import finite_number, yaml_number
+from stablegrasp.params import finite_number, integer, yaml_number
 
 #: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
 #: or less: the domain D is flat and S = 0 exactly.
@@ -107,8 +107,7 @@ class StabilityConfig:
                              f"{self.torque_length!r}")
         if not isinstance(self.gravity, bool):
             raise ValueError(f"StabilityConfig.gravity must be true or false, got {self.gravity!r}")
-        if not (isinstance(self.n_directions, int) and not isinstance(self.n_directions, bool)
-                and self.n_directions >= 16):
+        if not (integer(self.n_directions) and self.n_directions >= 16):
             raise ValueError(f"StabilityConfig.n_directions must be an integer >= 16, got "
                              f"{self.n_directions!r}")
 

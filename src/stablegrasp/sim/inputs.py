@@ -18,6 +18,7 @@ import trimesh
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
+from stablegrasp.params import number
 from stablegrasp.storage import load_json, regular_file
 
 GRASP_KEYS = ("c1", "c2", "angle")
@@ -71,8 +72,8 @@ def grasp_from_json(data: object, source: str | Path) -> Grasp:
         raise InputError(source, f"grasp lacks {', '.join(missing)}")
     for key, count in (("c1", 3), ("c2", 3), ("angle", None)):
         value = data[key]
-        if not (_is_number(value) if count is None else isinstance(value, list)
-                and len(value) == count and all(map(_is_number, value))):
+        if not (number(value) if count is None else isinstance(value, list)
+                and len(value) == count and all(map(number, value))):
             what = "a number" if count is None else "a list of three numbers"
             raise InputError(source, f"{key} must be {what}, got {json.dumps(value)[:60]}")
     try:
@@ -87,11 +88,6 @@ def grasp_from_json(data: object, source: str | Path) -> Grasp:
     if not -ANGLE_SLACK <= angle <= np.pi + ANGLE_SLACK:
         raise InputError(source, f"angle must be in [0, pi] (pi/2 is from straight above), got {angle:g}")
     return Grasp(c1, c2, angle)
-
-
-def _is_number(value: object) -> bool:
-    """A JSON number: an int or a float, not true or false."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def load_grasp(path: str | Path) -> Grasp:
