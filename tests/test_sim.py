@@ -317,6 +317,11 @@ def test_load_mesh_rejects_bad_files(tmp_path):
     pair.export(tmp_path / "pair.obj")
     with pytest.raises(InputError, match="pair.obj: holds 2 separate bodies"):
         load_mesh(tmp_path / "pair.obj")
+    box_text = trimesh.creation.box(extents=[0.03] * 3).export(file_type="obj")
+    first_vertex = next(line for line in box_text.splitlines() if line.startswith("v "))
+    (tmp_path / "nan.obj").write_text(box_text.replace(first_vertex, "v 0.015 0.015 nan", 1))
+    with pytest.raises(InputError, match="nan.obj: has non-finite vertex coordinates"):
+        load_mesh(tmp_path / "nan.obj")
     (tmp_path / "folder.obj").mkdir()
     with pytest.raises(InputError, match=r"folder.obj: not a regular file \(a folder\)"):
         load_mesh(tmp_path / "folder.obj")

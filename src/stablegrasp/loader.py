@@ -117,9 +117,11 @@ _PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "us
 _NORMAL_FIELDS = {".ply": ("nx", "ny", "nz"), ".pcd": ("normal_x", "normal_y", "normal_z")}
 
 
-def _ply_layout(head: str) -> tuple[list[str], int | None, bool]:
-    """The vertex properties a PLY header names, the bytes of one vertex (None with a list
-    property), and whether the data are ASCII."""
+def _ply_layout(head: str) -> tuple[int | None, list[str], int | None, bool]:
+    """The number of vertices a PLY header announces (None where it does not), the vertex
+    properties it names, the bytes of one vertex (None with a list property), and whether the
+    data are ASCII."""
+    count = None
     fields: list[str] = []
     size: int | None = 0
     element = None
@@ -128,17 +130,22 @@ def _ply_layout(head: str) -> tuple[list[str], int | None, bool]:
             break
         if words[:1] == ["element"]:
             element = words[1] if len(words) > 1 else None
+            if element == "vertex" and count is None and len(words) > 2 and words[2].isdecimal():
+                count = int(words[2])
         elif words[:1] == ["property"] and element == "vertex" and len(words) >= 3:
             fields.append(words[-1])
             bytes_ = _PLY_TYPE_BYTES.get(words[1]) if words[1] != "list" else None
             size = None if size is None or bytes_ is None else size + bytes_
-    return fields, size, re.search(r"^format\s+ascii\b", head, flags=re.M) is not None
+    return count, fields, size, re.search(r"^format\s+ascii\b", head, flags=re.M) is not None
 
 
-def _pcd_layout(head: str) -> tuple[list[str], int | None, bool]:
-    """The fields a PCD header names, the bytes of one point (None where the header does not
-    say, or the data are compressed), and whether the data are ASCII."""
+def _pcd_layout(head: str) -> tuple[int | None, list[str], int | None, bool]:
+    """The number of points a PCD header announces (None where it does not), the fields it
+    names, the bytes of one point (None where the header does not say, or the data are
+    compressed), and whether the data are ASCII."""
     lines = {words[0]: words[1:] for words in map(str.split, head.splitlines()) if words}
+    points = (lines.get("POINTS") or [""])[0]
+    count = int(points) if points.isdecimal() else None
     fields = lines.get("FIELDS", [])
     data = (lines.get("DATA") or [""])[0]
     try:
@@ -147,10 +154,10 @@ def _pcd_layout(head: str) -> tuple[list[str], int | None, bool]:
         size = sum(a * b for a, b in zip(sizes, counts)) if data == "binary" else None
     except (KeyError, ValueError):
         size = None
-    return fields, size, data == "ascii"
+    return count, fields, size, data == "ascii"
 
 
-def _header_count(path: Path) -> int:
+def _header_count(path: Path, file_size: int) -> int:
     """The number of points the ``.ply``/``.pcd`` header announces. Checks the magic; that the
     points have x, y and z and all three normal fields or none (open3d fills a missing field with
     whatever its memory held); and that the file is long enough for that many points: in an ASCII
@@ -162,17 +169,14 @@ def _header_count(path: Path) -> int:
     if suffix == ".ply":
         if not head.startswith("ply"):
             raise InputError(path, "not a PLY file (it does not start with 'ply')")
-        match = re.search(r"^element\s+vertex\s+(\d+)", head, flags=re.M)
-        fields, point_bytes, ascii = _ply_layout(head)
+        count, fields, point_bytes, ascii = _ply_layout(head)
     else:
         lines = [ln for ln in head.splitlines() if ln.strip() and not ln.startswith("#")]
         if not lines or lines[0].split()[0] not in ("VERSION", "FIELDS"):
             raise InputError(path, "not a PCD file (no VERSION or FIELDS header line)")
-        match = re.search(r"^POINTS\s+(\d+)", head, flags=re.M)
-        fields, point_bytes, ascii = _pcd_layout(head)
-    if match is None:
+        count, fields, point_bytes, ascii = _pcd_layout(head)
+    if count is None:
         raise InputError(path, "the header does not say how many points the file holds")
-    count = int(match.group(1))
     missing = [axis for axis in "xyz" if axis not in fields]
     if missing:
         raise InputError(path, f"the points have no {', '.join(missing)} field (fields: "
@@ -191,8 +195,8 @@ def _header_count(path: Path) -> int:
         if rows < count:
             raise InputError(path, f"truncated file: {rows} data lines for the {count} points "
                                    "its header announces")
-    elif point_bytes is not None and data_start + count * point_bytes > path.stat().st_size:
-        raise InputError(path, f"truncated file: {path.stat().st_size - data_start} bytes of data "
+    elif point_bytes is not None and data_start + count * point_bytes > file_size:
+        raise InputError(path, f"truncated file: {file_size - data_start} bytes of data "
                                f"for the {count} points of {point_bytes} bytes its header announces")
     return count
 
@@ -215,10 +219,10 @@ def _captured_stderr() -> Iterator[list[str]]:
             lines.extend(sink.read().decode("utf-8", "replace").splitlines())
 
 
-def _read_open3d(path: Path) -> Cloud:
+def _read_open3d(path: Path, file_size: int) -> Cloud:
     import open3d as o3d
 
-    expected = _header_count(path)
+    expected = _header_count(path, file_size)
     with _captured_stderr() as messages, \
             o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path), format=path.suffix.lower()[1:],
@@ -237,10 +241,11 @@ def _read_open3d(path: Path) -> Cloud:
 def load_cloud(path: str | Path) -> Cloud:
     """Read and validate the cloud at ``path`` (``.npy``, ``.ply`` or ``.pcd``)."""
     path = Path(path)
-    if regular_file(path) == 0:
+    file_size = regular_file(path)
+    if file_size == 0:
         raise InputError(path, "the file is empty")
     suffix = path.suffix.lower()
     if suffix not in (".npy", ".ply", ".pcd"):
         raise InputError(path, f"unsupported file type {path.suffix or '(none)'!r}; expected "
                                ".npy, .ply or .pcd")
-    return load_cloud_array(load_npy(path), path) if suffix == ".npy" else _read_open3d(path)
+    return load_cloud_array(load_npy(path), path) if suffix == ".npy" else _read_open3d(path, file_size)

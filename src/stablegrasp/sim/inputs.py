@@ -40,13 +40,15 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
     path = Path(path)
     regular_file(path)
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
         raise InputError(path, f"not a readable mesh ({type(exc).__name__})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(path, "holds no triangles")
+    # Checked before processing, which drops non-finite vertices and leaves a hole instead.
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(path, "has non-finite vertex coordinates")
+    mesh.process()
     if not mesh.is_watertight:
         raise InputError(path, "is not watertight (mass and inertia need a closed surface)")
     if not mesh.is_winding_consistent:
