@@ -31,6 +31,6 @@ bench: setup
 clean-venv:
 	rm -rf $(VENV)
 
-# The ablation queue (docs/ablations.md): queue, run and collect into reports/ablations.json.
+# The ablation queue (README, "Ablations"): queue, run and collect into reports/ablations.json.
 ablations: setup
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" $(PY) ablations/run.py

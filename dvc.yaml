@@ -4,6 +4,8 @@ stages:
     cmd: python stages/generate.py
     deps:
       - stages/generate.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/shapes.py
       - src/stablegrasp/sensing.py
       - src/stablegrasp/dataset.py
@@ -22,6 +24,8 @@ stages:
     cmd: python stages/keypoints.py
     deps:
       - stages/keypoints.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/layout.py
       - src/stablegrasp/shapes.py
@@ -46,6 +50,8 @@ stages:
     cmd: python stages/label.py
     deps:
       - stages/label.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/labelling.py
       - src/stablegrasp/mechanics/__init__.py
       - src/stablegrasp/mechanics/config.py
@@ -83,6 +89,8 @@ stages:
     cmd: python stages/pretrain.py
     deps:
       - stages/pretrain.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/model/pretraining.py
       - src/stablegrasp/model/deco.py
       - src/stablegrasp/model/clouds.py
@@ -110,6 +118,8 @@ stages:
     cmd: python stages/train.py
     deps:
       - stages/train.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/model
       - src/stablegrasp/grasp.py
       - src/stablegrasp/plots/training.py
@@ -140,6 +150,8 @@ stages:
     cmd: python stages/evaluate.py
     deps:
       - stages/evaluate.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/evaluation.py
       - src/stablegrasp/layout.py
       - src/stablegrasp/inference.py
@@ -192,6 +204,8 @@ stages:
     cmd: python stages/simulate.py
     deps:
       - stages/simulate.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/sim
       - src/stablegrasp/layout.py
       - src/stablegrasp/plots/sim.py
@@ -240,6 +254,8 @@ stages:
     cmd: python stages/speed.py
     deps:
       - stages/speed.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/speed.py
       - src/stablegrasp/mechanics
       - src/stablegrasp/errors.py
@@ -266,6 +282,8 @@ stages:
     cmd: python stages/report.py
     deps:
       - stages/report.py
+      - src/stablegrasp/__init__.py
+      - src/stablegrasp/kernels.py
       - src/stablegrasp/report.py
       - src/stablegrasp/sim/__init__.py
       - src/stablegrasp/shapes.py
@@ -300,6 +318,7 @@ metrics:
   - reports/metrics/train.json
   - reports/metrics/predictor.json
   - reports/metrics/simulate.json
+  - reports/metrics/speed.json
 
 plots:
   - reports/figures/train/history.json:

@@ -3,7 +3,7 @@ one reduced profile, their params and metrics collected into ``reports/ablations
 
 The reduced profile (:data:`PROFILE`, passed with ``-S`` to every experiment, so the baseline
 is reduced too and the comparison is fair): 10 objects per shape instead of 100 (60 objects, 120
-clouds), one simulated test object per shape and 10 validity grasps instead of 8 and 40; the
+clouds), one simulated test object per shape and 10 validity grasps instead of 8 and 30; the
 label, network and training settings stay the paper's. Labelling measured 1.8 s a cloud at 50
 keypoints and 5.4 s at 100 on one core of this machine, so a relabelling experiment takes a few
 minutes on 2 workers, and the nine experiments fit in an afternoon (an estimate: the whole

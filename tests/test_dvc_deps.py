@@ -25,7 +25,7 @@ def module_file(name: str) -> Path | None:
 
 def imported_modules(path: Path) -> set[Path]:
     """The package's modules that ``path`` imports anywhere in it, with their packages'
-    ``__init__.py``."""
+    ``__init__.py`` (the top one's sets the CPU kernels, ``stablegrasp.kernels``)."""
     found = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
@@ -37,7 +37,7 @@ def imported_modules(path: Path) -> set[Path]:
         for name in names:
             if name.split(".")[0] == "stablegrasp" and (file := module_file(name)):
                 parts = name.split(".")
-                found |= {f for k in range(2, len(parts)) if (f := module_file(".".join(parts[:k])))}
+                found |= {f for k in range(1, len(parts)) if (f := module_file(".".join(parts[:k])))}
                 found.add(file)
     return found
 
@@ -49,7 +49,7 @@ def code_of(script: Path) -> set[str]:
         for module in imported_modules(todo.pop()) - seen:
             seen.add(module)
             todo.append(module)
-    return {str(m.relative_to(ROOT)) for m in seen if m != SRC / "stablegrasp" / "__init__.py"}
+    return {str(m.relative_to(ROOT)) for m in seen}
 
 
 @pytest.mark.parametrize("stage", sorted(STAGES))

@@ -83,6 +83,16 @@ def test_resume_recompute_and_prune(tmp_path):
     assert not (tmp_path / "labels" / "rectangular_prism_001").exists()
 
 
+def test_other_cpu_kernels_recompute_every_label(tmp_path, monkeypatch):
+    """The kernels in force (stablegrasp.kernels) move a label's last bits: a labels file made
+    under others is stale."""
+    _dataset(tmp_path)
+    assert _run(tmp_path)["computed"] == 4
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Prescott")
+    assert _run(tmp_path)["computed"] == 4
+    assert _run(tmp_path)["computed"] == 0
+
+
 def test_a_resumed_run_takes_times_from_the_record_and_drops_malformed_entries(tmp_path, caplog):
     _dataset(tmp_path)
     objects, keypoints, times = tmp_path / "objects", tmp_path / "keypoints", tmp_path / "times.json"

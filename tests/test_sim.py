@@ -659,6 +659,8 @@ def test_cli_reads_predict_output_and_stands_the_mesh_on_the_table(tmp_path, cap
         assert main(argv) == 0
         out = json.loads(capsys.readouterr().out)
         np.testing.assert_allclose(out["table_shift"], [-where[0], -where[1], BOX[2] / 2], atol=1e-9)
+        if not any(where):
+            assert not np.signbit(out["table_shift"]).any()  # printed as 0.0, not -0.0
         # points come back in the user's frame: the box spans z in [-3, 3] cm, pads at x = +-1.5 cm
         assert abs(out["impact_point"][2]) < BOX[2] / 2
         assert all(abs(z) < BOX[2] / 2 and abs(abs(x - where[0]) - BOX[0] / 2) < 2e-3

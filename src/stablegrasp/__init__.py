@@ -12,3 +12,7 @@ The package follows the paper's pipeline, one idea per module:
 """
 
 __version__ = "0.1.0"
+
+from stablegrasp.kernels import cap_at_avx2 as _cap_at_avx2
+
+_cap_at_avx2()  # before NumPy or torch loads (stablegrasp.kernels)

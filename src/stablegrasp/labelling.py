@@ -5,9 +5,10 @@ For each object of ``data/objects/index.json`` and each cloud source, the keypoi
 ``data/objects/<id>/meta.json`` give ``data/labels/<id>/<source>.npz`` (docs/data.md). Work is
 spread with joblib (``label.backend``: loky, or dask on the cluster at ``label.scheduler``, a
 local one when empty). The stage resumes: a labels file whose fingerprint (the keypoint bytes,
-mass, centre of mass, the label parameters and the model's source code) matches is kept,
-a stale one is recomputed, and files of objects no longer listed are deleted. Every file is
-written atomically, so a killed run leaves none half-written.
+mass, centre of mass, the label parameters, the model's source code and the CPU kernels,
+``stablegrasp.kernels``) matches is kept, a stale one is recomputed, and files of objects no
+longer listed are deleted. Every file is written atomically, so a killed run leaves none
+half-written.
 
 The labels depend only on their inputs, so two runs give the same bytes. The time each cloud
 took (and its coarse-estimate errors) is a measurement, not a label: it goes to a separate
@@ -32,6 +33,7 @@ import joblib
 import numpy as np
 from tqdm import tqdm
 
+from stablegrasp import kernels
 from stablegrasp.errors import SERVICE_TIMEOUT, InputError
 from stablegrasp.layout import read_index, read_keypoints, read_meta
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
@@ -72,12 +74,13 @@ def code_digest() -> str:
 
 def fingerprint(raw: np.ndarray, com: np.ndarray, mass: float, config: StabilityConfig) -> str:
     """Hex digest of everything a labels file is computed from: the keypoint array's bytes,
-    mass, centre of mass, the label parameters and the model's code."""
+    mass, centre of mass, the label parameters, the model's code and the CPU kernels in force."""
     h = hashlib.sha256()
     h.update(f"{raw.dtype.str}{raw.shape}".encode())
     h.update(np.ascontiguousarray(raw).tobytes())
     h.update(json.dumps({"com": [float(x) for x in com], "mass": float(mass),
-                         "config": config.as_dict(), "code": code_digest()},
+                         "config": config.as_dict(), "code": code_digest(),
+                         "kernels": kernels.in_force()},
                         sort_keys=True).encode())
     return h.hexdigest()
 

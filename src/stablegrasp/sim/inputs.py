@@ -126,7 +126,7 @@ def place_on_table(mesh: trimesh.Trimesh, grasp: Grasp) -> tuple[trimesh.Trimesh
     (the scene is built around the object; far out it would leave the table, and float32
     physics loses its precision). Returns both moved and the shift ``(3,)`` in metres."""
     low, high = mesh.bounds
-    shift = np.array([-(low[0] + high[0]) / 2, -(low[1] + high[1]) / 2, -low[2]])
+    shift = np.array([-(low[0] + high[0]) / 2, -(low[1] + high[1]) / 2, -low[2]]) + 0.0  # no -0.0
     if not np.any(shift):
         return mesh, grasp, shift
     moved = mesh.copy().apply_translation(shift)
