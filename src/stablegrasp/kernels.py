@@ -3,12 +3,13 @@ without AVX-512 give the same bytes (README, "Reproducibility across machines").
 
 NumPy, OpenBLAS, PyTorch's ATen and oneDNN each choose their kernels by the CPU, and their
 AVX-512 kernels round and sum otherwise than their AVX2 ones: on an AMD EPYC with AVX-512
-(Zen 4), `generate` wrote other bytes into a few of the 600 objects' files than on an AVX2 EPYC,
-and the labels differed in their last bits, until NumPy's AVX-512 kernels and OpenBLAS's
-SkylakeX ones were turned off. Each library reads its variable once, when it loads, so
-:func:`cap_at_avx2` must run before NumPy or torch is imported: the package's ``__init__`` calls
-it. A value the caller set is kept. On a CPU without AVX-512 the values name what the libraries
-choose by themselves.
+(Zen 4), `generate` wrote the cameras' poses of 562 of the 600 objects and 46 stitched normals
+files with other last bits than on an AVX2 EPYC, and the labels differed in their last bits,
+until NumPy's AVX-512 kernels and OpenBLAS's SkylakeX ones were turned off. Each library reads
+its variable once, when it loads, so :func:`cap_at_avx2` must run before NumPy or torch is
+imported: the package's ``__init__`` calls it. A value the caller set is kept. On a CPU without
+AVX-512 the values name what the libraries choose by themselves. (MKL's reproducible mode is
+pretraining's alone: ``model.pretraining.reproducible_mkl``.)
 """
 
 from __future__ import annotations
