@@ -363,6 +363,9 @@ def test_cli_prints_clean_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["held"] is True and 0.0 < out["critical_mass"] <= 2.0
     assert out["object_mass"] == 0.025
+    # the order: the bisection's own fields first, then the contacts and the failure
+    assert list(out)[:2] == ["critical_mass", "held"]
+    assert list(out).index("trials") < list(out).index("impact_point") < list(out).index("failure")
 
 
 def test_cli_bad_input_is_one_line_and_no_stdout(tmp_path, capsys):

@@ -11,52 +11,27 @@ is deterministic, so the same inputs give the same number.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
-
-import numpy as np
+from dataclasses import dataclass
 
 from stablegrasp.grasp import Grasp
 from stablegrasp.sim.scene import SimConfig, SimObject
-from stablegrasp.sim.trial import carried
+from stablegrasp.sim.trial import ContactRecord, carried
 
 
 @dataclass(frozen=True)
-class CriticalMass:
+class CriticalMass(ContactRecord):
     """``critical_mass`` kg; ``held``: the grasp held the object before any ball; ``feasible``:
     the robot could execute it; ``impacted``: the heaviest ball (the first trial) touched
-    the object; ``trials``: how many simulations it took; ``impact_point``, ``impact_normal``:
-    where that ball first touched it (``trial.TrialResult``; the ball's path and the carry are
-    the same at every mass, so it is where every ball strikes), None when it did not;
-    ``pad_points``, ``pad_normals``, ``pad_point_counts``: the contacts the pads made (the same in
-    every trial);
-    ``failure``: how the lightest ball that broke the grasp did it (``sim.FAILURES``; None
-    when no ball did)."""
+    the object; ``trials``: how many simulations it took; then (:class:`trial.ContactRecord`)
+    where that ball first touched the object (the ball's path and the carry are the same at
+    every mass, so it is where every ball strikes) and the pads' contacts (the same in every
+    trial), and how the lightest ball that broke the grasp did it (None when no ball did)."""
 
     critical_mass: float
     held: bool
     feasible: bool
     impacted: bool
     trials: int
-    impact_point: list[float] | None = None
-    impact_normal: list[float] | None = None
-    pad_points: list[list[float]] | None = None
-    pad_normals: list[list[float]] | None = None
-    pad_point_counts: list[int] | None = None
-    failure: str | None = None
-
-    def to_json(self) -> dict:
-        return asdict(self)
-
-    def translated(self, offset) -> "CriticalMass":
-        """The same result with its points (impact, pads) moved by ``offset`` (3,) m: into the
-        frame of a mesh that was moved by minus ``offset`` before the simulation."""
-        offset = np.asarray(offset, dtype=np.float64)
-
-        def moved(point):
-            return (np.asarray(point) + offset).tolist()
-
-        return replace(self, impact_point=None if self.impact_point is None else moved(self.impact_point),
-                       pad_points=None if self.pad_points is None else [moved(q) for q in self.pad_points])
 
 
 def resolution(config: SimConfig) -> float:
@@ -76,10 +51,9 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
         first = knock(high)
         if not first.held:
             return CriticalMass(0.0, False, first.feasible, False, 1)
-        seen = (first.impact_point, first.impact_normal, first.pad_points, first.pad_normals,
-                first.pad_point_counts)
+        seen = first.touches()
         if first.survived:
-            return CriticalMass(high, True, True, first.impacted, 1, *seen)
+            return CriticalMass(high, True, True, first.impacted, 1, **seen)
         trials, failure = 1, first.failure
         while high - low > config.tolerance:
             mid = 0.5 * (low + high)
@@ -89,4 +63,4 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
                 low = mid
             else:
                 high, failure = mid, result.failure
-    return CriticalMass(low, True, True, first.impacted, trials, *seen, failure)
+    return CriticalMass(low, True, True, first.impacted, trials, **seen, failure=failure)

@@ -41,8 +41,8 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from dataclasses import asdict, dataclass
-from typing import Callable, Iterator
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Callable, Iterator, Self
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -63,16 +63,54 @@ _AXIS_IN_HAND = LINK_FROM_GRASP.T @ np.array([1.0, 0.0, 0.0])
 Snapshot = Callable[[World, str, int], None]
 
 
+@dataclass(frozen=True, kw_only=True)
+class ContactRecord:
+    """Where the ball and the pads touched the object, and how the grasp gave way: what a trial
+    (:class:`TrialResult`) and a bisection (``critical_mass.CriticalMass``) both report, as
+    keyword fields after their own. ``impact_point`` (m) and ``impact_normal`` (outward), 3
+    numbers each in the object's starting frame, where the ball first touched it (None when it
+    did not); ``pad_points`` (m) and ``pad_normals`` (outward), two rows of 3 in that frame, the
+    contacts the pads made once the object was held (None when it was not), and
+    ``pad_point_counts``, how many contact points pybullet gave each (its contact manifold: a pad
+    meeting a flat face at one point has no patch to add torsion to its spinning friction);
+    ``failure``, one of ``stablegrasp.sim.FAILURES``, how the grasp gave way (None when it did
+    not)."""
+
+    impact_point: list[float] | None = None
+    impact_normal: list[float] | None = None
+    pad_points: list[list[float]] | None = None
+    pad_normals: list[list[float]] | None = None
+    pad_point_counts: list[int] | None = None
+    failure: str | None = None
+
+    def to_json(self) -> dict:
+        """Every field, JSON-ready: the record's own first, then these."""
+        record = asdict(self)
+        shared = [f.name for f in fields(ContactRecord)]
+        return {**{k: v for k, v in record.items() if k not in shared},
+                **{k: record[k] for k in shared}}
+
+    def touches(self) -> dict:
+        """The impact and pad fields (not ``failure``), as keywords for another record."""
+        return {f.name: getattr(self, f.name) for f in fields(ContactRecord) if f.name != "failure"}
+
+    def translated(self, offset) -> Self:
+        """The same record with its points (impact, pads) moved by ``offset`` (3,) m: into the
+        frame of a mesh that was moved by minus ``offset`` before the simulation."""
+        offset = np.asarray(offset, dtype=np.float64)
+
+        def moved(point):
+            return (np.asarray(point) + offset).tolist()
+
+        return replace(self, impact_point=None if self.impact_point is None else moved(self.impact_point),
+                       pad_points=None if self.pad_points is None else [moved(q) for q in self.pad_points])
+
+
 @dataclass(frozen=True)
-class TrialResult:
+class TrialResult(ContactRecord):
     """What one trial found. ``slip`` m and ``turn`` degrees are the largest after the impact;
-    ``impact_point`` (m) and ``impact_normal`` (outward), 3 numbers each in the object's starting
-    frame, where the ball first touched it (None when it did not); ``pad_points`` (m) and
-    ``pad_normals`` (outward), two rows of 3 in that frame, the contacts the pads made once the
-    object was held (None when it was not), and ``pad_point_counts``, how many contact points
-    pybullet gave each (its contact manifold: a pad meeting a flat face at one point has no patch
-    to add torsion to its spinning friction); ``failure``, one of ``stablegrasp.sim.FAILURES``,
-    how the grasp gave way (None when it did not)."""
+    ``retreat`` m, how far the plan backs the grasp centre off along the approach; then the
+    impact, the pads and the failure (:class:`ContactRecord`)."""
 
     ball_mass: float | None
     feasible: bool
@@ -82,15 +120,6 @@ class TrialResult:
     slip: float
     turn: float
     retreat: float
-    impact_point: list[float] | None = None
-    impact_normal: list[float] | None = None
-    pad_points: list[list[float]] | None = None
-    pad_normals: list[list[float]] | None = None
-    pad_point_counts: list[int] | None = None
-    failure: str | None = None
-
-    def to_json(self) -> dict:
-        return asdict(self)
 
 
 def run_trial(obj: SimObject, grasp: Grasp, ball_mass: float | None, config: SimConfig,
@@ -118,7 +147,7 @@ def carried(obj: SimObject, grasp: Grasp, config: SimConfig, snapshot: Snapshot 
     world = build_world(obj, config)
     try:
         plan, held, touches = grasp_and_carry(world, obj, grasp, config)
-        pad_contacts = _pad_contacts(world, obj, touches) if held else (None, None, None)
+        pads = _pad_contacts(world, obj, touches) if held else {}
         if held:
             reference = object_in_hand(world)
             path = knock_path(world, obj, grasp, plan, config)
@@ -132,8 +161,7 @@ def carried(obj: SimObject, grasp: Grasp, config: SimConfig, snapshot: Snapshot 
         if plan is None:
             return TrialResult(ball_mass, False, False, False, False, np.inf, np.inf, np.nan)
         if ball_mass is None or not held:
-            return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, None,
-                               None, *pad_contacts)
+            return TrialResult(ball_mass, True, held, False, held, 0.0, 0.0, plan.retreat, **pads)
         fresh = build_world(obj, config, visual=snapshot is not None)
         try:
             ball = ramp_and_ball(fresh, *path, ball_mass, config)
@@ -141,8 +169,8 @@ def carried(obj: SimObject, grasp: Grasp, config: SimConfig, snapshot: Snapshot 
             p.changeDynamics(ball, -1, mass=ball_mass, physicsClientId=fresh.client)
             robot.command_arm(fresh, plan.carry[-1])
             robot.command_grip(fresh, config)
-            return _knock(fresh, obj, ball, ball_mass, reference, plan.retreat, pad_contacts,
-                          config, snapshot)
+            return _knock(fresh, obj, ball, ball_mass, reference, plan.retreat, pads, config,
+                          snapshot)
         finally:
             fresh.close()
 
@@ -212,7 +240,7 @@ def grasp_and_carry(world: World, obj: SimObject, grasp: Grasp, config: SimConfi
 
 
 def _knock(world: World, obj: SimObject, ball: int, ball_mass: float, reference: np.ndarray,
-           retreat: float, pad_contacts: tuple, config: SimConfig, snapshot: Snapshot | None
+           retreat: float, pads: dict, config: SimConfig, snapshot: Snapshot | None
            ) -> TrialResult:
     """Let the ball (at rest on its ramp) roll into the held object and judge the grasp against
     its pose in the hand once settled, ``reference`` (4, 4; ``object_in_hand``)."""
@@ -222,7 +250,7 @@ def _knock(world: World, obj: SimObject, ball: int, ball_mass: float, reference:
     if snapshot:
         snapshot(world, "before", ball)
     steps = int(round(config.roll_timeout / config.time_step))
-    impacted, impact = False, (None, None)
+    impacted, impact = False, {}
     for _ in range(steps):
         p.stepSimulation(physicsClientId=c)
         contacts = p.getContactPoints(ball, world.obj, physicsClientId=c)
@@ -246,23 +274,24 @@ def _knock(world: World, obj: SimObject, ball: int, ball_mass: float, reference:
     if snapshot:
         snapshot(world, "after", ball)
     return TrialResult(ball_mass, True, True, impacted, failure is None, float(slip),
-                       float(np.degrees(turn)), retreat, *impact, *pad_contacts, failure)
+                       float(np.degrees(turn)), retreat, **impact, **pads, failure=failure)
 
 
-def _impact(world: World, obj: SimObject, contacts) -> tuple[list[float], list[float]]:
+def _impact(world: World, obj: SimObject, contacts) -> dict:
     """The deepest ball-object contact of ``contacts`` (pybullet's, ball as body A): its point on
-    the object and the outward normal there, both in the object's starting frame."""
+    the object and the outward normal there, both in the object's starting frame (the
+    ``impact_point`` and ``impact_normal`` of :class:`ContactRecord`)."""
     deepest = min(contacts, key=lambda cp: cp[8])
     point, normal = _in_mesh_frame(world.object_pose(), obj, np.asarray(deepest[6]),
                                    np.asarray(deepest[7]))
-    return point.tolist(), normal.tolist()
+    return {"impact_point": point.tolist(), "impact_normal": normal.tolist()}
 
 
-def _pad_contacts(world: World, obj: SimObject, touches: list
-                  ) -> tuple[list[list[float]], list[list[float]], list[int]]:
+def _pad_contacts(world: World, obj: SimObject, touches: list) -> dict:
     """Per finger pad, from its pybullet contacts with the object (``touches``, in
     ``FINGER_JOINTS`` order, none empty), the normal-force weighted centroid of the points and
-    the weighted mean outward normal, in the mesh's frame, and how many points there are."""
+    the weighted mean outward normal, in the mesh's frame, and how many points there are (the
+    ``pad_points``, ``pad_normals`` and ``pad_point_counts`` of :class:`ContactRecord`)."""
     pose = world.object_pose()
     points, normals = [], []
     for contacts in touches:
@@ -273,7 +302,8 @@ def _pad_contacts(world: World, obj: SimObject, touches: list
         point, normal = _in_mesh_frame(pose, obj, point, normal)
         points.append(point.tolist())
         normals.append(normal.tolist())
-    return points, normals, [len(contacts) for contacts in touches]
+    return {"pad_points": points, "pad_normals": normals,
+            "pad_point_counts": [len(contacts) for contacts in touches]}
 
 
 def _in_mesh_frame(pose: np.ndarray, obj: SimObject, point: np.ndarray, normal: np.ndarray
