@@ -557,3 +557,95 @@ def test_stage_with_bad_params_prints_one_line_and_writes_nothing(tmp_path, stag
     [line] = done.stderr.decode().splitlines()
     assert line.startswith(f"{stage}: error: {problem}")  # the file named as every later check names it
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dvc.yaml", "params.yaml"]
+
+
+# --- what a user's shell and file system can do ---------------------------------------------
+
+def test_ctrl_c_is_one_line_and_exit_130(cwd, tmp_path, capfd, monkeypatch):
+    """Typer hands an interrupt back as the code 130, which main had dropped (exit 0)."""
+    import stablegrasp.labelling
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(stablegrasp.labelling, "label_user_cloud", interrupted)
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    capfd.readouterr()
+    assert main(["label", str(cloud)]) == 130
+    out, err = capfd.readouterr()
+    assert out == "" and err.strip().splitlines()[-1] == "stablegrasp: interrupted"
+    assert "Traceback" not in err
+
+
+def test_label_seeds_by_the_cloud_not_its_name(cwd, tmp_path, capfd):
+    """The same points under another name, or another layout of the same array, give the same
+    keypoints and pairs."""
+    points = good_cloud(300)
+    first, other = tmp_path / "a.npy", tmp_path / "sub" / "b.npy"
+    other.parent.mkdir()
+    np.save(first, points)
+    np.save(other, np.asfortranarray(points.T))
+    answers = []
+    for path in (first, other, Path(os.path.relpath(first, cwd))):
+        capfd.readouterr()
+        assert main(["label", str(path), "--json"]) == 0
+        answers.append(json.loads(capfd.readouterr().out)["pairs"])
+    assert answers[0] == answers[1] == answers[2]
+
+
+def test_file_names_that_do_not_print_stay_one_line(cwd, tmp_path, capfd, good_grasp):
+    newline = tmp_path / "two\nlines.ply"
+    newline.write_text("not a ply\n")
+    capfd.readouterr()
+    assert main(["label", str(newline)]) == 2
+    err = capfd.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and r"two\nlines.ply" in err
+    if sys.platform.startswith("linux"):  # a name that is no UTF-8 (Linux allows any bytes)
+        mesh = Path(os.fsdecode(bytes(tmp_path) + b"/bad\xff.obj"))
+        mesh.write_text("v 0 0 0\n")
+        capfd.readouterr()
+        assert main(["critical-mass", str(mesh), "--grasp", str(good_grasp)]) == 2
+        err = capfd.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "not valid UTF-8" in err
+
+
+def test_plot_is_refused_where_it_cannot_go_and_a_read_only_one_kept(model_path, cwd, tmp_path,
+                                                                     capfd):
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    kept = tmp_path / "kept.png"
+    kept.write_bytes(b"\x89PNG old")
+    kept.chmod(0o444)
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    for plot, problem in ((kept, "read-only"), (blocker / "x.png", "is a file, not a folder")):
+        capfd.readouterr()
+        assert main(["predict", str(cloud), "--model", str(model_path), "--plot", str(plot)]) == 2
+        err = capfd.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and problem in err, err
+    assert kept.read_bytes() == b"\x89PNG old"
+
+
+def test_closed_stdout_is_an_error_not_a_lost_answer(tmp_path):
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    done = subprocess.run(f"'{STABLEGRASP}' label '{cloud}' >&-", shell=True, capture_output=True,
+                          timeout=120)
+    assert done.returncode == 2 and b"standard output is closed" in done.stderr
+
+
+def test_a_bare_pickle_as_the_model_is_one_line_without_torchs_warning(tmp_path):
+    """torch.load(weights_only=True) warns of a pickle's protocol before it refuses it."""
+    folder = tmp_path / "model"
+    folder.mkdir()
+    marker = tmp_path / "unpickled"
+    (folder / "l2g.pt").write_bytes(pickle.dumps({"weight": Booby(marker)}, protocol=4))
+    (folder / "l2g.json").write_text(json.dumps({"config": SMALL_CONFIG, "points": 256}))
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    done = subprocess.run([str(STABLEGRASP), "predict", str(cloud), "--model",
+                           str(folder / "l2g.pt")], capture_output=True, timeout=120)
+    err = done.stderr.decode()
+    assert done.returncode == 2 and len(err.strip().splitlines()) == 1, err
+    assert "l2g.pt" in err and not marker.exists()

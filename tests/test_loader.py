@@ -182,3 +182,82 @@ def test_coordinates_inf_apart_are_one_line_without_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _rejects(far, "extent inf exceeds 3.0 m")
+
+
+def _ascii_ply(path, fields, rows, extra_header="", extra_rows=""):
+    head = "".join(f"property float {name}\n" for name in fields)
+    path.write_text(f"ply\nformat ascii 1.0\n{extra_header}element vertex {len(rows)}\n{head}"
+                    "end_header\n" + "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in rows)
+                    + extra_rows)
+    return path
+
+
+def test_compressed_pcd_is_read_and_a_forged_count_refused(tmp_path):
+    """open3d trusts a binary_compressed file's POINTS: more than it holds crashed the process,
+    fewer scrambled the points silently."""
+    good = tmp_path / "good.pcd"
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(POINTS))
+    pc.normals = o3d.utility.Vector3dVector(NORMALS)
+    assert o3d.io.write_point_cloud(str(good), pc, compressed=True)
+    assert b"DATA binary_compressed" in good.read_bytes()
+    assert loader.load_cloud(good).points == pytest.approx(POINTS, abs=1e-6)
+    for count in (150, 300, 10 ** 12):
+        forged = tmp_path / f"forged{count}.pcd"
+        forged.write_bytes(good.read_bytes().replace(b"WIDTH 200", b"WIDTH %d" % count)
+                           .replace(b"POINTS 200", b"POINTS %d" % count))
+        _rejects(forged, f"forged{count}.pcd", f"not the {count} points")
+    short = tmp_path / "short.pcd"
+    short.write_bytes(good.read_bytes()[:-100])
+    _rejects(short, "short.pcd", "truncated file", "compressed data")
+
+
+def test_binary_pcd_needs_data_in_lower_case(tmp_path):
+    """open3d reads any DATA but binary and binary_compressed as ASCII: binary bytes as text."""
+    good = tmp_path / "good.pcd"
+    assert o3d.io.write_point_cloud(str(good), o3d.geometry.PointCloud(
+        o3d.utility.Vector3dVector(POINTS)))
+    shouted = tmp_path / "shouted.pcd"
+    shouted.write_bytes(good.read_bytes().replace(b"DATA binary", b"DATA Binary"))
+    _rejects(shouted, "shouted.pcd", "DATA Binary", "lower case")
+
+
+@pytest.mark.parametrize("fields, late", [(("z", "y", "x"), "z y x"),
+                                          (("x", "y", "z", "nz", "nx", "ny"), "nz nx ny")])
+def test_ply_properties_open3d_would_shift_are_refused(tmp_path, fields, late):
+    rows = np.hstack([POINTS, NORMALS])[:, [("x", "y", "z", "nx", "ny", "nz").index(f) for f in fields]]
+    _rejects(_ascii_ply(tmp_path / "late.ply", fields, rows), "late.ply", f"the order {late}")
+    # y before x is read right, and so taken
+    swapped = _ascii_ply(tmp_path / "yxz.ply", ("y", "x", "z"), POINTS[:, [1, 0, 2]])
+    assert loader.load_cloud(swapped).points == pytest.approx(POINTS, abs=1e-6)
+
+
+def test_ascii_ply_rows_must_match_the_header(tmp_path):
+    """open3d reads an ASCII PLY's numbers in a row, whatever the lines: a line of four numbers
+    for three properties shifts every later point."""
+    wide = np.hstack([POINTS, np.full((len(POINTS), 1), 0.01)])
+    path = tmp_path / "wide.ply"
+    path.write_text("ply\nformat ascii 1.0\nelement vertex 200\nproperty float x\n"
+                    "property float y\nproperty float z\nend_header\n"
+                    + "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in wide))
+    _rejects(path, "wide.ply", "data line 1 holds 4 numbers for the 3 properties")
+    extra = _ascii_ply(tmp_path / "extra.ply", "xyz", POINTS, extra_rows="0 0 0\n")
+    _rejects(extra, "extra.ply", "201 data lines for the 200 rows")
+    # rows of another element after the points are its own, and a long header is read whole
+    faces = _ascii_ply(tmp_path / "faces.ply", "xyz", POINTS,
+                       extra_header="comment a long header\n" * 400,
+                       extra_rows="3 0 1 2\n").read_text()
+    faces = faces.replace("end_header", "element face 1\nproperty list uchar int vertex_indices\nend_header")
+    (tmp_path / "faces.ply").write_text(faces)
+    assert len(faces.split("end_header")[0]) > 4096
+    assert loader.load_cloud(tmp_path / "faces.ply").points == pytest.approx(POINTS, abs=1e-6)
+
+
+def test_a_forged_count_with_a_list_property_is_refused(tmp_path):
+    """A list property's length is unknown, but each vertex takes at least its length field."""
+    head = ("ply\nformat binary_little_endian 1.0\nelement vertex 2000000000\nproperty float x\n"
+            "property float y\nproperty float z\nproperty list uchar int idx\nend_header\n")
+    rows = np.zeros(len(POINTS), dtype=[("p", "<f4", 3), ("n", "u1")])
+    rows["p"] = POINTS
+    path = tmp_path / "list.ply"
+    path.write_bytes(head.encode() + rows.tobytes())
+    _rejects(path, "list.ply", "truncated file", "points of at least 13 bytes")

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import re
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -17,7 +18,7 @@ from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_gra
 from stablegrasp.cli import main
 from stablegrasp.errors import InputError
 from stablegrasp.params import load_params
-from stablegrasp.sim import FAILURES, robot
+from stablegrasp.sim import FAILURES, robot, scene
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh, object_mass
@@ -325,6 +326,32 @@ def test_load_mesh_rejects_bad_files(tmp_path):
     (tmp_path / "folder.obj").mkdir()
     with pytest.raises(InputError, match=r"folder.obj: not a regular file \(a folder\)"):
         load_mesh(tmp_path / "folder.obj")
+    (tmp_path / "noext").write_text(box_text)
+    with pytest.raises(InputError, match="noext: has no file extension"):
+        load_mesh(tmp_path / "noext")
+    (tmp_path / "cloud.xyz").write_text("0 0\n")  # two columns: trimesh says so
+    with pytest.raises(InputError, match=r"cloud.xyz: not a readable mesh \(\w+: .+\)"):
+        load_mesh(tmp_path / "cloud.xyz")
+
+
+def test_a_convex_hull_pybullet_cannot_take_is_one_line(monkeypatch):
+    """pybullet's createCollisionShape takes at most MAX_SHAPE_VERTICES vertices in one list,
+    and one more fails with no reason given."""
+    client = p.connect(p.DIRECT)
+    try:
+        ring = np.column_stack([np.cos(np.arange(scene.MAX_SHAPE_VERTICES + 1)),
+                                np.sin(np.arange(scene.MAX_SHAPE_VERTICES + 1)),
+                                np.zeros(scene.MAX_SHAPE_VERTICES + 1)]) * 0.04
+        assert p.createCollisionShape(p.GEOM_MESH, vertices=ring[:-1].tolist(),
+                                      physicsClientId=client) >= 0
+        with pytest.raises(p.error):
+            p.createCollisionShape(p.GEOM_MESH, vertices=ring.tolist(), physicsClientId=client)
+    finally:
+        p.disconnect(client)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.03)  # 642 vertices, all on the hull
+    monkeypatch.setattr(scene, "MAX_SHAPE_VERTICES", 600)
+    with pytest.raises(InputError, match="its convex hull has 642 vertices, more than the 600"):
+        SimObject.from_mesh(ball, 0.1)
 
 
 def test_object_masses_outside_what_the_simulation_resolves_are_refused():
@@ -363,6 +390,7 @@ def test_cli_prints_clean_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["held"] is True and 0.0 < out["critical_mass"] <= 2.0
     assert out["object_mass"] == 0.025
+    assert len(out["pad_offsets"]) == 2 and all(0 <= d < 0.01 for d in out["pad_offsets"])
     # the issue's order: the bisection's own fields first, then the contacts and the failure
     assert list(out)[:2] == ["critical_mass", "held"]
     assert list(out).index("trials") < list(out).index("impact_point") < list(out).index("failure")
@@ -677,11 +705,15 @@ def test_cli_reads_predict_output_and_stands_the_mesh_on_the_table(tmp_path, cap
     ({"c1": [0.3, 0.0, 0.0], "c2": [-BOX[0] / 2, 0.0, 0.0], "angle": 1.5}, "c1 lies 2.. mm from"),
     ({"c1": [BOX[0] / 2, 0.0, 0.0], "c2": [-BOX[0] / 2, 0.0, 0.0], "angle": 4.0}, r"angle must be in \[0, pi\]"),
     ({"grasps": []}, "non-empty list"),
+    ({"c1": [1e308, 0.0, 0.0], "c2": [-BOX[0] / 2, 0.0, 0.0], "angle": 1.5},
+     "c1 lies more than 1000 km from"),
 ])
 def test_cli_refuses_grasps_off_the_mesh_or_from_below(tmp_path, capsys, grasp, problem):
     trimesh.creation.box(extents=BOX).export(tmp_path / "box.obj")
     (tmp_path / "g.json").write_text(json.dumps(grasp), encoding="utf-8")
-    assert main(["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "g.json")]) == 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning would be a second line on stderr
+        assert main(["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "g.json")]) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and re.search(problem, captured.err)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -16,6 +17,9 @@ from typing import Optional
 import typer
 
 from stablegrasp.errors import EXIT_BAD_INPUT, InputError, about
+
+#: The exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
 
 app = typer.Typer(
     add_completion=False,
@@ -25,19 +29,31 @@ app = typer.Typer(
 )
 
 
+def _printable(name: str) -> str:
+    """A file name with what would not print as itself on one line (a newline, a byte that is
+    no UTF-8) written as its escape, such as ``\\n``."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in name)
+
+
 def _emit(payload: dict, as_json: bool, text: str) -> None:
     typer.echo(json.dumps(payload, indent=2) if as_json else text)
 
 
 def _plot_target(plot: Path) -> Path:
     """The file ``--plot`` writes: ``plot``, or the file a link there points to. Refused before
-    any work if it does not end in ``.png`` (so it is never the cloud or a model) or is there
-    but is no regular file (a folder, a device such as /dev/null)."""
+    any work if it does not end in ``.png`` (so it is never the cloud or a model), is there
+    but is no regular file (a folder, a device such as /dev/null) or is read-only, or if a
+    folder on its way is a file (missing folders are made)."""
     if plot.suffix.lower() != ".png":
         raise InputError(plot, "--plot writes a PNG: give a file name that ends in .png")
     target = plot.resolve()
     if target.exists() and not target.is_file():
         raise InputError(plot, "is there and is not a regular file; --plot does not replace it")
+    if target.exists() and not target.stat().st_mode & 0o222:
+        raise InputError(plot, "is there and read-only; --plot does not replace it")
+    folder = next(parent for parent in target.parents if parent.exists())
+    if not folder.is_dir():
+        raise InputError(plot, f"cannot write the plot: {folder} is a file, not a folder")
     return target
 
 
@@ -103,7 +119,8 @@ def predict(
         from stablegrasp.plots.predictor import draw_grasps
 
         try:
-            save_figure(draw_grasps(points, grasps, title=cloud.name), target)
+            title = os.fsencode(cloud.name).decode("utf-8", "replace")  # any bytes a name holds
+            save_figure(draw_grasps(points, grasps, title=title), target)
         except OSError as exc:
             raise InputError(plot, f"cannot write the plot: {exc.strerror or exc}") from None
     lines = [f"{'#':>2} {'S':>7} {'score':>6} {'width mm':>8} {'angle deg':>9}  c1 (m)  c2 (m)"]
@@ -128,7 +145,9 @@ def critical_mass(
 
     MESH and grasp share one frame, in metres, z up; both are moved together so that the mesh
     stands on the table at the origin (lowest point at z = 0, the middle of its horizontal
-    extent at x = y = 0), and the JSON reports that shift as table_shift (x, y, z)."""
+    extent at x = y = 0), and the JSON reports that shift as table_shift (x, y, z). Flat pads
+    touch where they meet the object, not necessarily at c1 and c2: how far from them (m) is
+    pad_offsets, and the text says it in mm."""
     import numpy as np
 
     from stablegrasp.params import load_params
@@ -142,31 +161,47 @@ def critical_mass(
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
     check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
+    planned = np.stack([the_grasp.c1, the_grasp.c2])
     shape, the_grasp, shift = place_on_table(shape, the_grasp)
     params = load_params()
     weight = object_mass(mass, shape, params["generate"]["density"], mesh)
-    result = bisect_mass(SimObject.from_mesh(shape, weight), the_grasp,
-                         SimConfig.from_params(params)).translated(-shift)
+    with about(mesh):
+        body = SimObject.from_mesh(shape, weight)
+    result = bisect_mass(body, the_grasp, SimConfig.from_params(params)).translated(-shift)
     payload = {**result.to_json(), "object_mass": weight, "table_shift": shift.tolist()}
     held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
-    gave_way = f"; a heavier ball made it {result.failure}" if result.failure else ""
+    notes = f"; a heavier ball made it {result.failure}" if result.failure else ""
     if result.held and not result.impacted:  # every ball takes the first one's path
-        gave_way += "; the ball never touched the object" + (
+        notes += "; the ball never touched the object" + (
             "" if result.failure else ", so this is only the top of simulate.mass_bounds")
+    if result.pad_points is not None:  # flat pads touch where they meet the object, not at c1, c2
+        gap = np.linalg.norm(np.asarray(result.pad_points)[:, None] - planned[None], axis=2)
+        payload["pad_offsets"] = list(min((gap[0, 0], gap[1, 1]), (gap[0, 1], gap[1, 0]), key=sum))
+        notes += "; the pads touched {:.1f} and {:.1f} mm from c1 and c2".format(
+            *(1000 * d for d in payload["pad_offsets"]))
     millimetres = np.round(shift * 1000.0, 1) + 0.0  # + 0.0: no "-0.0"
     moved = (f"; mesh and grasp moved ({', '.join(f'{v:+.1f}' for v in millimetres)}) mm to "
              "stand on the table at the origin" if np.any(millimetres) else "")
     _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg "
-                            f"(held before the ball: {held}{gave_way}){moved}")
+                            f"(held before the ball: {held}{notes}){moved}")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app, turning bad input into one line on stderr and exit code 2."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if sys.stdout is None:  # started with file descriptor 1 closed: the answer would be lost
+        print("stablegrasp: error: standard output is closed; nowhere to print the answer",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
-        app(args=argv, standalone_mode=False)
+        # Without standalone mode, Typer hands back the exit code of an interrupt (130) as the
+        # return value, where a command's own return value (None) would be.
+        code = app(args=argv, standalone_mode=False)
+    except KeyboardInterrupt:
+        code = EXIT_INTERRUPTED
     except InputError as err:
-        print(f"stablegrasp: error: {err}", file=sys.stderr)
+        where = "" if err.source is None else f"{_printable(err.source)}: "
+        print(f"stablegrasp: error: {where}{err.problem}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (typer.Exit, SystemExit) as exc:
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))
@@ -178,7 +213,10 @@ def main(argv: list[str] | None = None) -> int:
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
         print(f"stablegrasp: error: {' '.join(message.split())}", file=sys.stderr)
         return int(getattr(exc, "exit_code", EXIT_BAD_INPUT))
-    return 0
+    if code == EXIT_INTERRUPTED:
+        print("stablegrasp: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return int(code) if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

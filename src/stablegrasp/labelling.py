@@ -374,8 +374,10 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
     """Keypoints, centre of mass, mass and the best ``top`` pairs of a user's cloud.
 
     points, normals : (n, 3) float64 (normals outward); params : the whole params.yaml (its
-    ``keypoints``, ``generate.density``, ``label`` and ``base.seed``). The keypoints are chosen
-    as the pipeline chooses them. Returns a JSON-ready dict.
+    ``keypoints``, ``generate.density``, ``label`` and ``base.seed``); source : names the cloud
+    in errors. The keypoints are chosen as the pipeline chooses them, with a random stream of
+    ``base.seed`` and the cloud's contents (the same cloud under any name gives the same pairs).
+    Returns a JSON-ready dict.
     """
     from stablegrasp.keypoints import select_keypoints
     from stablegrasp.params import rng
@@ -385,8 +387,11 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
     count = min(int(kp["count"]), len(points))
     if count < 2:
         raise InputError(source, "the cloud needs at least 2 points")
+    # Seeded by the cloud itself, not its path: the same points give the same keypoints.
+    content = hashlib.sha256(np.ascontiguousarray(np.hstack([points, normals]), dtype="<f8")
+                             .tobytes()).hexdigest()
     chosen = select_keypoints(points, normals, count, kp["method"],
-                              rng(params["base"]["seed"], "keypoints", "cli", str(source)),
+                              rng(params["base"]["seed"], "keypoints", "cli", content),
                               float(kp.get("normal_weight", 0.5)))
     com, mass = hull_mass_properties(points, float(params["generate"]["density"]), source)
     kpts, knrm = points[chosen], normals[chosen]

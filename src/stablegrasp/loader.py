@@ -33,8 +33,8 @@ MAX_EXTENT_M = 3.0
 MIN_EXTENT_M = 1e-4
 #: Normals whose length is within this of 1 are renormalised; others are rejected.
 NORMAL_TOLERANCE = 0.05
-#: How much of a ``.ply``/``.pcd`` file is read to check its header.
-HEADER_BYTES = 4096
+#: How much of a ``.ply``/``.pcd`` file is read to find its header's end (and check it).
+HEADER_BYTES = 65536
 _WIDTHS = (3, 6)
 
 
@@ -117,64 +117,102 @@ _PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "us
 _NORMAL_FIELDS = {".ply": ("nx", "ny", "nz"), ".pcd": ("normal_x", "normal_y", "normal_z")}
 
 
-def _ply_layout(head: str) -> tuple[int | None, list[str], int | None, bool]:
-    """The number of vertices a PLY header announces (None where it does not), the vertex
-    properties it names, the bytes of one vertex (None with a list property), and whether the
-    data are ASCII."""
+@dataclass(frozen=True)
+class _Layout:
+    """What a ``.ply``/``.pcd`` header says of its points: how many (None where it does not
+    say), their fields in file order, the fewest bytes one takes in a binary file (None where
+    the header does not say), whether that is exact (no list property), and the data's
+    encoding, ``"ascii"``, ``"binary"`` or ``"compressed"``; of an ASCII PLY also the data lines
+    before the points (other elements first) and the lines of all its elements; and what in the
+    header open3d would misread, if anything."""
+
+    count: int | None
+    fields: list[str]
+    point_bytes: int | None
+    exact: bool
+    data: str
+    lines_before: int = 0
+    lines: int | None = None
+    problem: str | None = None
+
+
+def _ply_layout(head: str) -> _Layout:
+    """The layout of a PLY header (``head``: up to ``end_header``)."""
     count = None
     fields: list[str] = []
     size: int | None = 0
-    element = None
+    exact = True
+    counts: list[tuple[str, int | None]] = []
     for words in map(str.split, head.splitlines()):
-        if words[:1] == ["end_header"]:
-            break
         if words[:1] == ["element"]:
-            element = words[1] if len(words) > 1 else None
-            if element == "vertex" and count is None and len(words) > 2 and words[2].isdecimal():
-                count = int(words[2])
-        elif words[:1] == ["property"] and element == "vertex" and len(words) >= 3:
+            number = int(words[2]) if len(words) > 2 and words[2].isdecimal() else None
+            counts.append((words[1] if len(words) > 1 else "", number))
+            if counts[-1][0] == "vertex" and count is None:
+                count = number
+        elif words[:1] == ["property"] and counts and counts[-1][0] == "vertex" and len(words) >= 3:
             fields.append(words[-1])
-            bytes_ = _PLY_TYPE_BYTES.get(words[1]) if words[1] != "list" else None
+            # A list property takes at least its length field (and no items).
+            bytes_ = _PLY_TYPE_BYTES.get(words[2] if words[1] == "list" else words[1])
+            exact = exact and words[1] != "list"
             size = None if size is None or bytes_ is None else size + bytes_
-    return count, fields, size, re.search(r"^format\s+ascii\b", head, flags=re.M) is not None
+    vertex = next((k for k, (name, _) in enumerate(counts) if name == "vertex"), 0)
+    numbers = [number for _, number in counts]
+    before = sum(n for n in numbers[:vertex] if n is not None)
+    lines = sum(numbers) if None not in numbers else None
+    data = "ascii" if re.search(r"^format\s+ascii\b", head, flags=re.M) else "binary"
+    # open3d's reader moves to the next point at z (and normal at nz): "z y x" shifts each one.
+    late = next((t for t in (("x", "y", "z"), _NORMAL_FIELDS[".ply"]) if set(t) <= set(fields)
+                 and fields.index(t[2]) < max(fields.index(t[0]), fields.index(t[1]))), None)
+    problem = None if late is None else (
+        f"the properties come in the order {' '.join(f for f in fields if f in late)}; open3d "
+        f"reads them right only with {late[2]} after {late[0]} and {late[1]}")
+    return _Layout(count, fields, size, exact, data, before, lines, problem)
 
 
-def _pcd_layout(head: str) -> tuple[int | None, list[str], int | None, bool]:
-    """The number of points a PCD header announces (None where it does not), the fields it
-    names, the bytes of one point (None where the header does not say, or the data are
-    compressed), and whether the data are ASCII."""
+def _pcd_layout(head: str) -> _Layout:
+    """The layout of a PCD header (``head``: up to its ``DATA`` line)."""
     lines = {words[0]: words[1:] for words in map(str.split, head.splitlines()) if words}
     points = (lines.get("POINTS") or [""])[0]
     count = int(points) if points.isdecimal() else None
-    fields = lines.get("FIELDS", [])
     data = (lines.get("DATA") or [""])[0]
     try:
         sizes = [int(v) for v in lines["SIZE"]]
         counts = [int(v) for v in lines.get("COUNT", ["1"] * len(sizes))]
-        size = sum(a * b for a, b in zip(sizes, counts)) if data == "binary" else None
+        size = sum(a * b for a, b in zip(sizes, counts))
     except (KeyError, ValueError):
         size = None
-    return count, fields, size, data == "ascii"
+    # open3d reads the data as binary only where DATA spells it so; anything else, as ASCII.
+    kind = {"binary": "binary", "binary_compressed": "compressed"}.get(data, "ascii")
+    problem = (f"DATA {data}: open3d reads binary data only where DATA says {data.lower()} "
+               "(lower case)" if kind == "ascii" and data.lower() in ("binary", "binary_compressed")
+               else None)
+    return _Layout(count, lines.get("FIELDS", []), size, True, kind, problem=problem)
 
 
 def _header_count(path: Path, file_size: int) -> int:
     """The number of points the ``.ply``/``.pcd`` header announces. Checks the magic; that the
     points have x, y and z and all three normal fields or none (open3d fills a missing field with
-    whatever its memory held); and that the file is long enough for that many points: in an ASCII
-    file that many data lines, in a binary one that many points' bytes (a forged count would
-    otherwise have open3d allocate for it)."""
+    whatever its memory held); nothing open3d would misread (``_Layout.problem``); and that
+    the file holds that many points: in an ASCII file that many data lines, each of a PLY with
+    one number per property (open3d reads the numbers in a row, whatever the lines), in a binary
+    one that many points' bytes, in a compressed PCD that many points' bytes once uncompressed
+    (a forged count would otherwise have open3d allocate for it, or read past its buffer)."""
     with open(path, "rb") as fh:
         head = fh.read(HEADER_BYTES).decode("latin-1")
     suffix = path.suffix.lower()
     if suffix == ".ply":
         if not head.startswith("ply"):
             raise InputError(path, "not a PLY file (it does not start with 'ply')")
-        count, fields, point_bytes, ascii = _ply_layout(head)
+        end = re.search(r"^end_header[^\n]*\n", head, flags=re.M)
     else:
         lines = [ln for ln in head.splitlines() if ln.strip() and not ln.startswith("#")]
         if not lines or lines[0].split()[0] not in ("VERSION", "FIELDS"):
             raise InputError(path, "not a PCD file (no VERSION or FIELDS header line)")
-        count, fields, point_bytes, ascii = _pcd_layout(head)
+        end = re.search(r"^DATA\s+\S+[^\n]*\n", head, flags=re.M | re.I)
+    if end is None:
+        raise InputError(path, f"the header does not end within its first {HEADER_BYTES} bytes")
+    layout = (_ply_layout if suffix == ".ply" else _pcd_layout)(head[:end.end()])
+    count, fields = layout.count, layout.fields
     if count is None:
         raise InputError(path, "the header does not say how many points the file holds")
     missing = [axis for axis in "xyz" if axis not in fields]
@@ -185,20 +223,60 @@ def _header_count(path: Path, file_size: int) -> int:
     if normals and len(normals) < 3:
         raise InputError(path, f"the points have the normal fields {' '.join(normals)} but not "
                                f"all of {' '.join(_NORMAL_FIELDS[suffix])}")
-    end = re.search(r"^(?:end_header|DATA\s+\S+)[^\n]*\n", head, flags=re.M)
-    if end is None:
-        raise InputError(path, f"the header does not end within its first {HEADER_BYTES} bytes")
+    if layout.problem is not None:
+        raise InputError(path, layout.problem)
     data_start = len(head[:end.end()].encode("latin-1"))
-    if ascii:
-        body = path.read_bytes()[data_start:]
-        rows = sum(1 for line in body.splitlines() if line.strip())
-        if rows < count:
-            raise InputError(path, f"truncated file: {rows} data lines for the {count} points "
-                                   "its header announces")
-    elif point_bytes is not None and data_start + count * point_bytes > file_size:
+    if layout.data == "ascii":
+        _check_ascii_rows(path, data_start, layout, suffix == ".ply")
+    elif layout.data == "compressed":
+        _check_compressed(path, data_start, file_size, layout)
+    elif layout.point_bytes is not None and data_start + count * layout.point_bytes > file_size:
+        each = f"{layout.point_bytes} bytes" if layout.exact else f"at least {layout.point_bytes} bytes"
         raise InputError(path, f"truncated file: {file_size - data_start} bytes of data "
-                               f"for the {count} points of {point_bytes} bytes its header announces")
+                               f"for the {count} points of {each} its header announces")
     return count
+
+
+def _check_ascii_rows(path: Path, data_start: int, layout: _Layout, ply: bool) -> None:
+    """An ASCII file holds a data line for each point its header announces; in a PLY whose
+    points have no list property each point's line holds one number per property, and the file
+    no more lines than its elements announce."""
+    rows = [line for line in path.read_bytes()[data_start:].splitlines() if line.strip()]
+    points = rows[layout.lines_before:layout.lines_before + layout.count]
+    if len(points) < layout.count:
+        raise InputError(path, f"truncated file: {len(points)} data lines for the {layout.count} "
+                               "points its header announces")
+    if not ply:
+        return
+    if layout.exact:
+        width = len(layout.fields)
+        wrong = next((k for k, row in enumerate(points) if len(row.split()) != width), None)
+        if wrong is not None:
+            raise InputError(path, f"data line {layout.lines_before + wrong + 1} holds "
+                                   f"{len(points[wrong].split())} numbers for the {width} "
+                                   "properties of a point")
+    if layout.lines is not None and len(rows) > layout.lines:
+        raise InputError(path, f"{len(rows)} data lines for the {layout.lines} rows its header's "
+                               "elements announce")
+
+
+def _check_compressed(path: Path, data_start: int, file_size: int, layout: _Layout) -> None:
+    """A ``binary_compressed`` PCD: its data start with the compressed and the uncompressed
+    size (two little-endian uint32); the latter must be the announced points' bytes, and the
+    file must hold the former."""
+    with open(path, "rb") as fh:
+        fh.seek(data_start)
+        sizes = fh.read(8)
+    if len(sizes) < 8:
+        raise InputError(path, "truncated file: the compressed data have no size record")
+    packed, unpacked = (int(v) for v in np.frombuffer(sizes, dtype="<u4"))
+    if layout.point_bytes is not None and unpacked != layout.count * layout.point_bytes:
+        raise InputError(path, f"the compressed data hold {unpacked} bytes, not the "
+                               f"{layout.count} points of {layout.point_bytes} bytes its header "
+                               "announces")
+    if data_start + 8 + packed > file_size:
+        raise InputError(path, f"truncated file: {file_size - data_start - 8} bytes of "
+                               f"compressed data where the file says {packed}")
 
 
 @contextlib.contextmanager

@@ -39,10 +39,20 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
     """A watertight mesh with outward faces from any file trimesh reads."""
     path = Path(path)
     regular_file(path)
+    if not path.suffix:
+        raise InputError(path, "has no file extension, which trimesh reads the format from "
+                               "(.obj, .stl, .ply, .off, .glb, ...)")
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise InputError(path, "the file name is not valid UTF-8, which trimesh cannot open: "
+                               "rename the file") from None
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
-        raise InputError(path, f"not a readable mesh ({type(exc).__name__})") from None
+        said = " ".join(str(exc).split())[:120]
+        raise InputError(path, f"not a readable mesh ({type(exc).__name__}"
+                               f"{': ' + said if said else ''})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(path, "holds no triangles")
     # Checked before processing, which drops non-finite vertices and leaves a hole instead.
@@ -85,7 +95,7 @@ def grasp_from_json(data: object, source: str | Path) -> Grasp:
         raise InputError(source, "grasp holds a number too large for a float") from None
     if not (np.all(np.isfinite(c1)) and np.all(np.isfinite(c2)) and np.isfinite(angle)):
         raise InputError(source, "grasp holds a non-finite number")
-    if np.linalg.norm(c1 - c2) < DEGENERATE:
+    if np.abs(c1 - c2).max() < DEGENERATE:  # (a norm overflows on contacts near 1e308)
         raise InputError(source, "the two contacts coincide")
     if not -ANGLE_SLACK <= angle <= np.pi + ANGLE_SLACK:
         raise InputError(source, f"angle must be in [0, pi] (pi/2 is from straight above), got {angle:g}")
@@ -136,9 +146,11 @@ def place_on_table(mesh: trimesh.Trimesh, grasp: Grasp) -> tuple[trimesh.Trimesh
 def check_grasp_on_mesh(mesh: trimesh.Trimesh, grasp: Grasp, mesh_path: str | Path,
                         grasp_path: str | Path) -> None:
     """Both contacts within :data:`CONTACT_TOLERANCE` of the mesh's surface, else an error."""
-    _, distance, _ = trimesh.proximity.closest_point(mesh, np.stack([grasp.c1, grasp.c2]))
+    with np.errstate(all="ignore"):  # a contact near the float range overflows on the way
+        _, distance, _ = trimesh.proximity.closest_point(mesh, np.stack([grasp.c1, grasp.c2]))
     for name, d in zip(("c1", "c2"), distance):
-        if d > CONTACT_TOLERANCE:
-            raise InputError(grasp_path, f"{name} lies {d * 1000:.0f} mm from the surface of "
+        if not d <= CONTACT_TOLERANCE:  # NaN too
+            far = f"{d * 1000:.0f} mm" if d < 1e6 else "more than 1000 km"
+            raise InputError(grasp_path, f"{name} lies {far} from the surface of "
                              f"{mesh_path} (more than {CONTACT_TOLERANCE * 1000:.0f} mm): "
                              "the grasp and the mesh must be in the same frame, in metres")

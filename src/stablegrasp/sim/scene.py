@@ -65,6 +65,9 @@ CONVEX_VOLUME_RATIO = 0.995
 #: V-HACD voxel count: 4e5 splits the two-hemisphere object into its two domes with about 3.5 %
 #: excess volume (5 % at 1e5), in under 2 s.
 VHACD_RESOLUTION = 400_000
+#: The most vertices pybullet's ``createCollisionShape`` takes in one list (2**17; one more and it
+#: fails without saying why).
+MAX_SHAPE_VERTICES = 131_072
 PANDA_URDF = "franka_panda/panda.urdf"
 PLANE_URDF = "plane.urdf"
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
@@ -217,6 +220,10 @@ def convex_pieces(mesh: trimesh.Trimesh) -> tuple[np.ndarray, ...]:
     """
     hull = mesh.convex_hull
     if mesh.volume >= CONVEX_VOLUME_RATIO * hull.volume:
+        if len(hull.vertices) > MAX_SHAPE_VERTICES:
+            raise InputError(None, f"its convex hull has {len(hull.vertices)} vertices, more than "
+                                   f"the {MAX_SHAPE_VERTICES} pybullet takes for one collision "
+                                   "shape: simplify the mesh")
         return (np.asarray(hull.vertices, dtype=np.float64),)
     import pybullet as p
 
