@@ -130,6 +130,8 @@ predict:                       # the physics check of the network's candidates (
   search_moves: 6              # tangent directions per contact and step
   final_pairs: 3               # best pairs scored on final_directions
   final_directions: 256        # (at most label.n_directions)
+  max_width: 0.076             # m: the widest pair kept, as the hand must close on it: the Panda opens
+                               # 80 mm, less the 4 mm the simulation keeps for the pads (sim.robot.MAX_WIDTH)
 
 evaluate:
   top: 1                       # top grasps per object the rule success counts

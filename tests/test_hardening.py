@@ -578,20 +578,26 @@ def test_ctrl_c_is_one_line_and_exit_130(cwd, tmp_path, capfd, monkeypatch):
     assert "Traceback" not in err
 
 
-def test_label_seeds_by_the_cloud_not_its_name(cwd, tmp_path, capfd):
-    """The same points under another name, or another layout of the same array, give the same
-    keypoints and pairs."""
+def test_label_answers_for_the_cloud_whatever_its_name_or_place(cwd, tmp_path, capfd):
+    """The same points under another name, in another layout of the same array, or moved half
+    a metre, give the same keypoints and pairs (S to rounding), each with its width."""
     points = good_cloud(300)
-    first, other = tmp_path / "a.npy", tmp_path / "sub" / "b.npy"
+    first, other, moved = tmp_path / "a.npy", tmp_path / "sub" / "b.npy", tmp_path / "moved.npy"
     other.parent.mkdir()
     np.save(first, points)
     np.save(other, np.asfortranarray(points.T))
+    np.save(moved, points + [0.5, 0.0, 0.0])
     answers = []
-    for path in (first, other, Path(os.path.relpath(first, cwd))):
+    for path in (first, other, Path(os.path.relpath(first, cwd)), moved):
         capfd.readouterr()
         assert main(["label", str(path), "--json"]) == 0
         answers.append(json.loads(capfd.readouterr().out)["pairs"])
     assert answers[0] == answers[1] == answers[2]
+    assert [p["keypoints"] for p in answers[3]] == [p["keypoints"] for p in answers[0]]
+    assert [p["S"] for p in answers[3]] == pytest.approx([p["S"] for p in answers[0]], rel=1e-9)
+    for pair in answers[0]:
+        assert pair["width"] == pytest.approx(np.linalg.norm(np.subtract(pair["p1"], pair["p2"])))
+        assert isinstance(pair["exact"], bool)
 
 
 def test_file_names_that_do_not_print_stay_one_line(cwd, tmp_path, capfd, good_grasp):
@@ -649,3 +655,22 @@ def test_a_bare_pickle_as_the_model_is_one_line_without_torchs_warning(tmp_path)
     err = done.stderr.decode()
     assert done.returncode == 2 and len(err.strip().splitlines()) == 1, err
     assert "l2g.pt" in err and not marker.exists()
+
+
+def test_predict_says_when_no_grasp_it_found_holds(model_path, cwd, tmp_path, capfd, monkeypatch):
+    """Grasps that the physics check found do not hold (S = 0) are printed, and stderr says so;
+    unchecked ones (S NaN, --no-refine) are not judged."""
+    from stablegrasp.grasp import Grasp
+    from stablegrasp.inference import Predictor
+
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    for stability, said in ((0.0, True), (float("nan"), False), (12.5, False)):
+        grasp = Grasp(np.array([0.02, 0.0, 0.03]), np.array([-0.02, 0.0, 0.03]), 1.57,
+                      score=0.5, stability=stability)
+        monkeypatch.setattr(Predictor, "predict", lambda self, *a, g=grasp, **k: [g])
+        capfd.readouterr()
+        assert main(["predict", str(cloud), "--model", str(model_path)]) == 0
+        out, err = capfd.readouterr()
+        assert len(out.strip().splitlines()) == 2
+        assert ("holds the object by S (every S is 0)" in err) == said, err

@@ -142,6 +142,15 @@ def test_cli_label_prints_top_pairs(tmp_path, capsys):
     assert cli.main(["label", str(cloud), "--top", "2"]) == 0
     text = capsys.readouterr().out
     assert "rank" in text and len(text.strip().splitlines()) == 4
+    # every pair: those S on a prefix of the directions only are marked, and the mark explained
+    assert cli.main(["label", str(cloud), "--top", "2000", "--json"]) == 0
+    pairs = json.loads(capsys.readouterr().out)["pairs"]
+    estimated = sum(not pair["exact"] for pair in pairs)
+    assert len(pairs) == 50 * 49 // 2 and 0 < estimated < len(pairs)
+    assert cli.main(["label", str(cloud), "--top", "2000"]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert sum(row.split()[3].startswith("~") for row in rows[2:-1]) == estimated
+    assert rows[-1].startswith("~: S on a prefix of the direction set")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

@@ -229,3 +229,30 @@ def test_without_network_candidates_only_the_centroid_lines_are_checked(cloud):
     assert all(p.origin == 0 for p in pairs)
     assert check_candidates(cloud, first, second, np.array([1.0]),
                             dataclasses.replace(config, centroid_lines=0)) == []
+
+
+def test_pairs_wider_than_the_hand_are_never_kept():
+    """On a 10 x 3 x 5 cm box the centroid lines find the long span (10 cm) as well as the short
+    one; a hand that opens 7.6 cm gets only pairs it can close on, the wider one is dropped even
+    though it holds."""
+    box = box_cloud(2500, size=(0.10, 0.03, 0.05), key="wide")
+    centre = box.mean(axis=0)
+    first = np.array([_index_near(box, centre + [0.0, 0.015, 0.0])])
+    second = box[[_index_near(box, centre + [0.0, -0.015, 0.0])]]
+    config = dataclasses.replace(CONFIG, search_pairs=1)
+
+    def widths(pairs):
+        return [float(np.linalg.norm(box[p.i] - box[p.j])) for p in pairs]
+
+    assert max(widths(check_candidates(box, first, second, np.array([0.9]),
+                                       dataclasses.replace(config, max_width=1.0)))) > 0.095
+    kept = check_candidates(box, first, second, np.array([0.9]), config)
+    assert kept and max(widths(kept)) <= config.max_width and kept[0].S > 0
+
+
+def test_the_widest_pair_is_the_simulations_hand():
+    from stablegrasp.params import load_params
+    from stablegrasp.sim.robot import MAX_WIDTH
+
+    assert RefinementConfig().max_width == MAX_WIDTH
+    assert RefinementConfig.from_params(load_params()).max_width == MAX_WIDTH

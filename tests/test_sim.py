@@ -856,3 +856,24 @@ def test_simulate_runs_without_a_model_but_not_with_a_broken_one(tmp_path):
     (paths.models / "l2g.pt").write_bytes(b"not a model")
     with pytest.raises(InputError, match=r"models/l2g\.json: no such file"):
         _load_predictor(paths, load_params())
+
+
+def test_cli_names_an_angle_at_which_an_infeasible_grasp_is_feasible(tmp_path, capsys):
+    """From straight above, the hand cannot reach the middle of a 25 cm rod (it would meet the
+    rod's top); from the side it can. The answer says so, and at that angle the rod is held."""
+    trimesh.creation.cylinder(radius=0.008, height=0.25).export(tmp_path / "rod.obj")
+    grasp = {"c1": [0.008, 0.0, 0.0], "c2": [-0.008, 0.0, 0.0], "angle": np.pi / 2}
+    (tmp_path / "g.json").write_text(json.dumps(grasp), encoding="utf-8")
+    argv = ["critical-mass", str(tmp_path / "rod.obj"), "--grasp", str(tmp_path / "g.json"),
+            "--mass", "0.05"]
+    assert main([*argv, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["feasible"] is False and out["held"] is False and out["critical_mass"] == 0.0
+    theta = out["feasible_angle"]
+    assert theta is not None and abs(theta - np.pi / 2) > 0.1
+    assert main(argv) == 0
+    assert f"feasible at angle {theta:.4f}" in capsys.readouterr().out
+    (tmp_path / "g.json").write_text(json.dumps({**grasp, "angle": theta}), encoding="utf-8")
+    assert main([*argv, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["feasible"] is True and out["held"] is True and "feasible_angle" not in out

@@ -80,15 +80,20 @@ def label(
     result = label_user_cloud(data.points, normals, params, cloud, top)
     lines = [f"{cloud}: {result['points']} points, {result['keypoints']} keypoints, "
              f"mass {result['mass']:.3f} kg, {result['pairs_holding']} pairs hold",
-             f"{'rank':>4} {'i':>3} {'j':>3} {'S':>9} {'epsilon':>8} {'fc':>3}  "
+             f"{'rank':>4} {'i':>3} {'j':>3} {'S':>10} {'epsilon':>8} {'fc':>3} {'width mm':>8}  "
              f"{'p1 (m)':<26} {'n1':<22} {'p2 (m)':<26} {'n2':<22}"]
     fmt = "({:+.4f}, {:+.4f}, {:+.4f})".format
     fmt_n = "({:+.2f}, {:+.2f}, {:+.2f})".format
     for rank, pair in enumerate(result["pairs"], 1):
         i, j = pair["keypoints"]
-        lines.append(f"{rank:>4} {i:>3} {j:>3} {pair['S']:>9.3f} {pair['epsilon']:>8.4f} "
-                     f"{'yes' if pair['force_closure'] else 'no':>3}  {fmt(*pair['p1']):<26} "
+        S = f"{'' if pair['exact'] else '~'}{pair['S']:.3f}"
+        lines.append(f"{rank:>4} {i:>3} {j:>3} {S:>10} {pair['epsilon']:>8.4f} "
+                     f"{'yes' if pair['force_closure'] else 'no':>3} {pair['width'] * 1000:>8.1f}  "
+                     f"{fmt(*pair['p1']):<26} "
                      f"{fmt_n(*pair['n1']):<22} {fmt(*pair['p2']):<26} {fmt_n(*pair['n2']):<22}")
+    if not all(pair["exact"] for pair in result["pairs"]):
+        lines.append("~: S on a prefix of the direction set only (the traversal refines the "
+                     "pairs that lead)")
     _emit(result, as_json, "\n".join(lines))
 
 
@@ -130,6 +135,9 @@ def predict(
               for i, g in enumerate(grasps, start=1)]
     if not grasps:
         typer.echo(f"stablegrasp: no grasp found on {cloud}", err=True)
+    elif all(g.stability == 0 for g in grasps):  # checked (NaN: not) and none holds
+        typer.echo(f"stablegrasp: none of the grasps found on {cloud} holds the object by S "
+                   "(every S is 0)", err=True)
     _emit({"grasps": [g.to_json() for g in grasps]}, as_json, "\n".join(lines))
 
 
@@ -147,14 +155,19 @@ def critical_mass(
     stands on the table at the origin (lowest point at z = 0, the middle of its horizontal
     extent at x = y = 0), and the JSON reports that shift as table_shift (x, y, z). Flat pads
     touch where they meet the object, not necessarily at c1 and c2: how far from them (m) is
-    pad_offsets, and the text says it in mm."""
+    pad_offsets, and the text says it in mm. A grasp the Panda cannot execute at its angle is
+    not held; feasible_angle is then the first of simulate.approach_angles' fan at which it can
+    (null: none)."""
     import numpy as np
 
+    from stablegrasp.grasp import approach_angles
     from stablegrasp.params import load_params
     from stablegrasp.sim.critical_mass import critical_mass as bisect_mass
+    from stablegrasp.sim.experiments import stage_counts
     from stablegrasp.sim.inputs import (check_grasp_on_mesh, load_grasp, load_mesh, object_mass,
                                         place_on_table)
     from stablegrasp.sim.scene import SimConfig, SimObject, silenced
+    from stablegrasp.sim.trial import choose_approach
 
     with silenced(2):  # pybullet's import prints its build time on stderr
         import pybullet  # noqa: F401
@@ -167,9 +180,18 @@ def critical_mass(
     weight = object_mass(mass, shape, params["generate"]["density"], mesh)
     with about(mesh):
         body = SimObject.from_mesh(shape, weight)
-    result = bisect_mass(body, the_grasp, SimConfig.from_params(params)).translated(-shift)
+    config = SimConfig.from_params(params)
+    result = bisect_mass(body, the_grasp, config).translated(-shift)
     payload = {**result.to_json(), "object_mass": weight, "table_shift": shift.tolist()}
-    held = "yes" if result.held else ("no (infeasible for the Panda)" if not result.feasible else "no")
+    held = "yes" if result.held else "no"
+    if not result.feasible:
+        fan = approach_angles(stage_counts(params.get("simulate") or {})["approach_angles"])
+        theta = choose_approach(body, the_grasp.c1, the_grasp.c2, [float(a) for a in fan], config)
+        payload["feasible_angle"] = theta
+        held += (f" (infeasible for the Panda at any of {len(fan)} angles from 0 to pi)"
+                 if theta is None else
+                 f" (infeasible for the Panda; feasible at angle {theta:.4f}, "
+                 f"{np.degrees(theta):.0f} deg: pass that angle)")
     notes = f"; a heavier ball made it {result.failure}" if result.failure else ""
     if result.held and not result.impacted:  # every ball takes the first one's path
         notes += "; the ball never touched the object" + (

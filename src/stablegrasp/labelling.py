@@ -375,9 +375,10 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
 
     points, normals : (n, 3) float64 (normals outward); params : the whole params.yaml (its
     ``keypoints``, ``generate.density``, ``label`` and ``base.seed``); source : names the cloud
-    in errors. The keypoints are chosen as the pipeline chooses them, with a random stream of
-    ``base.seed`` and the cloud's contents (the same cloud under any name gives the same pairs).
-    Returns a JSON-ready dict.
+    in errors. The keypoints are chosen as the pipeline chooses them, with one random stream of
+    ``base.seed`` for every cloud (the same points under any name, moved or turned, give the same
+    pairs). Returns a JSON-ready dict; each pair carries its ``width`` (m) and whether its S is
+    ``exact`` (on the full direction set; otherwise the traversal's prefix estimate).
     """
     from stablegrasp.keypoints import select_keypoints
     from stablegrasp.params import rng
@@ -387,11 +388,10 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
     count = min(int(kp["count"]), len(points))
     if count < 2:
         raise InputError(source, "the cloud needs at least 2 points")
-    # Seeded by the cloud itself, not its path: the same points give the same keypoints.
-    content = hashlib.sha256(np.ascontiguousarray(np.hstack([points, normals]), dtype="<f8")
-                             .tobytes()).hexdigest()
+    # One stream for every cloud, not one by its path or contents: the same points, under any
+    # name, moved or turned, give the same keypoints (the sampling's first pick is an index).
     chosen = select_keypoints(points, normals, count, kp["method"],
-                              rng(params["base"]["seed"], "keypoints", "cli", content),
+                              rng(params["base"]["seed"], "keypoints", "cli"),
                               float(kp.get("normal_weight", 0.5)))
     com, mass = hull_mass_properties(points, float(params["generate"]["density"]), source)
     kpts, knrm = points[chosen], normals[chosen]
@@ -404,6 +404,8 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
         pairs.append({"keypoints": [i, j], "indices": [int(chosen[i]), int(chosen[j])],
                       "S": float(labels.S[i, j]), "epsilon": float(labels.epsilon[i, j]),
                       "force_closure": bool(labels.force_closure[i, j]),
+                      "width": float(np.linalg.norm(kpts[i] - kpts[j])),
+                      "exact": bool(labels.refined[i, j]),
                       "p1": kpts[i].tolist(), "n1": knrm[i].tolist(),
                       "p2": kpts[j].tolist(), "n2": knrm[j].tolist()})
     return {"cloud": str(source), "points": int(len(points)), "keypoints": int(len(kpts)),

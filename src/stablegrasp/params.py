@@ -150,6 +150,7 @@ RULES: dict[str, Rule] = {
     "predict.search_moves": _count(1),
     "predict.final_pairs": _count(1),
     "predict.final_directions": _count(1),
+    "predict.max_width": _POSITIVE,
     "evaluate.top": _count(1),
     "evaluate.success_threshold": _FRACTION,
     "evaluate.reference_pairs": _count(1),

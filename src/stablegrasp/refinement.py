@@ -13,6 +13,7 @@ forward pass; its classifier's score ranks them, but a score is not the stabilit
   normal is the pad rule of :func:`stablegrasp.surface.contact_normal` over the fitted normals
   within ``edge_tolerance`` (on a convex edge, the direction of its normal cone nearest the
   grasp axis), the same rule the evaluation applies on the mesh;
+* pairs wider than ``max_width`` (what the hand can close on) are never kept, whatever their S;
 * the pairs are closed along lines, as two pads closing along a line meet the object: on each
   side the pad's first touch is the cloud point within ``ray_radius`` of the line farthest out
   along it; pressed ``pad_depth`` in, it touches the patch of points within that depth, and the
@@ -66,6 +67,7 @@ class RefinementConfig:
     refine : check and re-rank the network's candidates (False: the network's own order).
     network_candidates : close lines through the network's candidates (False: the centroid lines
         alone, which shows what the network adds; the evaluation measures both).
+    max_width : m, the widest pair kept (wider, the hand cannot close on it).
     density : kg/m^3, the mass from the hull's volume (``generate.density``).
     """
 
@@ -85,6 +87,7 @@ class RefinementConfig:
     search_moves: int = 6
     final_pairs: int = 3
     final_directions: int = 256
+    max_width: float = 0.076
     density: float = 700.0
     stability: StabilityConfig = StabilityConfig()
 
@@ -282,8 +285,10 @@ def _climb(physics: CloudPhysics, pair: CheckedPair) -> CheckedPair:
     """Hill-climb ``pair`` by one-contact moves (module docstring) on the coarse directions."""
     best = pair
     for _ in range(physics.config.search_steps):
-        trials = ([(m, best.j) for m in physics.moves(best.i)]
-                  + [(best.i, m) for m in physics.moves(best.j)])
+        trials = [pair for pair in ([(m, best.j) for m in physics.moves(best.i)]
+                                    + [(best.i, m) for m in physics.moves(best.j)])
+                  if np.linalg.norm(physics.points[pair[0]] - physics.points[pair[1]])
+                  <= physics.config.max_width]
         if not trials:
             break
         S = physics.stability(trials, physics.config.coarse_directions)
@@ -342,7 +347,7 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
         for i, j, k in sorted(zip(mine[:, 0].tolist(), mine[:, 1].tolist(), origin.tolist()),
                               key=lambda t: rank[t[2]]):
             key = (min(i, j), max(i, j))
-            if i < 0 or np.linalg.norm(points[i] - points[j]) <= DEGENERATE:
+            if i < 0 or not DEGENERATE < np.linalg.norm(points[i] - points[j]) <= config.max_width:
                 continue
             seen.setdefault(key, CheckedPair(i, j, float("nan"), int(k)))
             if forced:
