@@ -377,8 +377,9 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
     ``keypoints``, ``generate.density``, ``label`` and ``base.seed``); source : names the cloud
     in errors. The keypoints are chosen as the pipeline chooses them, with one random stream of
     ``base.seed`` for every cloud (the same points under any name, moved or turned, give the same
-    pairs). Returns a JSON-ready dict; each pair carries its ``width`` (m) and whether its S is
-    ``exact`` (on the full direction set; otherwise the traversal's prefix estimate).
+    keypoints; moved, the same S). Returns a JSON-ready dict; each pair carries its ``width`` (m)
+    and whether its S is ``exact`` (on the full direction set; else the traversal's prefix
+    estimate).
     """
     from stablegrasp.keypoints import select_keypoints
     from stablegrasp.params import rng

@@ -285,10 +285,10 @@ def _climb(physics: CloudPhysics, pair: CheckedPair) -> CheckedPair:
     """Hill-climb ``pair`` by one-contact moves (module docstring) on the coarse directions."""
     best = pair
     for _ in range(physics.config.search_steps):
-        trials = [pair for pair in ([(m, best.j) for m in physics.moves(best.i)]
-                                    + [(best.i, m) for m in physics.moves(best.j)])
-                  if np.linalg.norm(physics.points[pair[0]] - physics.points[pair[1]])
-                  <= physics.config.max_width]
+        moves = ([(m, best.j) for m in physics.moves(best.i)]
+                 + [(best.i, m) for m in physics.moves(best.j)])
+        trials = [(i, j) for i, j in moves
+                  if np.linalg.norm(physics.points[i] - physics.points[j]) <= physics.config.max_width]
         if not trials:
             break
         S = physics.stability(trials, physics.config.coarse_directions)
