@@ -104,6 +104,19 @@ def test_a_forged_npy_shape_is_refused_before_it_is_allocated(tmp_path):
         load_npy(path)
 
 
+def test_bytes_after_the_array_are_refused_not_ignored(tmp_path):
+    """NumPy reads the first array and ignores what follows: a second array saved into the same
+    file, say."""
+    path = tmp_path / "two.npy"
+    with open(path, "wb") as fh:
+        np.save(fh, np.zeros((400, 3)))
+        np.save(fh, np.ones((400, 3)))
+    with pytest.raises(InputError, match=r"two.npy: 9728 bytes follow its array of shape \(400, 3\)"):
+        load_npy(path)
+    np.save(path, np.zeros((400, 3)))
+    assert load_npy(path).shape == (400, 3)
+
+
 def test_json_nested_too_deeply_is_one_line(tmp_path):
     path = tmp_path / "deep.json"
     path.write_text("[" * 100_000 + "]" * 100_000)

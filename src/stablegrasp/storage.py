@@ -130,7 +130,8 @@ NPY_MAGIC = b"\x93NUMPY"
 def _npy_header(fh, path: str | Path, size: int) -> None:
     """Check the ``.npy`` header at ``fh`` (at its start) against the file's ``size``: a header
     promising more bytes than the file holds (a truncated file, or a forged shape that would ask
-    for petabytes) is an :class:`InputError`; ``fh`` is left at the start."""
+    for petabytes) or fewer (more after the array, which NumPy would ignore: two arrays saved
+    into one file, or junk) is an :class:`InputError`; ``fh`` is left at the start."""
     version = np.lib.format.read_magic(fh)
     read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
                    else np.lib.format.read_array_header_2_0)
@@ -141,6 +142,9 @@ def _npy_header(fh, path: str | Path, size: int) -> None:
     if promised > size:
         raise InputError(path, f"truncated .npy file: its header promises {promised} bytes "
                                f"(shape {shape}), the file holds {size}")
+    if promised < size:
+        raise InputError(path, f"{size - promised} bytes follow its array of shape {shape} "
+                               "(two arrays saved into one file, or junk), which NumPy would ignore")
     fh.seek(0)
 
 
