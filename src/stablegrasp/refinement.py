@@ -254,6 +254,12 @@ class CloudPhysics:
         far = [sharp[k][int(np.argmin(sharp[k] @ n))] for k, n in zip(on_edge, own)]
         return indices[on_edge], np.array(far).reshape(-1, 3)
 
+    def closable(self, i: int, j: int) -> bool:
+        """Whether points ``i`` and ``j`` are a pair the hand can close on: apart, and at most
+        ``max_width`` apart."""
+        return bool(DEGENERATE < np.linalg.norm(self.points[i] - self.points[j])
+                    <= self.config.max_width)
+
     def misalignment(self, pairs) -> np.ndarray:
         """``(m,)`` radians: for each pair ``(i, j)``, the larger angle between a contact's normal
         (:meth:`contact_normals`) and the outward grasp axis there (0 for an antipodal pair)."""
@@ -287,8 +293,7 @@ def _climb(physics: CloudPhysics, pair: CheckedPair) -> CheckedPair:
     for _ in range(physics.config.search_steps):
         moves = ([(m, best.j) for m in physics.moves(best.i)]
                  + [(best.i, m) for m in physics.moves(best.j)])
-        trials = [(i, j) for i, j in moves
-                  if np.linalg.norm(physics.points[i] - physics.points[j]) <= physics.config.max_width]
+        trials = [(i, j) for i, j in moves if physics.closable(i, j)]
         if not trials:
             break
         S = physics.stability(trials, physics.config.coarse_directions)
@@ -347,7 +352,7 @@ def check_candidates(points: np.ndarray, first: np.ndarray, second: np.ndarray,
         for i, j, k in sorted(zip(mine[:, 0].tolist(), mine[:, 1].tolist(), origin.tolist()),
                               key=lambda t: rank[t[2]]):
             key = (min(i, j), max(i, j))
-            if i < 0 or not DEGENERATE < np.linalg.norm(points[i] - points[j]) <= config.max_width:
+            if i < 0 or not physics.closable(i, j):
                 continue
             seen.setdefault(key, CheckedPair(i, j, float("nan"), int(k)))
             if forced:
