@@ -24,8 +24,8 @@ from stablegrasp.sim.critical_mass import critical_mass
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh, object_mass
 from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, GRASP_LINK, KNOCK_SIDES, SimConfig,
                                    SimObject, build_world)
-from stablegrasp.sim.trial import (carry_goal, failure_mode, grasp_and_carry, object_in_hand,
-                                   pose_change, run_trial)
+from stablegrasp.sim.trial import (ContactRecord, carry_goal, failure_mode, grasp_and_carry,
+                                   object_in_hand, pose_change, run_trial)
 from stablegrasp.storage import save_json
 
 
@@ -395,6 +395,14 @@ def test_cli_prints_clean_json(tmp_path, capsys):
     assert list(out)[:2] == ["critical_mass", "held"]
     assert list(out).index("trials") < list(out).index("impact_point") < list(out).index("failure")
 
+
+
+def test_pad_offsets_are_from_c1_then_c2_whichever_way_the_hand_closed():
+    c1, c2 = np.array([0.02, 0.0, 0.03]), np.array([-0.02, 0.0, 0.03])
+    near_c1, near_c2 = [0.02, 0.003, 0.03], [-0.02, 0.0, 0.0345]
+    for pads in ([near_c1, near_c2], [near_c2, near_c1]):
+        assert ContactRecord(pad_points=pads).pad_offsets(c1, c2) == pytest.approx([0.003, 0.0045])
+    assert ContactRecord().pad_offsets(c1, c2) is None
 
 def test_cli_bad_input_is_one_line_and_no_stdout(tmp_path, capsys):
     trimesh.creation.box(extents=BOX).export(tmp_path / "box.obj")

@@ -174,7 +174,7 @@ def critical_mass(
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
     check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
-    planned = np.stack([the_grasp.c1, the_grasp.c2])
+    c1, c2 = the_grasp.c1, the_grasp.c2  # as given, before the move onto the table
     shape, the_grasp, shift = place_on_table(shape, the_grasp)
     params = load_params()
     weight = object_mass(mass, shape, params["generate"]["density"], mesh)
@@ -196,11 +196,11 @@ def critical_mass(
     if result.held and not result.impacted:  # every ball takes the first one's path
         notes += "; the ball never touched the object" + (
             "" if result.failure else ", so this is only the top of simulate.mass_bounds")
-    if result.pad_points is not None:  # flat pads touch where they meet the object, not at c1, c2
-        gap = np.linalg.norm(np.asarray(result.pad_points)[:, None] - planned[None], axis=2)
-        payload["pad_offsets"] = list(min((gap[0, 0], gap[1, 1]), (gap[0, 1], gap[1, 0]), key=sum))
+    offsets = result.pad_offsets(c1, c2)  # flat pads touch where they meet it, not at c1, c2
+    if offsets is not None:
+        payload["pad_offsets"] = offsets
         notes += "; the pads touched {:.1f} and {:.1f} mm from c1 and c2".format(
-            *(1000 * d for d in payload["pad_offsets"]))
+            *(1000 * d for d in offsets))
     millimetres = np.round(shift * 1000.0, 1) + 0.0  # + 0.0: no "-0.0"
     moved = (f"; mesh and grasp moved ({', '.join(f'{v:+.1f}' for v in millimetres)}) mm to "
              "stand on the table at the origin" if np.any(millimetres) else "")

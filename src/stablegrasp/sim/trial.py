@@ -94,6 +94,16 @@ class ContactRecord:
         """The impact and pad fields (not ``failure``), as keywords for another record."""
         return {f.name: getattr(self, f.name) for f in fields(ContactRecord) if f.name != "failure"}
 
+    def pad_offsets(self, c1, c2) -> list[float] | None:
+        """How far (m) the pads touched from ``c1`` and from ``c2`` ((3,) each, this record's
+        frame), in that order, each contact paired with a pad the way round that puts both
+        nearer (the hand may close either way round); None when the pads touched nothing."""
+        if self.pad_points is None:
+            return None
+        gap = np.linalg.norm(np.asarray(self.pad_points, dtype=np.float64)[:, None]
+                             - np.stack([c1, c2])[None], axis=2)  # (pad, contact)
+        return [float(d) for d in min((gap[0, 0], gap[1, 1]), (gap[1, 0], gap[0, 1]), key=sum)]
+
     def translated(self, offset) -> Self:
         """The same record with its points (impact, pads) moved by ``offset`` (3,) m: into the
         frame of a mesh that was moved by minus ``offset`` before the simulation."""
