@@ -159,3 +159,24 @@ def test_cli_label_bad_file_is_one_line(tmp_path, capsys):
     assert cli.main(["label", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("stablegrasp: error:") and len(err.splitlines()) == 1
+
+
+def test_hull_mass_properties_are_the_hulls_volume_centroid_and_mass():
+    """On points of a random non-symmetric solid, the hull's centre and mass are trimesh's
+    volume integrals of the same hull (interior points change nothing); a flat cloud is refused."""
+    import trimesh
+
+    from stablegrasp.labelling import hull_mass_properties
+
+    gen = np.random.default_rng(3)
+    points = gen.uniform(0.0, 1.0, size=(300, 3)) ** 3 * [0.05, 0.03, 0.08] + [0.2, -0.1, 0.4]
+    hull = trimesh.convex.convex_hull(points)
+    centre, mass = hull_mass_properties(points, 700.0, "solid.npy")
+    assert centre == pytest.approx(hull.center_mass, abs=1e-12)
+    assert mass == pytest.approx(700.0 * hull.volume, rel=1e-12)
+    inside = np.vstack([points, np.full((50, 3), hull.center_mass)])
+    assert hull_mass_properties(inside, 700.0, None)[1] == pytest.approx(mass, rel=1e-12)
+    flat = points.copy()
+    flat[:, 2] = 0.4
+    with pytest.raises(InputError, match="flat.npy.*the cloud is flat"):
+        hull_mass_properties(flat, 700.0, "flat.npy")

@@ -139,6 +139,33 @@ def test_the_line_along_a_normal_closes_across_the_box(cloud):
     assert pairs[0].S > 0 and pairs[-1].S == 0.0
 
 
+
+def test_close_follows_its_rule_on_any_line_and_cloud():
+    """The compiled close against the docstring's rule, line by line, on a random cloud (points
+    on a sphere, lines through random points in random directions, and five that pass it by)."""
+    gen = np.random.default_rng(7)
+    points = gen.normal(size=(800, 3))
+    points = 0.03 * points / np.linalg.norm(points, axis=1, keepdims=True)
+    through = np.vstack([points[gen.integers(0, 800, 60)], gen.uniform(0.05, 0.1, (5, 3))])
+    directions = gen.normal(size=(65, 3))
+    directions[60:] = np.cross(through[60:], directions[60:])  # square to the way to the centre
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    physics = CloudPhysics(points, CONFIG)
+    closed = physics.close(through, directions)
+    for t, d, got in zip(through, directions, closed):
+        along = (points - t) @ d
+        reach = np.flatnonzero(((points - t) ** 2).sum(axis=1) - along ** 2
+                               <= CONFIG.ray_radius ** 2)
+        if not len(reach):
+            assert got.tolist() == [-1, -1]
+            continue
+        for side, sign in enumerate((1.0, -1.0)):
+            depth = sign * along[reach]
+            patch = reach[depth >= depth.max() - CONFIG.pad_depth]
+            gap = ((points[patch] - points[patch].mean(axis=0)) ** 2).sum(axis=1)
+            assert got[side] == patch[np.argmin(gap)]
+    assert (closed[:60] >= 0).all() and (closed[60:] == -1).all()
+
 def test_a_line_grazing_a_face_closes_on_its_edges(cloud):
     """Two pads closing along a line in the top face meet its two edges, not the face inside."""
     physics = CloudPhysics(cloud, CONFIG)

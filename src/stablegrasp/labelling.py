@@ -353,20 +353,24 @@ def hull_mass_properties(points: np.ndarray, density: float, source: str | Path 
                          ) -> tuple[np.ndarray, float]:
     """(centre of mass (3,), mass) of a user's cloud: the convex hull's volume centroid, and
     its volume x density. points : (n, 3). A flat or too small cloud is an InputError."""
-    import trimesh
-    from scipy.spatial import QhullError
+    from scipy.spatial import ConvexHull, QhullError
 
-    # A flat hull has zero volume (checked below), and trimesh divides by it already while it
-    # builds the hull, to orient it.
-    with np.errstate(invalid="ignore", divide="ignore"):
-        try:
-            hull = trimesh.convex.convex_hull(points)
-        except (QhullError, ValueError) as exc:
-            raise InputError(source, f"the cloud has no 3-D convex hull: {exc}") from None
-        volume = float(hull.volume)
+    flat = "the cloud is flat: its convex hull has no volume"
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):  # qhull's own message is a page long
+        raise InputError(source, flat) from None
+    # The hull as tetrahedra from an inner point: their volumes and centroids (the hull's facets
+    # come from qhull without a consistent winding, so each volume is taken unsigned).
+    corners = hull.points[hull.simplices]  # (f, 3, 3)
+    inner = hull.points[hull.vertices].mean(axis=0)
+    edges = corners - inner
+    volumes = np.abs(np.einsum("fi,fi->f", edges[:, 0], np.cross(edges[:, 1], edges[:, 2]))) / 6.0
+    volume = float(volumes.sum())
     if not (np.isfinite(volume) and volume > 0):
-        raise InputError(source, "the cloud is flat: its convex hull has no volume")
-    return np.asarray(hull.center_mass, dtype=np.float64), volume * density
+        raise InputError(source, flat)
+    centroids = (corners.sum(axis=1) + inner) / 4.0
+    return volumes @ centroids / volume, volume * density
 
 
 def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[str, Any],

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from stablegrasp.errors import InputError
@@ -123,11 +124,11 @@ class CloudPhysics:
     def __init__(self, points: np.ndarray, config: RefinementConfig):
         from stablegrasp.labelling import hull_mass_properties
 
-        self.points = points
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
         self.config = config
-        self.tree = cKDTree(points)
-        self.center, self.mass = hull_mass_properties(points, config.density, None)
-        self.radius = float(np.linalg.norm(points - self.center, axis=1).max())
+        self.tree = cKDTree(self.points)
+        self.center, self.mass = hull_mass_properties(self.points, config.density, None)
+        self.radius = float(np.linalg.norm(self.points - self.center, axis=1).max())
         self._normals = np.zeros_like(points)
         self._fitted = np.zeros(len(points), dtype=bool)
         self._sharp: dict[int, np.ndarray] = {}
@@ -208,29 +209,10 @@ class CloudPhysics:
         the direction, then the one against it). On a face square to the line that is the point
         on the line, on a vertex the vertex. Both ends are the same point where the line touches
         the cloud at one point only, and ``-1`` where no cloud point is within reach."""
-        through = np.asarray(through, dtype=np.float64).reshape(-1, 3)
-        directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-        # Along the line, and the squared distance from it |p - t|^2 - along^2, both (k, n).
-        along = directions @ self.points.T - np.einsum("ki,ki->k", directions, through)[:, None]
-        squared = ((self.points ** 2).sum(axis=1)[None, :] - 2.0 * through @ self.points.T
-                   + (through ** 2).sum(axis=1)[:, None])
-        # The few points within reach of each line, as flat runs, one run per line reached.
-        line, point = np.nonzero(squared - along ** 2 <= self.config.ray_radius ** 2)
-        pairs = np.full((len(through), 2), -1, dtype=np.int64)
-        if not len(line):
-            return pairs
-        reached, starts = np.unique(line, return_index=True)
-        run = np.repeat(np.arange(len(reached)), np.diff(np.append(starts, len(line))))
-        for side, sign in enumerate((1.0, -1.0)):
-            depth = sign * along[line, point]
-            patch = depth >= np.maximum.reduceat(depth, starts)[run] - self.config.pad_depth
-            weights = patch.astype(np.float64)
-            centre = (np.add.reduceat(self.points[point] * weights[:, None], starts)
-                      / np.add.reduceat(weights, starts)[:, None])
-            gap = np.where(patch, ((self.points[point] - centre[run]) ** 2).sum(axis=1), np.inf)
-            first = np.lexsort((gap, run))[starts]  # each run's nearest patch point to its centre
-            pairs[reached, side] = point[first]
-        return pairs
+        through = np.ascontiguousarray(through, dtype=np.float64).reshape(-1, 3)
+        directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+        return _close_lines(self.points, through, directions, float(self.config.ray_radius),
+                            float(self.config.pad_depth))
 
     def settle(self, pairs) -> np.ndarray:
         """``(m, 2)`` the pairs ``(i, j)`` closed along their own axes (:meth:`close` on the line
@@ -285,6 +267,54 @@ class CloudPhysics:
         _, near = self.tree.query(targets)
         near = np.unique(np.atleast_1d(near))
         return near[near != index]
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def _close_lines(points, through, directions, ray_radius, pad_depth):
+    """:meth:`CloudPhysics.close`'s pairs ``(k, 2)`` for ``points`` ``(n, 3)`` and the lines
+    through ``through`` ``(k, 3)`` along unit ``directions`` ``(k, 3)``; ties go to the lower
+    point index."""
+    n, k = points.shape[0], through.shape[0]
+    pairs = np.full((k, 2), -1, dtype=np.int64)
+    reach = np.empty(n, dtype=np.int64)
+    along = np.empty(n)
+    limit = ray_radius * ray_radius
+    for line in range(k):
+        t, d = through[line], directions[line]
+        count = 0
+        for q in range(n):
+            x, y, z = points[q, 0] - t[0], points[q, 1] - t[1], points[q, 2] - t[2]
+            a = x * d[0] + y * d[1] + z * d[2]
+            if x * x + y * y + z * z - a * a <= limit:
+                reach[count] = q
+                along[count] = a
+                count += 1
+        if count == 0:
+            continue
+        for side in range(2):
+            sign = 1.0 if side == 0 else -1.0
+            deepest = -np.inf
+            for r in range(count):
+                deepest = max(deepest, sign * along[r])
+            cx = cy = cz = 0.0
+            members = 0
+            for r in range(count):
+                if sign * along[r] >= deepest - pad_depth:
+                    q = reach[r]
+                    cx += points[q, 0]
+                    cy += points[q, 1]
+                    cz += points[q, 2]
+                    members += 1
+            cx, cy, cz = cx / members, cy / members, cz / members
+            best, gap = -1, np.inf
+            for r in range(count):
+                if sign * along[r] >= deepest - pad_depth:
+                    q = reach[r]
+                    g = (points[q, 0] - cx) ** 2 + (points[q, 1] - cy) ** 2 + (points[q, 2] - cz) ** 2
+                    if g < gap:
+                        best, gap = q, g
+            pairs[line, side] = best
+    return pairs
 
 
 def _climb(physics: CloudPhysics, pair: CheckedPair) -> CheckedPair:
