@@ -350,6 +350,13 @@ def test_about_names_the_file_only_where_an_error_names_none():
             raise InputError("m.json", "bad")
 
 
+def test_an_error_is_one_line_whatever_the_file_is_called():
+    """For the stages as for the CLI: a name that would not print on one line is escaped in the
+    message and kept as given in ``source``."""
+    err = InputError("two\nlines\udcff.npy", "bad\n  input")
+    assert str(err) == r"two\nlines\udcff.npy: bad input" and err.source == "two\nlines\udcff.npy"
+
+
 def test_predict_rejects_a_pickled_model(cwd, tmp_path, capfd):
     marker = tmp_path / "unpickled"
     folder = tmp_path / "model"

@@ -29,12 +29,6 @@ app = typer.Typer(
 )
 
 
-def _printable(name: str) -> str:
-    """A file name with what would not print as itself on one line (a newline, a byte that is
-    no UTF-8) written as its escape, such as ``\\n``."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in name)
-
-
 def _emit(payload: dict, as_json: bool, text: str) -> None:
     typer.echo(json.dumps(payload, indent=2) if as_json else text)
 
@@ -222,8 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         code = EXIT_INTERRUPTED
     except InputError as err:
-        where = "" if err.source is None else f"{_printable(err.source)}: "
-        print(f"stablegrasp: error: {where}{err.problem}", file=sys.stderr)
+        print(f"stablegrasp: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (typer.Exit, SystemExit) as exc:
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))

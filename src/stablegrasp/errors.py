@@ -23,13 +23,21 @@ EXIT_BAD_INPUT = 2
 SERVICE_TIMEOUT = 10.0
 
 
+def printable(name: str) -> str:
+    """``name`` with what would not print as itself on one line (a newline, a byte that is no
+    UTF-8) written as its escape, such as ``\\n``."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in name)
+
+
 class InputError(ValueError):
-    """Bad user input: ``str(err)`` is one line, ``<file>: <problem>``."""
+    """Bad user input: ``str(err)`` is one line, ``<file>: <problem>`` (the file's name as
+    :func:`printable` writes it; ``source`` keeps it as given)."""
 
     def __init__(self, source: str | Path | None, problem: str):
         self.source = None if source is None else str(source)
         self.problem = " ".join(str(problem).split())
-        super().__init__(self.problem if self.source is None else f"{self.source}: {self.problem}")
+        super().__init__(self.problem if self.source is None
+                         else f"{printable(self.source)}: {self.problem}")
 
     def __reduce__(self):
         """Pickled with both arguments, so that one raised in a joblib worker process reaches

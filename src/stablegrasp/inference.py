@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -92,9 +91,7 @@ class Predictor:
         meta_file = metadata_path(path)
         if not meta_file.is_file():
             raise InputError(meta_file, "no such file: a model needs its l2g.json beside it")
-        with warnings.catch_warnings():  # torch's on a bare pickle ("Detected pickle protocol"),
-            warnings.simplefilter("ignore")  # which load_l2g refuses in one line of its own
-            net, meta = load_l2g(path, meta_file)
+        net, meta = load_l2g(path, meta_file)
         params = load_params() if params is None else params
         seed = int(params["base"]["seed"]) if seed is None else seed
         return cls(net=net, points=meta["points"], seed=seed,

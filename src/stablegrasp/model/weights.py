@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import pickle
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,9 @@ def load_state(path: str | Path) -> dict[str, torch.Tensor]:
     :class:`InputError` naming ``path``."""
     regular_file(path)
     try:
-        state = torch.load(path, weights_only=True, map_location="cpu")
+        with warnings.catch_warnings():  # torch's on a bare pickle, refused below in one line
+            warnings.filterwarnings("ignore", message="Detected pickle protocol")
+            state = torch.load(path, weights_only=True, map_location="cpu")
     except pickle.UnpicklingError:  # torch's own text advises unpickling it anyway: not here
         raise InputError(path, "not a PyTorch state_dict: a pickle of something other than "
                                "tensors, or not a PyTorch file at all (never unpickled)") from None
