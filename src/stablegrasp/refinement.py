@@ -129,8 +129,8 @@ class CloudPhysics:
         self.tree = cKDTree(self.points)
         self.center, self.mass = hull_mass_properties(self.points, config.density, None)
         self.radius = float(np.linalg.norm(self.points - self.center, axis=1).max())
-        self._normals = np.zeros_like(points)
-        self._fitted = np.zeros(len(points), dtype=bool)
+        self._normals = np.zeros_like(self.points)
+        self._fitted = np.zeros(len(self.points), dtype=bool)
         self._sharp: dict[int, np.ndarray] = {}
         self._scores: dict[tuple[int, int, int], float] = {}
 
