@@ -354,23 +354,24 @@ def hull_mass_properties(points: np.ndarray, density: float, source: str | Path 
     """(centre of mass (3,), mass) of a user's cloud: the convex hull's volume centroid, and
     its volume x density. points : (n, 3). A flat or too small cloud is an InputError."""
     from scipy.spatial import ConvexHull, QhullError
+    from trimesh.triangles import mass_properties
 
     flat = "the cloud is flat: its convex hull has no volume"
     try:
         hull = ConvexHull(points)
     except (QhullError, ValueError):  # qhull's own message is a page long
         raise InputError(source, flat) from None
-    # The hull as tetrahedra from an inner point: their volumes and centroids (the hull's facets
-    # come from qhull without a consistent winding, so each volume is taken unsigned).
-    corners = hull.points[hull.simplices]  # (f, 3, 3)
-    inner = hull.points[hull.vertices].mean(axis=0)
-    edges = corners - inner
-    volumes = np.abs(np.einsum("fi,fi->f", edges[:, 0], np.cross(edges[:, 1], edges[:, 2]))) / 6.0
-    volume = float(volumes.sum())
+    # qhull's facets (f, 3, 3) come in no consistent winding: turn each to its outward normal.
+    facets = hull.points[hull.simplices]
+    winding = np.cross(facets[:, 1] - facets[:, 0], facets[:, 2] - facets[:, 0])
+    inward = np.einsum("fi,fi->f", winding, hull.equations[:, :3]) < 0
+    facets[inward] = facets[inward][:, ::-1]
+    with np.errstate(invalid="ignore", divide="ignore"):  # a flat hull divides by its volume 0
+        solid = mass_properties(facets, skip_inertia=True)
+    volume = float(solid.volume)
     if not (np.isfinite(volume) and volume > 0):
         raise InputError(source, flat)
-    centroids = (corners.sum(axis=1) + inner) / 4.0
-    return volumes @ centroids / volume, volume * density
+    return np.asarray(solid.center_mass, dtype=np.float64), volume * density
 
 
 def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[str, Any],
