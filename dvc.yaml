@@ -63,6 +63,7 @@ stages:
       - src/stablegrasp/plots/labels.py
       - src/stablegrasp/errors.py
       - src/stablegrasp/layout.py
+      - src/stablegrasp/loader.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/mechanics/literal.py
       - src/stablegrasp/params.py
@@ -154,6 +155,7 @@ stages:
       - src/stablegrasp/kernels.py
       - src/stablegrasp/evaluation.py
       - src/stablegrasp/layout.py
+      - src/stablegrasp/loader.py
       - src/stablegrasp/inference.py
       - src/stablegrasp/refinement.py
       - src/stablegrasp/surface.py
@@ -208,6 +210,7 @@ stages:
       - src/stablegrasp/kernels.py
       - src/stablegrasp/sim
       - src/stablegrasp/layout.py
+      - src/stablegrasp/loader.py
       - src/stablegrasp/plots/sim.py
       - src/stablegrasp/plots/common.py
       - src/stablegrasp/mechanics
@@ -260,6 +263,7 @@ stages:
       - src/stablegrasp/mechanics
       - src/stablegrasp/errors.py
       - src/stablegrasp/layout.py
+      - src/stablegrasp/loader.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/labelling.py
       - src/stablegrasp/params.py

@@ -64,6 +64,27 @@ def test_any_cloud_size(saved_model, count):
     assert len(pairs) == len(checked), "a pair came back twice"
 
 
+@pytest.mark.parametrize("count", [TEST_POINTS, 600])
+def test_the_same_points_in_any_order_give_the_same_grasps(saved_model, count):
+    """Neither the resampled subset (more points than the network's N), the network's strided
+    global subset nor the physics check's ties follow the order the points come in."""
+    from helpers_inference import SMALL_CONFIG, build_network, save_model
+
+    config = dict(SMALL_CONFIG, global_points=TEST_POINTS // 4)
+    model = save_model(saved_model.parent.parent / "strided", build_network(config), config)
+    predictor = Predictor.load(model, seed=1)
+    cloud = box_cloud(count)
+    gen = np.random.default_rng(2)
+    for refine in (False, True):
+        first = predictor.predict(cloud, top=None, refine=refine)
+        for _ in range(2):
+            again = predictor.predict(cloud[gen.permutation(count)], top=None, refine=refine)
+            # (assert_equal: the unchecked candidates' S is NaN in both)
+            np.testing.assert_equal(
+                [(g.c1, g.c2, g.theta, g.score, g.stability) for g in again],
+                [(g.c1, g.c2, g.theta, g.score, g.stability) for g in first])
+
+
 def test_the_model_weights_decide_the_grasps(saved_model, tmp_path):
     """Other weights give other grasps, and a reloaded model predicts what its network predicts
     (the state dict round trip)."""

@@ -61,6 +61,20 @@ def test_ply_and_pcd_are_read_with_or_without_normals(tmp_path, suffix, with_nor
         assert cloud.normals == pytest.approx(NORMALS, abs=1e-6)
 
 
+def test_the_canonical_order_follows_the_points_not_the_file():
+    """Sorted by x, then y, then z; the same points in any order come out the same, repeated
+    and tied coordinates included."""
+    gen = np.random.default_rng(4)
+    points = np.vstack([POINTS, POINTS[:5], np.round(POINTS[:40], 2)])  # repeats and ties
+    order = loader.canonical_order(points)
+    assert sorted(order.tolist()) == list(range(len(points)))
+    ordered = points[order]
+    assert all(tuple(a) <= tuple(b) for a, b in zip(ordered[:-1], ordered[1:]))
+    for _ in range(3):
+        shuffled = points[gen.permutation(len(points))]
+        np.testing.assert_array_equal(shuffled[loader.canonical_order(shuffled)], ordered)
+
+
 def test_slightly_long_normals_are_renormalised():
     cloud = loader.load_cloud_array(np.hstack([POINTS, 1.01 * NORMALS]))
     assert np.linalg.norm(cloud.normals, axis=1) == pytest.approx(1.0)

@@ -1,11 +1,12 @@
 """Grasps from a trained L2G network: loading a model file and predicting on a user's cloud.
 
 :class:`Predictor` wraps the network of :mod:`stablegrasp.model` with everything around it that a
-caller should not have to know: the cloud is resampled to the network's N points with a fixed
-random stream (so the same cloud always gives the same grasps), normalised to the unit sphere, run
-through the network under ``torch.inference_mode``, and the candidates are mapped back to the
-input's frame and units. Each first contact c1 is snapped by the network to its nearest cloud
-point (as L2G does at inference; eval mode returns its index).
+caller should not have to know: the cloud's points are taken in their canonical order
+(:func:`stablegrasp.loader.canonical_order`), resampled to the network's N points with a fixed
+random stream (so the same points, in whatever order, always give the same grasps), normalised to
+the unit sphere, run through the network under ``torch.inference_mode``, and the candidates are
+mapped back to the input's frame and units. Each first contact c1 is snapped by the network to its
+nearest cloud point (as L2G does at inference; eval mode returns its index).
 
 Two orders are on offer. With a :class:`~stablegrasp.refinement.RefinementConfig` whose
 ``refine`` is on (``predict.refine``, the default), the candidates are checked by the analytic
@@ -29,6 +30,7 @@ import torch
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
+from stablegrasp.loader import canonical_order
 from stablegrasp.model import denormalise, normalise, resample
 from stablegrasp.model.deco import inference_kernels
 from stablegrasp.model.weights import load_l2g
@@ -101,13 +103,14 @@ class Predictor:
                 ) -> list[Grasp]:
         """Grasps for a cloud, best first.
 
-        points : (n, 3) float, metres, any frame; any n >= 1 (resampled to N; the physics check
-            needs a cloud with a 3-D convex hull).
+        points : (n, 3) float, metres, any frame, in any order; any n >= 1 (resampled to N; the
+            physics check needs a cloud with a 3-D convex hull).
         top : how many grasps at most; None for every distinct candidate.
         refine : check the candidates by S (default: the refinement config's ``refine``).
         Returns at most ``top`` grasps in the input's frame and units.
         """
         cloud = validate_cloud(points)
+        cloud = cloud[canonical_order(cloud)]
         sample = resample(cloud, count=self.points, rng=rng(self.seed, *RESAMPLE_STREAM))
         normalised, centre, scale = normalise(sample)
         normalised = np.ascontiguousarray(normalised, dtype=np.float32)

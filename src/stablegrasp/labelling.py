@@ -381,12 +381,14 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
     points, normals : (n, 3) float64 (normals outward); params : the whole params.yaml (its
     ``keypoints``, ``generate.density``, ``label`` and ``base.seed``); source : names the cloud
     in errors. The keypoints are chosen as the pipeline chooses them, with one random stream of
-    ``base.seed`` for every cloud (the same points under any name, moved or turned, give the same
-    keypoints; moved, the same S). Returns a JSON-ready dict; each pair carries its ``width`` (m)
-    and whether its S is ``exact`` (on the full direction set; else the traversal's prefix
-    estimate).
+    ``base.seed`` for every cloud, on the points in their canonical order
+    (:func:`stablegrasp.loader.canonical_order`): the same points under any name, in any order,
+    or moved give the same keypoints and the same S. Returns a JSON-ready dict; each pair carries
+    its ``width`` (m), whether its S is ``exact`` (on the full direction set; else the
+    traversal's prefix estimate) and its points' ``indices`` in ``points``.
     """
     from stablegrasp.keypoints import select_keypoints
+    from stablegrasp.loader import canonical_order
     from stablegrasp.params import rng
 
     config = config_from_params(params["label"])
@@ -394,12 +396,13 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[st
     count = min(int(kp["count"]), len(points))
     if count < 2:
         raise InputError(source, "the cloud needs at least 2 points")
-    # One stream for every cloud, not one by its path or contents: the same points, under any
-    # name, moved or turned, give the same keypoints (the sampling's first pick is an index).
-    chosen = select_keypoints(points, normals, count, kp["method"],
-                              rng(params["base"]["seed"], "keypoints", "cli"),
-                              float(kp.get("normal_weight", 0.5)))
-    com, mass = hull_mass_properties(points, float(params["generate"]["density"]), source)
+    order = canonical_order(points)
+    # One stream for every cloud, not one by its path or contents: the sampling's first pick is
+    # an index, of the canonical order.
+    chosen = order[select_keypoints(points[order], normals[order], count, kp["method"],
+                                    rng(params["base"]["seed"], "keypoints", "cli"),
+                                    float(kp.get("normal_weight", 0.5)))]
+    com, mass = hull_mass_properties(points[order], float(params["generate"]["density"]), source)
     kpts, knrm = points[chosen], normals[chosen]
     labels = object_labels(kpts, knrm, center=com, mass=mass, config=config)
     iu, ju = np.triu_indices(len(kpts), 1)

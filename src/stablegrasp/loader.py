@@ -51,6 +51,18 @@ class Cloud:
         return len(self.points)
 
 
+def canonical_order(points: np.ndarray) -> np.ndarray:
+    """``(n,)`` int64: the points ``(n, 3)`` ordered by x, then y, then z.
+
+    A cloud is a set: the order a file lists its points in means nothing, yet a seeded sample's
+    indices, the network's evenly strided subset and ties broken by the lower index all follow
+    it. Taken in this order, the same points in any order give the same answer (only identical
+    points keep their own order among themselves, and they are interchangeable).
+    """
+    points = np.asarray(points)
+    return np.lexsort(points[:, ::-1].T).astype(np.int64)
+
+
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
     """``array`` as ``(n, 3)`` or ``(n, 6)``, whichever way round it came."""
     if array.ndim != 2:
