@@ -615,6 +615,22 @@ def test_label_answers_for_the_cloud_whatever_its_name_or_place(cwd, tmp_path, c
         assert isinstance(pair["exact"], bool)
 
 
+@pytest.mark.parametrize("command", ["label", "predict", "critical-mass"])
+def test_help_flows_each_paragraph_to_the_terminal(command, capsys, monkeypatch):
+    """``--help`` fills the terminal's width with each paragraph of the command's docstring;
+    it does not keep the source's line breaks inside one (ragged lines at 80 columns)."""
+    import inspect
+
+    from stablegrasp import cli
+
+    monkeypatch.setenv("COLUMNS", "2000")
+    doc = inspect.cleandoc(getattr(cli, command.replace("-", "_")).__doc__)
+    assert main([command, "--help"]) == 0
+    lines = [line.strip() for line in capsys.readouterr().out.splitlines()]
+    for paragraph in doc.split("\n\n"):
+        assert " ".join(paragraph.split()) in lines
+
+
 def test_file_names_that_do_not_print_stay_one_line(cwd, tmp_path, capfd, good_grasp):
     newline = tmp_path / "two\nlines.ply"
     newline.write_text("not a ply\n")
