@@ -64,6 +64,7 @@ stages:
       - src/stablegrasp/errors.py
       - src/stablegrasp/layout.py
       - src/stablegrasp/loader.py
+      - src/stablegrasp/sensing.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/mechanics/literal.py
       - src/stablegrasp/params.py
@@ -156,6 +157,7 @@ stages:
       - src/stablegrasp/evaluation.py
       - src/stablegrasp/layout.py
       - src/stablegrasp/loader.py
+      - src/stablegrasp/sensing.py
       - src/stablegrasp/inference.py
       - src/stablegrasp/refinement.py
       - src/stablegrasp/surface.py
@@ -211,6 +213,7 @@ stages:
       - src/stablegrasp/sim
       - src/stablegrasp/layout.py
       - src/stablegrasp/loader.py
+      - src/stablegrasp/sensing.py
       - src/stablegrasp/plots/sim.py
       - src/stablegrasp/plots/common.py
       - src/stablegrasp/mechanics
@@ -264,6 +267,7 @@ stages:
       - src/stablegrasp/errors.py
       - src/stablegrasp/layout.py
       - src/stablegrasp/loader.py
+      - src/stablegrasp/sensing.py
       - src/stablegrasp/keypoints.py
       - src/stablegrasp/labelling.py
       - src/stablegrasp/params.py

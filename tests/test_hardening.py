@@ -587,8 +587,9 @@ def test_ctrl_c_is_one_line_and_exit_130(cwd, tmp_path, capfd, monkeypatch):
 
 def test_label_answers_for_the_cloud_whatever_its_name_or_place(cwd, tmp_path, capfd):
     """The same points under another name, in another layout of the same array, in another
-    order, or moved half a metre, give the same keypoints and pairs (S to rounding), each with
-    its width. The cloud has no normals, so open3d's estimate must not follow the order either."""
+    order, each listed twice, or moved half a metre, give the same keypoints and pairs (S to
+    rounding), each with its width. The cloud has no normals, so open3d's estimate must follow
+    neither the order nor the repeats."""
     points = good_cloud(300)
     first, other, moved = tmp_path / "a.npy", tmp_path / "sub" / "b.npy", tmp_path / "moved.npy"
     shuffled = tmp_path / "shuffled.npy"
@@ -598,12 +599,14 @@ def test_label_answers_for_the_cloud_whatever_its_name_or_place(cwd, tmp_path, c
     np.save(moved, points + [0.5, 0.0, 0.0])
     order = np.random.default_rng(0).permutation(len(points))
     np.save(shuffled, points[order])
+    doubled = tmp_path / "doubled.npy"
+    np.save(doubled, np.vstack([points, points]))
     answers = []
-    for path in (first, other, Path(os.path.relpath(first, cwd)), moved, shuffled):
+    for path in (first, other, Path(os.path.relpath(first, cwd)), moved, shuffled, doubled):
         capfd.readouterr()
         assert main(["label", str(path), "--json"]) == 0
         answers.append(json.loads(capfd.readouterr().out)["pairs"])
-    assert answers[0] == answers[1] == answers[2]
+    assert answers[0] == answers[1] == answers[2] == answers[5]  # every point twice: the first rows
     # In another order the indices name the shuffled file's rows: the same points.
     assert [[int(order[k]) for k in p.pop("indices")] for p in answers[4]] == [
         p["indices"] for p in answers[0]]

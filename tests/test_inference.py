@@ -64,10 +64,11 @@ def test_any_cloud_size(saved_model, count):
     assert len(pairs) == len(checked), "a pair came back twice"
 
 
-@pytest.mark.parametrize("count", [TEST_POINTS, 600])
+@pytest.mark.parametrize("count", [60, TEST_POINTS, 600])
 def test_the_same_points_in_any_order_give_the_same_grasps(saved_model, count):
     """Neither the resampled subset (more points than the network's N), the network's strided
-    global subset nor the physics check's ties follow the order the points come in."""
+    global subset nor the physics check's ties follow the order the points come in, or a point
+    listed twice; nor does a cloud smaller than N, padded with repeats, repeat a grasp."""
     from helpers_inference import SMALL_CONFIG, build_network, save_model
 
     config = dict(SMALL_CONFIG, global_points=TEST_POINTS // 4)
@@ -77,8 +78,9 @@ def test_the_same_points_in_any_order_give_the_same_grasps(saved_model, count):
     gen = np.random.default_rng(2)
     for refine in (False, True):
         first = predictor.predict(cloud, top=None, refine=refine)
-        for _ in range(2):
-            again = predictor.predict(cloud[gen.permutation(count)], top=None, refine=refine)
+        assert len({(tuple(g.c1), tuple(g.c2)) for g in first}) == len(first)
+        for other in (cloud[gen.permutation(count)], np.vstack([cloud, cloud[::-3]])):
+            again = predictor.predict(other[gen.permutation(len(other))], top=None, refine=refine)
             # (assert_equal: the unchecked candidates' S is NaN in both)
             np.testing.assert_equal(
                 [(g.c1, g.c2, g.theta, g.score, g.stability) for g in again],

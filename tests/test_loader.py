@@ -61,18 +61,24 @@ def test_ply_and_pcd_are_read_with_or_without_normals(tmp_path, suffix, with_nor
         assert cloud.normals == pytest.approx(NORMALS, abs=1e-6)
 
 
-def test_the_canonical_order_follows_the_points_not_the_file():
-    """Sorted by x, then y, then z; the same points in any order come out the same, repeated
-    and tied coordinates included."""
+def test_the_canonical_rows_follow_the_points_not_the_file():
+    """One row of each distinct point (its first), sorted by x, then y, then z; the same points
+    in any order, any of them repeated, come out the same, tied coordinates included."""
     gen = np.random.default_rng(4)
-    points = np.vstack([POINTS, POINTS[:5], np.round(POINTS[:40], 2)])  # repeats and ties
-    order = loader.canonical_order(points)
-    assert sorted(order.tolist()) == list(range(len(points)))
-    ordered = points[order]
-    assert all(tuple(a) <= tuple(b) for a, b in zip(ordered[:-1], ordered[1:]))
+    tied = POINTS[:40] + 0.001  # ties in x, and in x and y
+    tied[:, 0] = np.round(tied[:, 0], 2)
+    tied[:20, 1] = np.round(tied[:20, 1], 2)
+    points = np.vstack([POINTS, tied])
+    rows = loader.canonical_rows(points)
+    assert sorted(rows.tolist()) == list(range(len(points)))
+    ordered = points[rows]
+    assert all(tuple(a) < tuple(b) for a, b in zip(ordered[:-1], ordered[1:]))
     for _ in range(3):
-        shuffled = points[gen.permutation(len(points))]
-        np.testing.assert_array_equal(shuffled[loader.canonical_order(shuffled)], ordered)
+        shuffled = np.vstack([points, points[:7], -0.0 + points[:3]])[gen.permutation(len(points) + 10)]
+        again = loader.canonical_rows(shuffled)
+        np.testing.assert_array_equal(shuffled[again], ordered)
+        first = {tuple(p): k for k, p in reversed(list(enumerate(shuffled)))}
+        assert again.tolist() == [first[tuple(p)] for p in ordered]
 
 
 def test_slightly_long_normals_are_renormalised():

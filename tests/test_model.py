@@ -250,9 +250,10 @@ def test_normalise_resample_round_trip():
     norm, centre, scale = normalise(pts)
     assert norm.dtype == np.float32 and np.isclose(np.linalg.norm(norm, axis=1).max(), 1, atol=1e-6)
     assert np.allclose(denormalise(norm, centre, scale), pts, atol=1e-6)
-    assert resample(pts, 2000, rng).shape == (2000, 3)
-    few = resample(pts, 100, rng)
-    assert len(np.unique(few, axis=0)) == 100
+    padded = resample(len(pts), 2000, rng)
+    assert padded.shape == (2000,) and set(padded[:500]) == set(range(500))
+    few = resample(len(pts), 100, rng)
+    assert len(np.unique(few)) == 100 and np.all(np.diff(few) > 0) and few.max() < 500
 
 
 def test_weights_round_trip(tmp_path):

@@ -60,24 +60,14 @@ def label(
 ) -> None:
     """Analytic stability S of every keypoint pair of CLOUD; print the best TOP pairs."""
     from stablegrasp.labelling import label_user_cloud
-    from stablegrasp.loader import canonical_order, load_cloud
+    from stablegrasp.loader import load_cloud
     from stablegrasp.params import load_params
 
     params = load_params()
     data = load_cloud(cloud)
-    normals = data.normals
-    if normals is None:
-        import numpy as np
-
-        from stablegrasp.sensing import estimate_normals
-
+    if data.normals is None:
         typer.echo(f"stablegrasp: {cloud} has no normals; estimating them (open3d)", err=True)
-        # open3d orients them along a tree that follows the points' order: give it the canonical.
-        order = canonical_order(data.points)
-        normals = np.empty_like(data.points)
-        with about(cloud):
-            normals[order] = estimate_normals(data.points[order])
-    result = label_user_cloud(data.points, normals, params, cloud, top)
+    result = label_user_cloud(data.points, data.normals, params, cloud, top)
     lines = [f"{cloud}: {result['points']} points, {result['keypoints']} keypoints, "
              f"mass {result['mass']:.3f} kg, {result['pairs_holding']} pairs hold",
              f"{'rank':>4} {'i':>3} {'j':>3} {'S':>10} {'epsilon':>8} {'fc':>3} {'width mm':>8}  "

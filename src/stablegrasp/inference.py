@@ -1,11 +1,11 @@
 """Grasps from a trained L2G network: loading a model file and predicting on a user's cloud.
 
 :class:`Predictor` wraps the network of :mod:`stablegrasp.model` with everything around it that a
-caller should not have to know: the cloud's points are taken in their canonical order
-(:func:`stablegrasp.loader.canonical_order`), resampled to the network's N points with a fixed
-random stream (so the same points, in whatever order, always give the same grasps), normalised to
-the unit sphere, run through the network under ``torch.inference_mode``, and the candidates are
-mapped back to the input's frame and units. Each first contact c1 is snapped by the network to its
+caller should not have to know: the cloud's distinct points are taken in their canonical order
+(:func:`stablegrasp.loader.canonical_rows`), resampled to the network's N points with a fixed
+random stream (so the same points, in any order and any repeated, give the same grasps),
+normalised to the unit sphere, run through the network under ``torch.inference_mode``, and the
+candidates are mapped back to the input's frame and units. Each first contact c1 is snapped by the network to its
 nearest cloud point (as L2G does at inference; eval mode returns its index).
 
 Two orders are on offer. With a :class:`~stablegrasp.refinement.RefinementConfig` whose
@@ -30,7 +30,7 @@ import torch
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE, Grasp
-from stablegrasp.loader import canonical_order
+from stablegrasp.loader import canonical_rows
 from stablegrasp.model import denormalise, normalise, resample
 from stablegrasp.model.deco import inference_kernels
 from stablegrasp.model.weights import load_l2g
@@ -103,36 +103,38 @@ class Predictor:
                 ) -> list[Grasp]:
         """Grasps for a cloud, best first.
 
-        points : (n, 3) float, metres, any frame, in any order; any n >= 1 (resampled to N; the
-            physics check needs a cloud with a 3-D convex hull).
+        points : (n, 3) float, metres, any frame, in any order; any n >= 1 (its distinct points
+            resampled to N; the physics check needs a cloud with a 3-D convex hull).
         top : how many grasps at most; None for every distinct candidate.
         refine : check the candidates by S (default: the refinement config's ``refine``).
         Returns at most ``top`` grasps in the input's frame and units.
         """
         cloud = validate_cloud(points)
-        cloud = cloud[canonical_order(cloud)]
-        sample = resample(cloud, count=self.points, rng=rng(self.seed, *RESAMPLE_STREAM))
-        normalised, centre, scale = normalise(sample)
+        cloud = cloud[canonical_rows(cloud)]
+        rows = resample(len(cloud), count=self.points, rng=rng(self.seed, *RESAMPLE_STREAM))
+        normalised, centre, scale = normalise(cloud[rows])
         normalised = np.ascontiguousarray(normalised, dtype=np.float32)
         with torch.inference_mode(), flushed_denormals(), inference_kernels():
             out = self.net(torch.from_numpy(normalised)[None])
-        nearest = out["c1_index"][0].numpy()
+        c1_rows = rows[out["c1_index"][0].numpy()]
         c2, cos_theta, score = (out[k][0].double().numpy() for k in ("c2", "cos_theta", "score"))
         theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
         c2_world = np.asarray(denormalise(c2, centre, scale), dtype=np.float64)
         if refine is None:
             refine = self.refinement is not None and self.refinement.refine
         if refine:
-            pairs = check_candidates(sample, nearest, c2_world, score,
+            # Each point of the sample once: a cloud smaller than N reaches the network padded
+            # with repeats, and a repeated point would fill its own neighbourhood's plane fit.
+            seen = np.unique(rows)
+            pairs = check_candidates(cloud[seen], np.searchsorted(seen, c1_rows), c2_world, score,
                                      self.refinement or RefinementConfig())
-            grasps = [Grasp(c1=sample[p.i], c2=sample[p.j], theta=float(theta[p.origin]),
+            grasps = [Grasp(c1=cloud[seen[p.i]], c2=cloud[seen[p.j]], theta=float(theta[p.origin]),
                             score=float(score[p.origin]), stability=p.S) for p in pairs]
             return grasps if top is None else grasps[:top]
         order = np.argsort(-score, kind="stable")
-        # By position, not index: a small cloud resampled with repeats holds a point twice.
-        _, first = np.unique(sample[nearest[order]], axis=0, return_index=True)
+        _, first = np.unique(c1_rows[order], return_index=True)
         keep = order[np.sort(first)]
-        c1_world = np.asarray(sample[nearest[keep]], dtype=np.float64)
+        c1_world = cloud[c1_rows[keep]]
         grasps = [Grasp(c1=a, c2=b, theta=float(t), score=float(s))
                   for a, b, t, s in zip(c1_world, c2_world[keep], theta[keep], score[keep])
                   if np.linalg.norm(a - b) > DEGENERATE]

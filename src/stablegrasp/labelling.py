@@ -34,7 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stablegrasp import kernels
-from stablegrasp.errors import SERVICE_TIMEOUT, InputError
+from stablegrasp.errors import SERVICE_TIMEOUT, InputError, about
 from stablegrasp.layout import read_index, read_keypoints, read_meta
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
@@ -374,43 +374,53 @@ def hull_mass_properties(points: np.ndarray, density: float, source: str | Path 
     return np.asarray(solid.center_mass, dtype=np.float64), volume * density
 
 
-def label_user_cloud(points: np.ndarray, normals: np.ndarray, params: Mapping[str, Any],
+def label_user_cloud(points: np.ndarray, normals: np.ndarray | None, params: Mapping[str, Any],
                      source: str | Path, top: int) -> dict[str, Any]:
     """Keypoints, centre of mass, mass and the best ``top`` pairs of a user's cloud.
 
-    points, normals : (n, 3) float64 (normals outward); params : the whole params.yaml (its
+    points : (n, 3) float64; normals : (n, 3) float64 outward, or None to estimate them
+    (:func:`stablegrasp.sensing.estimate_normals`); params : the whole params.yaml (its
     ``keypoints``, ``generate.density``, ``label`` and ``base.seed``); source : names the cloud
-    in errors. The keypoints are chosen as the pipeline chooses them, with one random stream of
-    ``base.seed`` for every cloud, on the points in their canonical order
-    (:func:`stablegrasp.loader.canonical_order`): the same points under any name, in any order,
-    or moved give the same keypoints and the same S. Returns a JSON-ready dict; each pair carries
-    its ``width`` (m), whether its S is ``exact`` (on the full direction set; else the
-    traversal's prefix estimate) and its points' ``indices`` in ``points``.
+    in errors. Everything is computed on the cloud's distinct points in their canonical order
+    (:func:`stablegrasp.loader.canonical_rows`; a repeated point keeps its first row's normal),
+    and the keypoints are chosen as the pipeline chooses them, with one random stream of
+    ``base.seed`` for every cloud: the same points under any name, in any order, any of them
+    repeated, or moved give the same keypoints and the same S. Returns a JSON-ready dict; each
+    pair carries its ``width`` (m), whether its S is ``exact`` (on the full direction set; else
+    the traversal's prefix estimate) and its points' ``indices``, rows of ``points``.
     """
     from stablegrasp.keypoints import select_keypoints
-    from stablegrasp.loader import canonical_order
+    from stablegrasp.loader import canonical_rows
     from stablegrasp.params import rng
 
     config = config_from_params(params["label"])
     kp = params["keypoints"]
-    count = min(int(kp["count"]), len(points))
+    rows = canonical_rows(points)
+    distinct = points[rows]
+    count = min(int(kp["count"]), len(rows))
     if count < 2:
-        raise InputError(source, "the cloud needs at least 2 points")
-    order = canonical_order(points)
+        raise InputError(source, "the cloud needs at least 2 distinct points")
+    if normals is None:
+        from stablegrasp.sensing import estimate_normals
+
+        with about(source):
+            normals = estimate_normals(distinct)
+    else:
+        normals = normals[rows]
     # One stream for every cloud, not one by its path or contents: the sampling's first pick is
     # an index, of the canonical order.
-    chosen = order[select_keypoints(points[order], normals[order], count, kp["method"],
-                                    rng(params["base"]["seed"], "keypoints", "cli"),
-                                    float(kp.get("normal_weight", 0.5)))]
-    com, mass = hull_mass_properties(points[order], float(params["generate"]["density"]), source)
-    kpts, knrm = points[chosen], normals[chosen]
+    chosen = select_keypoints(distinct, normals, count, kp["method"],
+                              rng(params["base"]["seed"], "keypoints", "cli"),
+                              float(kp.get("normal_weight", 0.5)))
+    com, mass = hull_mass_properties(distinct, float(params["generate"]["density"]), source)
+    kpts, knrm = distinct[chosen], normals[chosen]
     labels = object_labels(kpts, knrm, center=com, mass=mass, config=config)
     iu, ju = np.triu_indices(len(kpts), 1)
-    order = np.argsort(-labels.S[iu, ju], kind="stable")[:top]
+    best = np.argsort(-labels.S[iu, ju], kind="stable")[:top]
     pairs = []
-    for k in order:
+    for k in best:
         i, j = int(iu[k]), int(ju[k])
-        pairs.append({"keypoints": [i, j], "indices": [int(chosen[i]), int(chosen[j])],
+        pairs.append({"keypoints": [i, j], "indices": [int(rows[chosen[i]]), int(rows[chosen[j]])],
                       "S": float(labels.S[i, j]), "epsilon": float(labels.epsilon[i, j]),
                       "force_closure": bool(labels.force_closure[i, j]),
                       "width": float(np.linalg.norm(kpts[i] - kpts[j])),

@@ -51,16 +51,22 @@ class Cloud:
         return len(self.points)
 
 
-def canonical_order(points: np.ndarray) -> np.ndarray:
-    """``(n,)`` int64: the points ``(n, 3)`` ordered by x, then y, then z.
+def canonical_rows(points: np.ndarray) -> np.ndarray:
+    """``(k,)`` int64: one row of each distinct point of ``points`` ``(n, 3)`` (its first), the
+    points ordered by x, then y, then z.
 
-    A cloud is a set: the order a file lists its points in means nothing, yet a seeded sample's
-    indices, the network's evenly strided subset and ties broken by the lower index all follow
-    it. Taken in this order, the same points in any order give the same answer (only identical
-    points keep their own order among themselves, and they are interchangeable).
+    A cloud is a set: neither the order a file lists its points in nor a point listed twice
+    means anything, yet a seeded sample's indices, the network's evenly strided subset, ties
+    broken by the lower index and a neighbourhood's fit (which a repeated point fills with
+    itself) all follow them. Taken as these rows, the same points in any order, any of them
+    repeated, give the same answer.
     """
     points = np.asarray(points)
-    return np.lexsort(points[:, ::-1].T).astype(np.int64)
+    order = np.lexsort(points[:, ::-1].T)  # stable: a repeated point's first row comes first
+    ordered = points[order]
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    return order[new].astype(np.int64)
 
 
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:

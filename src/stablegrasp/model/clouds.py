@@ -32,17 +32,14 @@ def denormalise(points: np.ndarray, centre: np.ndarray, scale: float) -> np.ndar
     return np.asarray(points, dtype=np.float64) * scale + np.asarray(centre, dtype=np.float64)
 
 
-def resample(points: np.ndarray, count: int = 2000,
-             rng: np.random.Generator | None = None) -> np.ndarray:
-    """Exactly ``count`` points of a cloud of any size n >= 1.
+def resample(n: int, count: int = 2000, rng: np.random.Generator | None = None) -> np.ndarray:
+    """``(count,)`` int64: the rows of a cloud of ``n >= 1`` points that make exactly ``count``.
 
-    points : (n, 3). With n >= count, a random subset without repeats; with n < count, every
-    point once plus random repeats. Returns ``(count, 3)`` of the input's dtype.
+    With n >= count, a random subset without repeats, in increasing order; with n < count,
+    every row once, then random repeats.
     """
-    points = np.asarray(points)
     rng = rng if rng is not None else np.random.default_rng(0)
-    n = len(points)
     if n >= count:
-        return points[np.sort(rng.choice(n, size=count, replace=False))]
+        return np.sort(rng.choice(n, size=count, replace=False)).astype(np.int64)
     extra = rng.choice(n, size=count - n, replace=True)
-    return points[np.concatenate([np.arange(n), extra])]
+    return np.concatenate([np.arange(n), extra]).astype(np.int64)
