@@ -74,11 +74,12 @@ def test_the_canonical_rows_follow_the_points_not_the_file():
     ordered = points[rows]
     assert all(tuple(a) < tuple(b) for a, b in zip(ordered[:-1], ordered[1:]))
     for _ in range(3):
-        shuffled = np.vstack([points, points[:7], -0.0 + points[:3]])[gen.permutation(len(points) + 10)]
+        shuffled = np.vstack([points, points[:7]])[gen.permutation(len(points) + 7)]
         again = loader.canonical_rows(shuffled)
         np.testing.assert_array_equal(shuffled[again], ordered)
         first = {tuple(p): k for k, p in reversed(list(enumerate(shuffled)))}
         assert again.tolist() == [first[tuple(p)] for p in ordered]
+    assert loader.canonical_rows(np.array([[0.0, 1.0, 2.0], [-0.0, 1.0, 2.0]])).tolist() == [0]
 
 
 def test_slightly_long_normals_are_renormalised():

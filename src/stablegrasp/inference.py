@@ -5,8 +5,8 @@ caller should not have to know: the cloud's distinct points are taken in their c
 (:func:`stablegrasp.loader.canonical_rows`), resampled to the network's N points with a fixed
 random stream (so the same points, in any order and any repeated, give the same grasps),
 normalised to the unit sphere, run through the network under ``torch.inference_mode``, and the
-candidates are mapped back to the input's frame and units. Each first contact c1 is snapped by the network to its
-nearest cloud point (as L2G does at inference; eval mode returns its index).
+candidates are mapped back to the input's frame and units. Each first contact c1 is snapped by
+the network to its nearest cloud point (as L2G does at inference; eval mode returns its index).
 
 Two orders are on offer. With a :class:`~stablegrasp.refinement.RefinementConfig` whose
 ``refine`` is on (``predict.refine``, the default), the candidates are checked by the analytic
@@ -126,9 +126,10 @@ class Predictor:
             # Each point of the sample once: a cloud smaller than N reaches the network padded
             # with repeats, and a repeated point would fill its own neighbourhood's plane fit.
             seen = np.unique(rows)
-            pairs = check_candidates(cloud[seen], np.searchsorted(seen, c1_rows), c2_world, score,
+            sample = cloud[seen]
+            pairs = check_candidates(sample, np.searchsorted(seen, c1_rows), c2_world, score,
                                      self.refinement or RefinementConfig())
-            grasps = [Grasp(c1=cloud[seen[p.i]], c2=cloud[seen[p.j]], theta=float(theta[p.origin]),
+            grasps = [Grasp(c1=sample[p.i], c2=sample[p.j], theta=float(theta[p.origin]),
                             score=float(score[p.origin]), stability=p.S) for p in pairs]
             return grasps if top is None else grasps[:top]
         order = np.argsort(-score, kind="stable")

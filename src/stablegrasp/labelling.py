@@ -413,14 +413,14 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray | None, params: Map
                               rng(params["base"]["seed"], "keypoints", "cli"),
                               float(kp.get("normal_weight", 0.5)))
     com, mass = hull_mass_properties(distinct, float(params["generate"]["density"]), source)
-    kpts, knrm = distinct[chosen], normals[chosen]
+    kpts, knrm, kept = distinct[chosen], normals[chosen], rows[chosen]
     labels = object_labels(kpts, knrm, center=com, mass=mass, config=config)
     iu, ju = np.triu_indices(len(kpts), 1)
     best = np.argsort(-labels.S[iu, ju], kind="stable")[:top]
     pairs = []
     for k in best:
         i, j = int(iu[k]), int(ju[k])
-        pairs.append({"keypoints": [i, j], "indices": [int(rows[chosen[i]]), int(rows[chosen[j]])],
+        pairs.append({"keypoints": [i, j], "indices": [int(kept[i]), int(kept[j])],
                       "S": float(labels.S[i, j]), "epsilon": float(labels.epsilon[i, j]),
                       "force_closure": bool(labels.force_closure[i, j]),
                       "width": float(np.linalg.norm(kpts[i] - kpts[j])),
