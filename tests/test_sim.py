@@ -20,7 +20,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.params import load_params
 from stablegrasp.sim import FAILURES, robot, scene
 from stablegrasp.sim import grasps as grasp_sets
-from stablegrasp.sim.critical_mass import critical_mass
+from stablegrasp.sim.critical_mass import critical_mass, median_run, moved_contacts
 from stablegrasp.sim.inputs import grasp_from_json, load_mesh, object_mass
 from stablegrasp.sim.scene import (FINGER_JOINTS, FINGER_OPEN, GRASP_LINK, KNOCK_SIDES, SimConfig,
                                    SimObject, build_world)
@@ -397,6 +397,39 @@ def test_cli_prints_clean_json(tmp_path, capsys):
 
 
 
+def test_cli_repeats_report_the_median_run_and_every_run(tmp_path, capsys):
+    trimesh.creation.box(extents=BOX).apply_translation([0, 0, BOX[2] / 2]).export(tmp_path / "box.obj")
+    argv = ["critical-mass", str(tmp_path / "box.obj"), "--grasp",
+            str(write_grasp(tmp_path / "g.json", centre_grasp())), "--json", "--mass", "0.025"]
+    assert main(argv) == 0
+    single = json.loads(capsys.readouterr().out)
+    assert main([*argv, "--repeats", "3"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    masses = out["critical_masses"]
+    assert len(masses) == 3 and masses[0] == single["critical_mass"]  # the first: as given
+    assert out["critical_mass"] == sorted(masses)[1] and out["jitter"] == 1e-6
+    assert "critical_masses" not in single
+    assert main([*argv[:-3], "--repeats", "2"]) == 0
+    assert "the median of 2 runs" in capsys.readouterr().out
+
+
+def test_the_median_run_is_one_that_happened():
+    assert median_run([0.3, 0.1, 0.2]) == 2
+    assert median_run([0.1, 0.2, 0.3, 0.4]) == 1  # the lower of the middle two
+    assert median_run([0.2, 0.2, 0.1]) == 0  # the first of a tie
+    assert median_run([0.5]) == 0
+
+
+def test_moved_contacts_move_each_by_the_distance_in_its_own_seeded_direction():
+    c1, c2 = np.array([0.02, 0.0, 0.03]), np.array([-0.02, 0.0, 0.03])
+    m1, m2 = moved_contacts(c1, c2, 1e-6, np.random.default_rng(3))
+    np.testing.assert_array_equal(np.stack([m1, m2]),
+                                  np.stack(moved_contacts(c1, c2, 1e-6, np.random.default_rng(3))))
+    assert np.linalg.norm(m1 - c1) == pytest.approx(1e-6)
+    assert np.linalg.norm(m2 - c2) == pytest.approx(1e-6)
+    assert np.linalg.norm((m1 - c1) - (m2 - c2)) > 1e-7  # not one shift of the whole grasp
+
+
 def test_pad_offsets_are_from_c1_then_c2_whichever_way_the_hand_closed():
     c1, c2 = np.array([0.02, 0.0, 0.03]), np.array([-0.02, 0.0, 0.03])
     near_c1, near_c2 = [0.02, 0.003, 0.03], [-0.02, 0.0, 0.0345]
@@ -410,7 +443,11 @@ def test_cli_bad_input_is_one_line_and_no_stdout(tmp_path, capsys):
     grasp = write_grasp(tmp_path / "g.json", centre_grasp())
     for argv in (["critical-mass", str(tmp_path / "none.obj"), "--grasp", str(grasp)],
                  ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(tmp_path / "bad.json")],
-                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp), "--mass", "nan"]):
+                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp), "--mass", "nan"],
+                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp),
+                  "--jitter-um", "0"],
+                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp),
+                  "--repeats", "0"]):
         assert main(argv) == 2
         captured = capsys.readouterr()
         assert captured.out == ""

@@ -20,6 +20,8 @@ from stablegrasp.errors import EXIT_BAD_INPUT, InputError, about
 
 #: The exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
 EXIT_INTERRUPTED = 130
+#: The largest ``critical-mass --jitter-um``: 1 mm, already a move a hand could make.
+MAX_JITTER_UM = 1000.0
 
 app = typer.Typer(
     add_completion=False,
@@ -137,6 +139,11 @@ def critical_mass(
     grasp: Path = typer.Option(..., "--grasp", help="One grasp as JSON (at least c1, c2, angle), "
                                "or predict's --json output (its top grasp)."),
     mass: Optional[float] = typer.Option(None, "--mass", help="Object mass in kg (default: from the mesh and density)."),
+    repeats: int = typer.Option(1, "--repeats", min=1, help="Bisect this many times, the grasp "
+                                "as given and then with its contacts moved by --jitter-um, and "
+                                "report the median run with every run's critical mass."),
+    jitter_um: float = typer.Option(1.0, "--jitter-um", help="How far each contact moves, in "
+                                    "micrometres, in the runs after the first (--repeats)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda.
@@ -147,12 +154,16 @@ def critical_mass(
     touch where they meet the object, not necessarily at c1 and c2: how far from them (m) is
     pad_offsets, and the text says it in mm. A grasp the Panda cannot execute at its angle is
     not held; feasible_angle is then the first of simulate.approach_angles' fan at which it can
-    (null: none)."""
+    (null: none).
+
+    The answer is deterministic but moves with a nanometre of the contacts, often by a bisection
+    step or two: --repeats 5 bisects four more times with the contacts moved by a micrometre
+    (seeded from base.seed) and reports the median run, its spread as critical_masses."""
     import numpy as np
 
     from stablegrasp.grasp import approach_angles
-    from stablegrasp.params import load_params
-    from stablegrasp.sim.critical_mass import critical_mass as bisect_mass
+    from stablegrasp.params import load_params, rng
+    from stablegrasp.sim.critical_mass import median_run, repeated_critical_masses
     from stablegrasp.sim.experiments import stage_counts
     from stablegrasp.sim.inputs import (check_grasp_on_mesh, load_grasp, load_mesh, object_mass,
                                         place_on_table)
@@ -161,6 +172,9 @@ def critical_mass(
 
     with silenced(2):  # pybullet's import prints its build time on stderr
         import pybullet  # noqa: F401
+    if not 0.0 < jitter_um <= MAX_JITTER_UM:
+        raise InputError("--jitter-um", f"must be a distance in micrometres above 0 and at most "
+                                        f"{MAX_JITTER_UM:g}, got {jitter_um}")
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
     check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
@@ -171,8 +185,16 @@ def critical_mass(
     with about(mesh):
         body = SimObject.from_mesh(shape, weight)
     config = SimConfig.from_params(params)
-    result = bisect_mass(body, the_grasp, config).translated(-shift)
+    runs = repeated_critical_masses(body, the_grasp, config, repeats, jitter_um * 1e-6,
+                                    rng(int(params["base"]["seed"]), "critical-mass", "repeats"))
+    masses = [run.critical_mass for run in runs]
+    result = runs[median_run(masses)].translated(-shift)
     payload = {**result.to_json(), "object_mass": weight, "table_shift": shift.tolist()}
+    spread = ""
+    if repeats > 1:
+        payload.update(critical_masses=masses, jitter=jitter_um * 1e-6)
+        spread = (f", the median of {repeats} runs ({min(masses):.3f} to {max(masses):.3f} kg; "
+                  f"the contacts moved by {jitter_um:g} um in all but the first)")
     held = "yes" if result.held else "no"
     if not result.feasible:
         fan = approach_angles(stage_counts(params.get("simulate") or {})["approach_angles"])
@@ -194,7 +216,7 @@ def critical_mass(
     millimetres = np.round(shift * 1000.0, 1) + 0.0  # + 0.0: no "-0.0"
     moved = (f"; mesh and grasp moved ({', '.join(f'{v:+.1f}' for v in millimetres)}) mm to "
              "stand on the table at the origin" if np.any(millimetres) else "")
-    _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg "
+    _emit(payload, as_json, f"critical mass: {result.critical_mass:.3f} kg{spread} "
                             f"(held before the ball: {held}{notes}){moved}")
 
 

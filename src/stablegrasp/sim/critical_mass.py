@@ -7,11 +7,18 @@ bound. Otherwise the bracket [low, high] (survived, failed) halves until it is n
 ``tolerance``, and the critical mass is its lower end: the heaviest ball seen survived; how the
 grasp gave way is the failure of its upper end, the lightest ball seen to break it. A trial
 is deterministic, so the same inputs give the same number.
+
+The number is deterministic but not smooth: moving a contact by a nanometre can move it by a few
+bisection steps (README, "critical-mass"). :func:`repeated_critical_masses` bisects a grasp
+again with its contacts moved by a micrometre, and :func:`median_run` picks the run to report.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+import numpy as np
+from tqdm import tqdm
 
 from stablegrasp.grasp import Grasp
 from stablegrasp.sim.scene import SimConfig, SimObject
@@ -64,3 +71,29 @@ def critical_mass(obj: SimObject, grasp: Grasp, config: SimConfig) -> CriticalMa
             else:
                 high, failure = mid, result.failure
     return CriticalMass(low, True, True, first.impacted, trials, **seen, failure=failure)
+
+
+def moved_contacts(c1: np.ndarray, c2: np.ndarray, distance: float, gen: np.random.Generator
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``c1`` and ``c2`` (3,), each moved by ``distance`` (m) in a random direction of ``gen``."""
+    step = gen.normal(size=(2, 3))
+    step *= distance / np.linalg.norm(step, axis=1, keepdims=True)
+    return np.asarray(c1, dtype=float) + step[0], np.asarray(c2, dtype=float) + step[1]
+
+
+def repeated_critical_masses(obj: SimObject, grasp: Grasp, config: SimConfig, repeats: int,
+                             distance: float, gen: np.random.Generator) -> list[CriticalMass]:
+    """``repeats`` bisections of ``grasp`` on ``obj``: the first of the grasp as given, each
+    other with both contacts moved by ``distance`` (m, :func:`moved_contacts` of ``gen``)."""
+    grasps = [grasp] + [replace(grasp, c1=c1, c2=c2) for c1, c2 in
+                        (moved_contacts(grasp.c1, grasp.c2, distance, gen)
+                         for _ in range(repeats - 1))]
+    return [critical_mass(obj, g, config) for g in
+            tqdm(grasps, desc="critical mass", unit="run", disable=None if repeats > 1 else True)]
+
+
+def median_run(masses) -> int:
+    """The index of the run whose critical mass is the median of ``masses`` (the lower of the
+    middle two for an even count; the first such run on a tie), so that the run reported is one
+    that happened, taken whole."""
+    return int(np.argsort(np.asarray(masses, dtype=float), kind="stable")[(len(masses) - 1) // 2])

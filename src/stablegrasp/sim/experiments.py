@@ -660,15 +660,13 @@ def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
             for name, least in STAGE_COUNTS.items()}
 
 
-def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
-    """Run the stage (see the module docstring); returns the metrics written."""
-    from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
+def build_jobs(params: dict[str, Any], paths: Paths, config: SimConfig) -> _Builder:
+    """The stage's objects and jobs, in the stage's order: per shape, each test object's four
+    grasps, validity and zero pairs, then Fig. 10's boxes (see the module docstring)."""
     from stablegrasp.refinement import RefinementConfig
 
     counts = stage_counts(params.get("simulate") or {})
-    literal = (params.get("simulate") or {}).get("literal_measure", False)  # a flag (params.RULES)
     seed = int(params["base"]["seed"])
-    config = SimConfig.from_params(params)
     builder = _Builder(config_from_params(params["label"]),
                        tuple(float(a) for a in approach_angles(counts["approach_angles"])),
                        RefinementConfig.from_params(params).edge_tolerance, config,
@@ -692,10 +690,12 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         radius = float(np.linalg.norm(np.asarray(size)) / 2)
         for span, (c1, c2) in fig10_pairs(np.asarray(size)).items():
             builder.add("fig10", "box", f"{index}:{span}", obj, mesh, c1, c2, radius)
-    jobs = builder.jobs
-    if literal:
-        jobs = literal_measures(jobs, builder.objects, builder.stability, counts["n_jobs"])
-    results = run_jobs(jobs, builder.objects, config, counts["n_jobs"])
+    return builder
+
+
+def add_measures(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]]
+                 ) -> list[dict[str, Any]]:
+    """``results`` (of ``jobs``, in order) with the ``MEASURE_COLUMNS`` filled in."""
     for j, r in zip(jobs, results):
         obj = builder.objects[j.obj]
         r["S_gripped"] = gripped_stability(j, r, obj, builder.stability)
@@ -703,10 +703,33 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
         r["knock_capacity_gripped"] = knock_capacity(j, r, obj, builder.stability, gripped=True)
         r["hang_depth"] = hang_depth(j, obj)
         r["spin_inertia"] = spin_inertia(j, obj)
+    return results
 
+
+def figures(jobs: list[Job], results: list[dict[str, Any]], seed: int, config: SimConfig
+            ) -> dict[str, Any]:
+    """The stage's metrics of ``results`` (``add_measures``' of ``jobs``): ``summarise``'s
+    shapes, the Fig. 10 table and the issue's ``claims``."""
     metrics = summarise(jobs, results, seed)
     metrics["fig10"] = _fig10_table(jobs, results)
     metrics["claims"] = claims(metrics, resolution(config))
+    return metrics
+
+
+def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
+    """Run the stage (see the module docstring); returns the metrics written."""
+    from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
+
+    counts = stage_counts(params.get("simulate") or {})
+    literal = (params.get("simulate") or {}).get("literal_measure", False)  # a flag (params.RULES)
+    seed = int(params["base"]["seed"])
+    config = SimConfig.from_params(params)
+    builder = build_jobs(params, paths, config)
+    jobs = builder.jobs
+    if literal:
+        jobs = literal_measures(jobs, builder.objects, builder.stability, counts["n_jobs"])
+    results = add_measures(builder, jobs, run_jobs(jobs, builder.objects, config, counts["n_jobs"]))
+    metrics = figures(jobs, results, seed, config)
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
     write_grasps_csv(paths.figures / "grasps.csv", jobs, results)
