@@ -13,8 +13,9 @@ README), and this probe says how much that matters to the stage's figures. Per s
 * ``rho``: rho(S, critical mass) over the validity grasps (``experiments.pooled_spearman``, as
   the stage pools them), of the first run (the stage's ``spearman``) and of the median run;
 * ``between``: the median over pairs of runs of rho between their critical masses (how alike a
-  micrometre leaves the ranking of the validity grasps), and ``sd``: the median over them of the
-  standard deviation of a grasp's critical masses (kg);
+  micrometre leaves the ranking of the validity grasps), and ``sd``: the median over those
+  grasps of the standard deviation of a grasp's critical masses (kg), both over the validity
+  grasps the Panda executed in every run;
 * the medians over objects of the network's, the analytic best's and the intuitive grasp's
   critical mass, of the first run and of the median run;
 
@@ -65,10 +66,15 @@ def validity(jobs: list[Job], results: list[dict], kind: str) -> tuple[list, lis
     return tuple(map(list, zip(*rows))) if rows else ([], [], [])
 
 
+def executed(jobs: list[Job], runs: list[list[dict]], kind: str) -> list[int]:
+    """The indices of ``kind``'s validity grasps the Panda executed in every run."""
+    return [i for i, j in enumerate(jobs) if j.kind == kind and j.group == "validity"
+            and all(run[i]["feasible"] for run in runs)]
+
+
 def between(jobs: list[Job], runs: list[list[dict]], kind: str) -> float | None:
-    """The median over pairs of runs of rho between their validity critical masses."""
-    feasible = [all(run[i]["feasible"] for run in runs) for i in range(len(jobs))]
-    keep = [i for i, j in enumerate(jobs) if j.kind == kind and j.group == "validity" and feasible[i]]
+    """The median over pairs of runs of rho between their ``executed`` grasps' critical masses."""
+    keep = executed(jobs, runs, kind)
     objects = [jobs[i].oid for i in keep]
     rhos = [pooled_spearman([a[i]["critical_mass"] for i in keep],
                             [b[i]["critical_mass"] for i in keep], objects)
@@ -78,8 +84,8 @@ def between(jobs: list[Job], runs: list[list[dict]], kind: str) -> float | None:
 
 
 def spread(jobs: list[Job], runs: list[list[dict]], kind: str) -> float | None:
-    """The median over ``kind``'s validity grasps of the standard deviation of their masses."""
-    keep = [i for i, j in enumerate(jobs) if j.kind == kind and j.group == "validity"]
+    """The median over the ``executed`` grasps of the standard deviation of their masses (kg)."""
+    keep = executed(jobs, runs, kind)
     if not keep:
         return None
     return float(np.median([np.std([run[i]["critical_mass"] for run in runs]) for i in keep]))

@@ -36,3 +36,14 @@ def test_the_median_results_take_each_grasps_median_run_whole(tool):
             [{"critical_mass": 0.3, "failure": "spin"}, {"critical_mass": 0.2, "failure": "b"}],
             [{"critical_mass": 0.4, "failure": "tilt"}, {"critical_mass": 0.3, "failure": "c"}]]
     assert tool.median_results(runs) == [runs[2][0], runs[1][1]]
+
+
+def test_between_and_spread_take_the_grasps_executed_in_every_run(tool):
+    jobs = [job("a"), job("b"), job("c"), job("d")]
+    runs = [[{"critical_mass": m, "feasible": f} for m, f in zip(masses, feasible)]
+            for masses, feasible in (([0.1, 0.2, 0.3, 0.0], [True] * 3 + [False]),
+                                     ([0.1, 0.3, 0.2, 0.9], [True] * 4))]
+    assert tool.executed(jobs, runs, "sphere") == [0, 1, 2]
+    assert tool.between(jobs, runs, "sphere") == pytest.approx(0.5)
+    assert tool.spread(jobs, runs, "sphere") == pytest.approx(0.05)
+    assert tool.between(jobs, runs, "cylinder") is None and tool.spread(jobs, runs, "cylinder") is None
