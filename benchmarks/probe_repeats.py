@@ -135,8 +135,8 @@ def main() -> None:
         rho = [pooled_spearman(*validity(jobs, res, kind)) for res in (first, middle)]
         masses = "  ".join(f"{stats['first'][kind][n] or 0:6.3f}/{stats['median'][kind][n] or 0:.3f}"
                            for n in NAMES)
-        sd = spread(jobs, runs, kind)
-        print(f"{kind:18} {_number(rho[0])}/{_number(rho[1])} {_number(between(jobs, runs, kind)):>8} "
+        sd, alike = spread(jobs, runs, kind), between(jobs, runs, kind)
+        print(f"{kind:18} {_number(rho[0])}/{_number(rho[1])} {_number(alike):>8} "
               f"{'   -' if sd is None else f'{sd:6.3f}'}  {masses}")
     for first_row, median_row in zip(stats["first"]["fig10"], stats["median"]["fig10"]):
         print(f"Fig. 10 box {first_row['index']}: " + ", ".join(
@@ -144,10 +144,11 @@ def main() -> None:
             f"{median_row[span]['critical_mass']:.3f} kg" for span in ("short", "long")))
     for name, m in stats.items():
         c = m["claims"]
-        print(f"claims, {name} run: Fig. 10 {c['fig10']['longer_holds_more']} of {c['fig10']['boxes']}"
-              f" (S agrees {c['fig10']['S_agrees']}); rho >= {c['spearman']['threshold']} on "
-              f"{c['spearman']['met']}; network on {c['network']['met']}"
-              f" (within resolution: {c['network']['within_resolution']})")
+        print(f"claims, {name} run: Fig. 10 {c['fig10']['longer_holds_more']} of "
+              f"{c['fig10']['boxes']} (S agrees {c['fig10']['S_agrees']}); "
+              f"rho >= {c['spearman']['threshold']} on {c['spearman']['met']}; "
+              f"network on {c['network']['met']} "
+              f"(within resolution: {c['network']['within_resolution']})")
 
 
 if __name__ == "__main__":

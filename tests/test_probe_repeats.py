@@ -25,7 +25,8 @@ def test_jittered_moves_only_the_contacts_and_by_the_distance(tool):
     moved = tool.jittered(jobs, 1e-6, np.random.default_rng(0))
     for before, after in zip(jobs, moved):
         for field in ("p1", "p2"):
-            assert np.linalg.norm(getattr(after, field) - getattr(before, field)) == pytest.approx(1e-6)
+            step = getattr(after, field) - getattr(before, field)
+            assert np.linalg.norm(step) == pytest.approx(1e-6)
         assert (after.name, after.S, after.angles) == (before.name, before.S, before.angles)
         np.testing.assert_array_equal(after.o1, before.o1)
     assert not np.array_equal(moved[0].p1, moved[1].p1)  # each grasp its own draw
@@ -46,4 +47,5 @@ def test_between_and_spread_take_the_grasps_executed_in_every_run(tool):
     assert tool.executed(jobs, runs, "sphere") == [0, 1, 2]
     assert tool.between(jobs, runs, "sphere") == pytest.approx(0.5)
     assert tool.spread(jobs, runs, "sphere") == pytest.approx(0.05)
-    assert tool.between(jobs, runs, "cylinder") is None and tool.spread(jobs, runs, "cylinder") is None
+    assert tool.between(jobs, runs, "cylinder") is None
+    assert tool.spread(jobs, runs, "cylinder") is None
