@@ -10,8 +10,8 @@ contacts of every grasp move by ``--jitter-um`` in random directions (seeded fro
 far below anything a hand could place. One ``critical-mass`` answer moves with a nanometre (the
 README), and this probe says how much that matters to the stage's figures. Per shape it prints:
 
-* ``rho``: rho(S, critical mass) over the validity grasps (``experiments.pooled_spearman``, as
-  the stage pools them), of the first run (the stage's ``spearman``) and of the median run;
+* ``rho``: rho(S, critical mass) over the validity grasps, the stage's ``spearman``, of the first
+  run and of the median run;
 * ``between``: the median over pairs of runs of rho between their critical masses (how alike a
   micrometre leaves the ranking of the validity grasps), and ``sd``: the median over those
   grasps of the standard deviation of a grasp's critical masses (kg), both over the validity
@@ -59,13 +59,6 @@ def median_results(runs: list[list[dict]]) -> list[dict]:
             for run_results in zip(*runs)]
 
 
-def validity(jobs: list[Job], results: list[dict], kind: str) -> tuple[list, list, list]:
-    """S, critical masses and object ids of ``kind``'s validity grasps the Panda executed."""
-    rows = [(j.S, r["critical_mass"], j.oid) for j, r in zip(jobs, results)
-            if j.kind == kind and j.group == "validity" and r["feasible"]]
-    return tuple(map(list, zip(*rows))) if rows else ([], [], [])
-
-
 def executed(jobs: list[Job], runs: list[list[dict]], kind: str) -> list[int]:
     """The indices of ``kind``'s validity grasps the Panda executed in every run."""
     return [i for i, j in enumerate(jobs) if j.kind == kind and j.group == "validity"
@@ -93,6 +86,11 @@ def spread(jobs: list[Job], runs: list[list[dict]], kind: str) -> float | None:
 
 def _number(value: float | None, digits: int = 3) -> str:
     return "   -  " if value is None else f"{value:+.{digits}f}"
+
+
+def _kg(value: float | None) -> str:
+    """A median critical mass, or "-" where the shape has no such grasp (no network model)."""
+    return "-" if value is None else f"{value:.3f}"
 
 
 def main() -> None:
@@ -132,8 +130,8 @@ def main() -> None:
     for kind in KINDS:
         if kind not in stats["first"]:
             continue
-        rho = [pooled_spearman(*validity(jobs, res, kind)) for res in (first, middle)]
-        masses = "  ".join(f"{stats['first'][kind][n] or 0:6.3f}/{stats['median'][kind][n] or 0:.3f}"
+        rho = [stats[run][kind]["spearman"] for run in ("first", "median")]
+        masses = "  ".join(f"{_kg(stats['first'][kind][n]):>6}/{_kg(stats['median'][kind][n])}"
                            for n in NAMES)
         sd, alike = spread(jobs, runs, kind), between(jobs, runs, kind)
         print(f"{kind:18} {_number(rho[0])}/{_number(rho[1])} {_number(alike):>8} "
