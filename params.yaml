@@ -153,6 +153,10 @@ simulate:
   approach_angles: 7           # the fan tried (from straight above outwards) until a grasp is feasible
   mass_bounds: [0.0, 2.0]      # kg, bisection bracket of the ball's mass
   tolerance: 0.02              # kg
+  repeats: 1                   # bisections per grasp: with more, the contacts move by jitter_um in all but
+                               # the first, and every figure takes each grasp's median run (README,
+                               # "The measurement's precision"; 5 takes about 2.5 times the stage's time)
+  jitter_um: 1.0               # micrometres (at most 1000)
   n_jobs: 2
   time_step: 0.004166666666666667   # s (1/240)
   robot_offset: [-0.5, 0.0]    # m, the Panda's base from the object's centre of mass

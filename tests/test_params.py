@@ -92,6 +92,9 @@ def _with(key: str, value) -> dict:
     ("speed.source", "bogus", "speed.source must be one of sampled, stitched, got 'bogus'"),
     ("train.cloud_source", ["stitched"], "train.cloud_source must be one of sampled, stitched"),
     ("simulate.literal_measure", "yes", "simulate.literal_measure must be true or false, got 'yes'"),
+    ("simulate.repeats", 0, "simulate.repeats must be an integer >= 1, got 0"),
+    ("simulate.jitter_um", 0, "simulate.jitter_um must be a number > 0 and <= 1000"),
+    ("simulate.jitter_um", 5000, "simulate.jitter_um must be a number > 0 and <= 1000"),
 ])
 def test_a_value_the_stages_read_unchecked_is_checked_when_read(tmp_path, key, value, problem):
     path = tmp_path / "params.yaml"

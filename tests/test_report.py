@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from stablegrasp.errors import InputError
 from stablegrasp.report import build_report, fmt
 from stablegrasp.shapes import KINDS
 
@@ -84,6 +85,30 @@ def test_literal_measure_has_its_column_when_taken(tmp_path):
     assert "| sphere | – | – | – | – | 0.63 | 0.41 to 0.79 | – | 0.58 | – |" in text
 
 
+def test_repeated_runs_are_said_and_get_their_columns(tmp_path):
+    metrics, figures = _stage_metrics(tmp_path)
+    report = tmp_path / "out" / "report.md"
+    build_report(metrics, figures, {}, report, tmp_path / "out" / "metrics.json",
+                 tmp_path / "none.json")
+    assert "bisected" not in report.read_text() and "between runs" not in report.read_text()
+    sim = json.loads((metrics / "simulate.json").read_text())
+    sim["runs"] = {"repeats": 5, "jitter": 1e-6}
+    sim["sphere"].update(spearman_between_runs=0.98, critical_mass_sd=0.008)
+    (metrics / "simulate.json").write_text(json.dumps(sim))
+    build_report(metrics, figures, {}, report, tmp_path / "out" / "metrics.json",
+                 tmp_path / "none.json")
+    text = report.read_text()
+    assert "Every grasp was bisected 5 times (`simulate.repeats`)" in text
+    assert "moved by 1 um in random directions" in text
+    assert "| Spearman between runs | sd over runs (kg) |" in text
+    assert "| 0.98 | 0.008 |" in text
+    sim["runs"]["repeats"] = "five"
+    (metrics / "simulate.json").write_text(json.dumps(sim))
+    with pytest.raises(InputError, match=r"simulate\.json: runs\.repeats must be a number"):
+        build_report(metrics, figures, {}, report, tmp_path / "out" / "metrics.json",
+                     tmp_path / "none.json")
+
+
 def test_ablation_rows_are_compared(tmp_path):
     metrics, figures = _stage_metrics(tmp_path)
     ablations = tmp_path / "ablations.json"
@@ -96,7 +121,6 @@ def test_ablation_rows_are_compared(tmp_path):
 
 
 def test_a_metrics_file_that_is_not_an_object_stops_the_report_and_writes_nothing(tmp_path):
-    from stablegrasp.errors import InputError
 
     metrics, figures = _stage_metrics(tmp_path)
     (metrics / "simulate.json").write_text("[1, 2]\n")
@@ -140,7 +164,6 @@ def _break(key_path, value):
 ])
 def test_a_value_of_the_wrong_kind_stops_the_report_naming_its_file_and_keys(
         tmp_path, key_path, value, message):
-    from stablegrasp.errors import InputError
 
     metrics, figures = _stage_metrics(tmp_path)
     _break(key_path, value)(metrics)
@@ -157,7 +180,6 @@ def test_a_value_of_the_wrong_kind_stops_the_report_naming_its_file_and_keys(
     ([{"name": "a", "commit": 5}], r"experiments\.0\.commit must be a string"),
 ])
 def test_a_broken_ablations_file_stops_the_report_naming_it(tmp_path, rows, message):
-    from stablegrasp.errors import InputError
 
     metrics, figures = _stage_metrics(tmp_path)
     ablations = tmp_path / "ablations.json"

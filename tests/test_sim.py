@@ -430,6 +430,61 @@ def test_moved_contacts_move_each_by_the_distance_in_its_own_seeded_direction():
     assert np.linalg.norm((m1 - c1) - (m2 - c2)) > 1e-7  # not one shift of the whole grasp
 
 
+def _validity_job(name: str, oid: str = "sphere_001"):
+    from stablegrasp.sim.experiments import Job
+
+    normal = np.array([1.0, 0.0, 0.0])
+    return Job("validity", "sphere", name, oid, 0, np.array([0.02, 0.0, 0.03]), normal,
+               np.array([-0.02, 0.0, 0.03]), -normal, (np.pi / 2,), 0.03, 50.0, 0.1)
+
+
+def test_jittered_moves_only_the_contacts_and_by_the_distance():
+    from stablegrasp.sim.experiments import jittered
+
+    jobs = [_validity_job("a"), _validity_job("b")]
+    moved = jittered(jobs, 1e-6, np.random.default_rng(0))
+    for before, after in zip(jobs, moved):
+        for field in ("p1", "p2"):
+            step = getattr(after, field) - getattr(before, field)
+            assert np.linalg.norm(step) == pytest.approx(1e-6)
+        assert (after.name, after.S, after.angles) == (before.name, before.S, before.angles)
+        np.testing.assert_array_equal(after.o1, before.o1)
+    assert not np.array_equal(moved[0].p1, moved[1].p1)  # each grasp its own draw
+
+
+def test_the_median_results_take_each_grasps_median_run_whole_with_every_runs_mass():
+    from stablegrasp.sim.experiments import median_results
+
+    runs = [[{"critical_mass": 0.5, "failure": "slip", "feasible": True},
+             {"critical_mass": 0.1, "failure": "a", "feasible": True}],
+            [{"critical_mass": 0.3, "failure": "spin", "feasible": True},
+             {"critical_mass": 0.2, "failure": "b", "feasible": False}],
+            [{"critical_mass": 0.4, "failure": "tilt", "feasible": True},
+             {"critical_mass": 0.3, "failure": "c", "feasible": True}]]
+    merged = median_results(runs)
+    assert merged[0] == {**runs[2][0], "critical_masses": [0.5, 0.3, 0.4],
+                         "executed_in_every_run": True}
+    assert merged[1] == {**runs[1][1], "critical_masses": [0.1, 0.2, 0.3],
+                         "executed_in_every_run": False}
+    assert median_results(runs[:1])[0]["critical_masses"] == [0.5]
+
+
+def test_between_runs_takes_the_validity_grasps_executed_in_every_run():
+    from stablegrasp.sim.experiments import between_runs
+
+    jobs = [_validity_job(name) for name in "abcd"]
+    masses = ([0.1, 0.1], [0.2, 0.3], [0.3, 0.2], [0.0, 0.9])
+    rows = [(j, {"critical_masses": list(m), "executed_in_every_run": k < 3})
+            for k, (j, m) in enumerate(zip(jobs, masses))]
+    rho, sd = between_runs(rows)
+    assert rho == pytest.approx(0.5) and sd == pytest.approx(0.05)
+    # the fourth grasp, not executed in every run, would have moved both
+    assert between_runs([(j, {**r, "executed_in_every_run": True}) for j, r in rows]) != (rho, sd)
+    assert between_runs([(j, {**r, "critical_masses": r["critical_masses"][:1]})
+                         for j, r in rows]) == (None, None)
+    assert between_runs([(j, {**r, "executed_in_every_run": False}) for j, r in rows]) == (None, None)
+
+
 def test_pad_offsets_are_from_c1_then_c2_whichever_way_the_hand_closed():
     c1, c2 = np.array([0.02, 0.0, 0.03]), np.array([-0.02, 0.0, 0.03])
     near_c1, near_c2 = [0.02, 0.003, 0.03], [-0.02, 0.0, 0.0345]
@@ -664,7 +719,7 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     params = load_params()
     params["simulate"].update(objects_per_shape=1, validity_grasps=3, zero_grasps=1,
                               mass_bounds=[0.0, 1.0], tolerance=0.25, approach_angles=3,
-                              literal_measure=True)
+                              literal_measure=True, repeats=2)
     texts = []
     for run in ("a", "b"):
         paths = experiments.Paths.under(write_dataset(tmp_path / run))
@@ -676,6 +731,10 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
         assert len(rows) == 4 + 3 + 1 + 2
         # the paper's literal measure, asked for, is taken of the validity pairs and only of them
         assert all((row["literal"] != "") == (row["group"] == "validity") for row in rows)
+        # two runs of every grasp, the row's critical mass the median (the lower) one's
+        for row in rows:
+            masses = [float(m) for m in row["critical_masses"].split()]
+            assert len(masses) == 2 and float(row["critical_mass"]) == pytest.approx(min(masses))
     assert texts[0] == texts[1]
     entry = metrics["rectangular_prism"]
     assert entry["network"] > 0 and entry["analytic_best"] is not None
@@ -692,6 +751,9 @@ def test_stage_writes_metrics_deterministically(tmp_path, monkeypatch):
     assert all(metrics["fig10"][0][span]["failure"] in (None, *FAILURES) for span in ("short", "long"))
     assert metrics["fig10"][0]["long"]["spin_inertia"] > 0
     assert len(metrics["fig10"][0]["long"]["pad_point_counts"]) == 2
+    assert len(metrics["fig10"][0]["long"]["critical_masses"]) == 2
+    assert metrics["runs"] == {"repeats": 2, "jitter": 1e-6}
+    assert {"spearman_between_runs", "critical_mass_sd"} <= set(entry)
 
 
 def test_stage_takes_no_literal_measure_when_the_flag_is_absent(tmp_path, monkeypatch):

@@ -20,8 +20,6 @@ from stablegrasp.errors import EXIT_BAD_INPUT, InputError, about
 
 #: The exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
 EXIT_INTERRUPTED = 130
-#: The largest ``critical-mass --jitter-um``: 1 mm, already a move a hand could make.
-MAX_JITTER_UM = 1000.0
 
 app = typer.Typer(
     add_completion=False,
@@ -142,8 +140,9 @@ def critical_mass(
     repeats: int = typer.Option(1, "--repeats", min=1, help="Bisect this many times, the grasp "
                                 "as given and then with its contacts moved by --jitter-um, and "
                                 "report the median run with every run's critical mass."),
-    jitter_um: float = typer.Option(1.0, "--jitter-um", help="How far each contact moves, in "
-                                    "micrometres, in the runs after the first (--repeats)."),
+    jitter_um: Optional[float] = typer.Option(None, "--jitter-um", help="How far each contact "
+                                              "moves, in micrometres, in the runs after the first "
+                                              "(--repeats; default: simulate.jitter_um)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Critical ball mass of one grasp on MESH, in pybullet with a Franka Panda.
@@ -158,11 +157,12 @@ def critical_mass(
 
     The answer is deterministic but moves with a nanometre of the contacts, often by a bisection
     step or two: --repeats 5 bisects four more times with the contacts moved by a micrometre
-    (seeded from base.seed) and reports the median run, its spread as critical_masses."""
+    (seeded from base.seed) and reports the median run, its spread as critical_masses, as the
+    simulate stage does for its grasps with simulate.repeats."""
     import numpy as np
 
     from stablegrasp.grasp import approach_angles
-    from stablegrasp.params import load_params, rng
+    from stablegrasp.params import JITTER_UM, MAX_JITTER_UM, load_params, rng
     from stablegrasp.sim.critical_mass import median_run, repeated_critical_masses
     from stablegrasp.sim.experiments import stage_counts
     from stablegrasp.sim.inputs import (check_grasp_on_mesh, load_grasp, load_mesh, object_mass,
@@ -172,7 +172,7 @@ def critical_mass(
 
     with silenced(2):  # pybullet's import prints its build time on stderr
         import pybullet  # noqa: F401
-    if not 0.0 < jitter_um <= MAX_JITTER_UM:
+    if jitter_um is not None and not 0.0 < jitter_um <= MAX_JITTER_UM:
         raise InputError("--jitter-um", f"must be a distance in micrometres above 0 and at most "
                                         f"{MAX_JITTER_UM:g}, got {jitter_um}")
     shape = load_mesh(mesh)
@@ -185,6 +185,8 @@ def critical_mass(
     with about(mesh):
         body = SimObject.from_mesh(shape, weight)
     config = SimConfig.from_params(params)
+    if jitter_um is None:  # checked by load_params
+        jitter_um = float((params.get("simulate") or {}).get("jitter_um", JITTER_UM))
     runs = repeated_critical_masses(body, the_grasp, config, repeats, jitter_um * 1e-6,
                                     rng(int(params["base"]["seed"]), "critical-mass", "repeats"))
     masses = [run.critical_mass for run in runs]

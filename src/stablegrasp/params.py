@@ -67,6 +67,10 @@ def _number(least: float, most: float | None = None, above: bool = False,
     return Rule("number", least, most, above, below)
 
 
+#: How far (micrometres) a repeated bisection moves each contact (``simulate.jitter_um``,
+#: ``critical-mass --jitter-um``) by default, and at most: 1 mm is already a move a hand makes.
+JITTER_UM, MAX_JITTER_UM = 1.0, 1000.0
+
 _FLAG, _TEXT = Rule("flag"), Rule("text")
 _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(0, 1)
 
@@ -157,6 +161,8 @@ RULES: dict[str, Rule] = {
     "evaluate.rule_distance": _POSITIVE,
     "evaluate.rule_angle_deg": _number(0, 180, above=True),
     "simulate.literal_measure": _FLAG,
+    "simulate.repeats": _count(1),
+    "simulate.jitter_um": _number(0, MAX_JITTER_UM, above=True),
     "speed.literal_pairs": _count(1),
 }
 

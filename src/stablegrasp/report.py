@@ -256,9 +256,23 @@ def claims_lines(claims: Metrics) -> list[str]:
             f"of it on {len(near)} ({_shapes(near)}).", ""]
 
 
+def runs_lines(sim: Metrics) -> list[str]:
+    """How many times the simulate stage bisected each grasp (``simulate.repeats``), when more
+    than once."""
+    repeats, jitter = (_number(sim, "runs", key) for key in ("repeats", "jitter"))
+    if repeats is None or repeats < 2:
+        return []
+    return [f"Every grasp was bisected {fmt(repeats)} times (`simulate.repeats`), the first as "
+            f"planned and each other with both contacts moved by "
+            f"{fmt(None if jitter is None else jitter * 1e6)} um in random directions; every "
+            "figure below is of each grasp's median run, and the table gives how alike the runs "
+            "rank the validity grasps and how far one grasp's critical mass spreads over them.", ""]
+
+
 def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     sim = m.get("simulate", {})
     out = ["## The physics: critical ball mass in pybullet", ""]
+    out += runs_lines(sim)
     out += claims_lines(sim.get("claims", {}))
     if sim.get("claims"):
         out += ["How far the claims hang on the knock's aim (`simulate.aim_along_axis`, "
@@ -270,10 +284,14 @@ def physics_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
                "spearman_gripped": "Spearman S at the pads",
                "spearman_knock": "Spearman knock capacity",
                "spearman_knock_gripped": "Spearman knock capacity at the pads",
-               "spearman_hang": "Spearman centre of mass below the line"}
+               "spearman_hang": "Spearman centre of mass below the line",
+               "spearman_between_runs": "Spearman between runs",
+               "critical_mass_sd": "sd over runs (kg)"}
     literal = any(_get(sim, k, "spearman_literal") is not None for k in KINDS)
     if not literal:  # simulate.literal_measure off (the default): the column would be empty
         del columns["spearman_literal"]
+    if all(_get(sim, k, "critical_mass_sd") is None for k in KINDS):  # one run (the default)
+        del columns["spearman_between_runs"], columns["critical_mass_sd"]
     out += ["Median critical ball mass (kg) over the simulated test objects of each shape, by "
             "grasp, and Spearman's rank correlation of S (and of the Ferrari-Canny epsilon"
             + (" and the paper's literal measure" if literal else

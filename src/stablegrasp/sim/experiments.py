@@ -46,6 +46,16 @@ and Fig. 10 of the paper.
 * **The issue's claims** checked on these figures (``claims``): Fig. 10's ordering, rho at least
   ``SPEARMAN_CLAIM`` on every shape, the network at ``NETWORK_CLAIM`` of the analytic best and
   above the intuitive grasp, with the bisection's resolution (``critical_mass.resolution``).
+* **Repeats.** One critical mass moves with a nanometre of the contacts (``critical_mass``).
+  With ``repeats`` above 1 every grasp is bisected that many times, the first as planned and
+  each other with both contacts moved by ``jitter_um`` micrometres in random directions
+  (``critical_mass.moved_contacts``, seeded by ``rng(seed, "simulate", "repeats")``), and
+  every figure is taken of each grasp's median run (``critical_mass.median_run``), whole: how
+  it gave way, where the pads held. Beside rho, per shape, how alike the runs rank the
+  validity grasps (``spearman_between_runs``: the median over pairs of runs of rho between
+  their critical masses) and a validity grasp's spread (``critical_mass_sd``: the median of
+  its standard deviation over the runs, kg), both over the validity grasps the Panda executed
+  in every run, and null with one run. S and epsilon stay the planned pair's.
 * Every bisection, and the literal measure of every validity pair when taken, runs in a
   joblib worker (``n_jobs``), results in input order, so the output is the same for any
   number of workers.
@@ -56,18 +66,19 @@ and Fig. 10 of the paper.
 "spearman_knock", "spearman_knock_gripped", "spearman_hang", "spearman_spin_inertia",
 "validity_grasps", "validity_on_objects", "validity_failures": {"slip", "spin", "tilt": count},
 "infeasible", "zero_grasps", "validity_held", "zero_held", "validity_critical_mass",
-"zero_critical_mass", "spearman_with_zero", ...},
+"zero_critical_mass", "spearman_with_zero", "spearman_between_runs", "critical_mass_sd", ...},
 "fig10": [{"index", "size", "short": {...}, "long": {...}, "paper": {...}}],
-"claims": {"resolution", "fig10", "spearman", "network"}}`` (``claims``); figures under
-``reports/figures/simulate/`` (with ``grasps.csv``: every simulated grasp, its S, epsilon and
-literal measure, its critical mass and how the grasp gave way, and where its pads held and at
-how many contact points each).
+"runs": {"repeats", "jitter": m}, "claims": {"resolution", "fig10", "spearman", "network"}}``
+(``claims``); figures under ``reports/figures/simulate/`` (with ``grasps.csv``: every simulated
+grasp, its S, epsilon and literal measure, its critical mass and how the grasp gave way, where
+its pads held and at how many contact points each, and every run's critical mass).
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import itertools
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -83,10 +94,11 @@ from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
                                 read_split)
-from stablegrasp.params import PARAMS_NAME, checked_count, rng
+from stablegrasp.params import JITTER_UM, PARAMS_NAME, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
-from stablegrasp.sim.critical_mass import CriticalMass, critical_mass, resolution
+from stablegrasp.sim.critical_mass import (CriticalMass, critical_mass, median_run,
+                                           moved_contacts, resolution)
 from stablegrasp.sim.inputs import load_mesh
 from stablegrasp.sim.scene import SimConfig, SimObject, box_mesh
 from stablegrasp.sim.trial import choose_approach, first_feasible, run_trial
@@ -176,6 +188,54 @@ def run_jobs(jobs: list[Job], objects: list[SimObject], config: SimConfig, n_job
     """Bisect every job in parallel; results in ``jobs`` order."""
     calls = (delayed(simulate_grasp)(objects[j.obj], j.p1, j.p2, j.angles, config) for j in jobs)
     return in_parallel(calls, len(jobs), "simulate", n_jobs)
+
+
+def jittered(jobs: list[Job], distance: float, gen: np.random.Generator) -> list[Job]:
+    """``jobs`` with both contacts of each moved by ``distance`` (m) in random directions of
+    ``gen`` (``critical_mass.moved_contacts``), one draw per job in order."""
+    return [replace(job, **dict(zip(("p1", "p2"), moved_contacts(job.p1, job.p2, distance, gen))))
+            for job in jobs]
+
+
+def repeated_runs(builder: "_Builder", jobs: list[Job], config: SimConfig, n_jobs: int,
+                  repeats: int, distance: float, gen: np.random.Generator
+                  ) -> list[list[dict[str, Any]]]:
+    """``repeats`` runs of ``jobs`` on ``builder``'s objects, the first as planned and each
+    other :func:`jittered` by ``distance`` (m) of ``gen``, all bisected in one parallel pass;
+    per run the results in ``jobs`` order, with their :func:`add_measures` (those of the
+    contacts that run planned)."""
+    plans = [jobs] + [jittered(jobs, distance, gen) for _ in range(repeats - 1)]
+    results = run_jobs([j for plan in plans for j in plan], builder.objects, config, n_jobs)
+    n = len(jobs)
+    return [add_measures(builder, plan, results[k * n:(k + 1) * n]) for k, plan in enumerate(plans)]
+
+
+def median_results(runs: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Per grasp, its median run's result (``critical_mass.median_run``, taken whole) of the
+    ``runs`` (each in the same grasp order), with ``critical_masses``: every run's, the first
+    as planned, and ``executed_in_every_run``: whether the Panda could execute it in each."""
+    merged = []
+    for per_run in zip(*runs):
+        masses = [r["critical_mass"] for r in per_run]
+        merged.append({**per_run[median_run(masses)], "critical_masses": masses,
+                       "executed_in_every_run": all(r["feasible"] for r in per_run)})
+    return merged
+
+
+def between_runs(rows: list[tuple[Job, dict[str, Any]]]) -> tuple[float | None, float | None]:
+    """Of the validity grasps of ``rows`` (jobs and :func:`median_results`) that the Panda
+    executed in every run: the median over pairs of runs of the pooled rho between their
+    critical masses, and the median of a grasp's standard deviation over the runs (kg); both
+    None with one run or no such grasp."""
+    kept = [(j, r) for j, r in rows if j.group == "validity" and r["executed_in_every_run"]]
+    if not kept or len(kept[0][1]["critical_masses"]) < 2:
+        return None, None
+    masses = np.array([r["critical_masses"] for _, r in kept])  # (grasps, runs)
+    objects = [j.oid for j, _ in kept]
+    rhos = [pooled_spearman(list(masses[:, a]), list(masses[:, b]), objects)
+            for a, b in itertools.combinations(range(masses.shape[1]), 2)]
+    rhos = [r for r in rhos if r is not None]
+    return (float(np.median(rhos)) if rhos else None), float(np.median(masses.std(axis=1)))
 
 
 def literal_measures(jobs: list[Job], objects: list[SimObject], stability, n_jobs: int) -> list[Job]:
@@ -543,6 +603,7 @@ def summarise(jobs: list[Job], results: list[dict[str, Any]], seed: int) -> dict
         for group, pairs in (("validity", valid), ("zero", zero)):
             entry[f"{group}_held"] = (sum(r["held"] for _, r in pairs) / len(pairs)) if pairs else None
             entry[f"{group}_critical_mass"] = _median([r["critical_mass"] for _, r in pairs])
+        entry["spearman_between_runs"], entry["critical_mass_sd"] = between_runs(rows)
         entry["spearman_with_zero"] = pooled_spearman([j.S for j, _ in valid + zero],
                                                       [r["critical_mass"] for _, r in valid + zero],
                                                       [j.oid for j, _ in valid + zero])
@@ -564,7 +625,8 @@ def _fig10_table(jobs: list[Job], results: list[dict[str, Any]]) -> list[dict[st
                                              "epsilon": j.epsilon, "held": r["held"],
                                              "feasible": r["feasible"], "failure": r["failure"],
                                              "spin_inertia": r["spin_inertia"],
-                                             "pad_point_counts": r["pad_point_counts"]}
+                                             "pad_point_counts": r["pad_point_counts"],
+                                             "critical_masses": r["critical_masses"]}
         row["longer_holds_more"] = row["long"]["critical_mass"] > row["short"]["critical_mass"]
         row["S_agrees"] = (row["long"]["S"] > row["short"]["S"]) == row["longer_holds_more"]
         table.append(row)
@@ -606,7 +668,8 @@ def claims(metrics: dict[str, Any], resolution_kg: float) -> dict[str, Any]:
 
 GRASP_COLUMNS = ("group", "kind", "object", "name", "S", "epsilon", "literal", "angle", "feasible",
                  "held", "impacted", "critical_mass", "trials", "failure",
-                 *(c for c, _ in MEASURE_COLUMNS), "p1", "p2", "pad1", "pad2", "pad_point_counts")
+                 *(c for c, _ in MEASURE_COLUMNS), "p1", "p2", "pad1", "pad2", "pad_point_counts",
+                 "critical_masses")
 
 
 def _point(values) -> str:
@@ -620,7 +683,8 @@ def _number(value: float | None) -> str:
 
 def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]]) -> None:
     """Every simulated grasp, one row each (``GRASP_COLUMNS``; the planned contacts and the
-    pads' centres of pressure once held as ``x y z``), atomically."""
+    pads' centres of pressure once held as ``x y z``; the median run's result, then every
+    run's critical mass), atomically."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(GRASP_COLUMNS)
@@ -632,7 +696,8 @@ def write_grasps_csv(path: Path, jobs: list[Job], results: list[dict[str, Any]])
                          r["trials"], r["failure"] or "",
                          *(_number(r[c]) for c, _ in MEASURE_COLUMNS),
                          _point(j.p1), _point(j.p2), _point(pads[0]), _point(pads[1]),
-                         " ".join(map(str, r["pad_point_counts"] or ()))])
+                         " ".join(map(str, r["pad_point_counts"] or ())),
+                         " ".join(f"{m:.6g}" for m in r["critical_masses"])])
     with atomic_path(path, ".csv") as tmp:
         tmp.write_text(buffer.getvalue(), encoding="utf-8")
 
@@ -706,12 +771,15 @@ def add_measures(builder: _Builder, jobs: list[Job], results: list[dict[str, Any
     return results
 
 
-def figures(jobs: list[Job], results: list[dict[str, Any]], seed: int, config: SimConfig
-            ) -> dict[str, Any]:
-    """The stage's metrics of ``results`` (``add_measures``' of ``jobs``): ``summarise``'s
-    shapes, the Fig. 10 table and the issue's ``claims``."""
+def figures(jobs: list[Job], results: list[dict[str, Any]], seed: int, config: SimConfig,
+            jitter: float) -> dict[str, Any]:
+    """The stage's metrics of ``results`` (``median_results`` of ``jobs``' runs, the contacts
+    moved by ``jitter`` m in all but the first): ``summarise``'s shapes, the Fig. 10 table,
+    the runs and the issue's ``claims``."""
     metrics = summarise(jobs, results, seed)
     metrics["fig10"] = _fig10_table(jobs, results)
+    metrics["runs"] = {"repeats": len(results[0]["critical_masses"]) if results else 0,
+                       "jitter": jitter}
     metrics["claims"] = claims(metrics, resolution(config))
     return metrics
 
@@ -720,16 +788,19 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     """Run the stage (see the module docstring); returns the metrics written."""
     from stablegrasp.plots.sim import critical_mass_bars, stability_scatter
 
-    counts = stage_counts(params.get("simulate") or {})
-    literal = (params.get("simulate") or {}).get("literal_measure", False)  # a flag (params.RULES)
+    sim = params.get("simulate") or {}
+    counts = stage_counts(sim)
+    literal = sim.get("literal_measure", False)  # a flag, and the two numbers below (params.RULES)
+    repeats, jitter = int(sim.get("repeats", 1)), float(sim.get("jitter_um", JITTER_UM)) * 1e-6
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = build_jobs(params, paths, config)
     jobs = builder.jobs
     if literal:
         jobs = literal_measures(jobs, builder.objects, builder.stability, counts["n_jobs"])
-    results = add_measures(builder, jobs, run_jobs(jobs, builder.objects, config, counts["n_jobs"]))
-    metrics = figures(jobs, results, seed, config)
+    results = median_results(repeated_runs(builder, jobs, config, counts["n_jobs"], repeats, jitter,
+                                           rng(seed, "simulate", "repeats")))
+    metrics = figures(jobs, results, seed, config, jitter)
     save_json(paths.metrics, metrics)
     paths.figures.mkdir(parents=True, exist_ok=True)
     write_grasps_csv(paths.figures / "grasps.csv", jobs, results)
