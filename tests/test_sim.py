@@ -452,6 +452,29 @@ def test_jittered_moves_only_the_contacts_and_by_the_distance():
     assert not np.array_equal(moved[0].p1, moved[1].p1)  # each grasp its own draw
 
 
+def test_repeated_runs_bisect_every_plan_in_one_pass_the_first_as_planned(monkeypatch):
+    from stablegrasp.sim import experiments
+
+    passes = []
+
+    def run_jobs(jobs, objects, config, n_jobs):
+        passes.append(len(jobs))
+        return [{"name": j.name, "p1": j.p1} for j in jobs]
+
+    monkeypatch.setattr(experiments, "run_jobs", run_jobs)
+    monkeypatch.setattr(experiments, "add_measures", lambda builder, jobs, results: results)
+    jobs = [_validity_job(name) for name in "abc"]
+    builder = SimpleNamespace(objects=[None])
+    runs = experiments.repeated_runs(builder, jobs, SimConfig(), 2, 3, 1e-6, np.random.default_rng(1))
+    assert passes == [9] and len(runs) == 3
+    for k, run in enumerate(runs):
+        assert [r["name"] for r in run] == ["a", "b", "c"]
+        for job, r in zip(jobs, run):
+            moved = np.linalg.norm(r["p1"] - job.p1)
+            assert moved == 0 if k == 0 else moved == pytest.approx(1e-6)
+    assert not np.array_equal(runs[1][0]["p1"], runs[2][0]["p1"])  # each run its own draws
+
+
 def test_the_median_results_take_each_grasps_median_run_whole_with_every_runs_mass():
     from stablegrasp.sim.experiments import median_results
 
