@@ -225,8 +225,8 @@ def median_results(runs: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
 def between_runs(rows: list[tuple[Job, dict[str, Any]]]) -> tuple[float | None, float | None]:
     """Of the validity grasps of ``rows`` (jobs and :func:`median_results`) that the Panda
     executed in every run: the median over pairs of runs of the pooled rho between their
-    critical masses, and the median of a grasp's standard deviation over the runs (kg); both
-    None with one run or no such grasp."""
+    critical masses, and the median of a grasp's standard deviation over the runs (kg, NumPy's
+    population one); both None with one run or no such grasp."""
     kept = [(j, r) for j, r in rows if j.group == "validity" and r["executed_in_every_run"]]
     if not kept or len(kept[0][1]["critical_masses"]) < 2:
         return None, None
