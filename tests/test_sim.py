@@ -409,8 +409,11 @@ def test_cli_repeats_report_the_median_run_and_every_run(tmp_path, capsys):
     assert len(masses) == 3 and masses[0] == single["critical_mass"]  # the first: as given
     assert out["critical_mass"] == sorted(masses)[1] and out["jitter"] == 1e-6
     assert "critical_masses" not in single
-    assert main([*argv[:-3], "--repeats", "2"]) == 0
-    assert "the median of 2 runs" in capsys.readouterr().out
+    assert main([*argv[:-3], "--repeats", "2", "--jitter-um", "100"]) == 0
+    text = capsys.readouterr().out
+    assert "the median of 2 runs" in text and "moved by 100 um" in text
+    assert main([*argv, "--repeats", "2", "--jitter-um", "100"]) == 0
+    assert json.loads(capsys.readouterr().out)["jitter"] == 1e-4  # not 9.999999999999999e-05
 
 
 def test_the_median_run_is_one_that_happened():

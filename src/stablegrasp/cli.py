@@ -187,14 +187,15 @@ def critical_mass(
     config = SimConfig.from_params(params)
     if jitter_um is None:  # checked by load_params
         jitter_um = float((params.get("simulate") or {}).get("jitter_um", JITTER_UM))
-    runs = repeated_critical_masses(body, the_grasp, config, repeats, jitter_um * 1e-6,
+    jitter = jitter_um / 1e6  # m (100 um is 1e-4 m, where * 1e-6 gives 9.999999999999999e-05)
+    runs = repeated_critical_masses(body, the_grasp, config, repeats, jitter,
                                     rng(int(params["base"]["seed"]), "critical-mass", "repeats"))
     masses = [run.critical_mass for run in runs]
     result = runs[median_run(masses)].translated(-shift)
     payload = {**result.to_json(), "object_mass": weight, "table_shift": shift.tolist()}
     spread = ""
     if repeats > 1:
-        payload.update(critical_masses=masses, jitter=jitter_um * 1e-6)
+        payload.update(critical_masses=masses, jitter=jitter)
         spread = (f", the median of {repeats} runs ({min(masses):.3f} to {max(masses):.3f} kg; "
                   f"the contacts moved by {jitter_um:g} um in all but the first)")
     held = "yes" if result.held else "no"

@@ -791,7 +791,7 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
     sim = params.get("simulate") or {}
     counts = stage_counts(sim)
     literal = sim.get("literal_measure", False)  # a flag, and the two numbers below (params.RULES)
-    repeats, jitter = int(sim.get("repeats", 1)), float(sim.get("jitter_um", JITTER_UM)) * 1e-6
+    repeats, jitter = int(sim.get("repeats", 1)), float(sim.get("jitter_um", JITTER_UM)) / 1e6  # m
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = build_jobs(params, paths, config)
