@@ -162,9 +162,9 @@ def critical_mass(
     import numpy as np
 
     from stablegrasp.grasp import approach_angles
-    from stablegrasp.params import JITTER_UM, MAX_JITTER_UM, load_params, rng
+    from stablegrasp.params import RULES, check_value, load_params, rng
     from stablegrasp.sim.critical_mass import median_run, repeated_critical_masses
-    from stablegrasp.sim.experiments import stage_counts
+    from stablegrasp.sim.experiments import repeat_jitter, stage_counts
     from stablegrasp.sim.inputs import (check_grasp_on_mesh, load_grasp, load_mesh, object_mass,
                                         place_on_table)
     from stablegrasp.sim.scene import SimConfig, SimObject, silenced
@@ -172,9 +172,8 @@ def critical_mass(
 
     with silenced(2):  # pybullet's import prints its build time on stderr
         import pybullet  # noqa: F401
-    if jitter_um is not None and not 0.0 < jitter_um <= MAX_JITTER_UM:
-        raise InputError("--jitter-um", f"must be a distance in micrometres above 0 and at most "
-                                        f"{MAX_JITTER_UM:g}, got {jitter_um}")
+    if jitter_um is not None:  # the bounds of simulate.jitter_um
+        check_value("--jitter-um", jitter_um, RULES["simulate.jitter_um"], "critical-mass")
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
     check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
@@ -185,9 +184,7 @@ def critical_mass(
     with about(mesh):
         body = SimObject.from_mesh(shape, weight)
     config = SimConfig.from_params(params)
-    if jitter_um is None:  # checked by load_params
-        jitter_um = float((params.get("simulate") or {}).get("jitter_um", JITTER_UM))
-    jitter = jitter_um / 1e6  # m (100 um is 1e-4 m, where * 1e-6 gives 9.999999999999999e-05)
+    jitter = repeat_jitter(params.get("simulate") or {}, jitter_um)  # m
     runs = repeated_critical_masses(body, the_grasp, config, repeats, jitter,
                                     rng(int(params["base"]["seed"]), "critical-mass", "repeats"))
     masses = [run.critical_mass for run in runs]
@@ -197,7 +194,7 @@ def critical_mass(
     if repeats > 1:
         payload.update(critical_masses=masses, jitter=jitter)
         spread = (f", the median of {repeats} runs ({min(masses):.3f} to {max(masses):.3f} kg; "
-                  f"the contacts moved by {jitter_um:g} um in all but the first)")
+                  f"the contacts moved by {jitter * 1e6:g} um in all but the first)")
     held = "yes" if result.held else "no"
     if not result.feasible:
         fan = approach_angles(stage_counts(params.get("simulate") or {})["approach_angles"])

@@ -725,6 +725,14 @@ def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
             for name, least in STAGE_COUNTS.items()}
 
 
+def repeat_jitter(sim: dict[str, Any], jitter_um: float | None = None) -> float:
+    """The distance (m) a repeated bisection moves each contact: ``jitter_um`` micrometres, else
+    the ``simulate`` group ``sim``'s ``jitter_um`` (checked by ``params.RULES``; default
+    ``JITTER_UM``). Divided by 1e6, not multiplied by 1e-6: 100 um is then 1e-4 m, not
+    9.999999999999999e-05."""
+    return float(sim.get("jitter_um", JITTER_UM) if jitter_um is None else jitter_um) / 1e6
+
+
 def build_jobs(params: dict[str, Any], paths: Paths, config: SimConfig) -> _Builder:
     """The stage's objects and jobs, in the stage's order: per shape, each test object's four
     grasps, validity and zero pairs, then Fig. 10's boxes (see the module docstring)."""
@@ -790,8 +798,8 @@ def simulate(params: dict[str, Any], paths: Paths) -> dict[str, Any]:
 
     sim = params.get("simulate") or {}
     counts = stage_counts(sim)
-    literal = sim.get("literal_measure", False)  # a flag, and the two numbers below (params.RULES)
-    repeats, jitter = int(sim.get("repeats", 1)), float(sim.get("jitter_um", JITTER_UM)) / 1e6  # m
+    literal = sim.get("literal_measure", False)  # a flag, and repeats a count (params.RULES)
+    repeats, jitter = int(sim.get("repeats", 1)), repeat_jitter(sim)
     seed = int(params["base"]["seed"])
     config = SimConfig.from_params(params)
     builder = build_jobs(params, paths, config)
