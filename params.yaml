@@ -155,7 +155,7 @@ simulate:
   tolerance: 0.02              # kg
   repeats: 1                   # bisections per grasp: with more, the contacts move by jitter_um in all but
                                # the first, and every figure takes each grasp's median run (README,
-                               # "The measurement's precision"; 5 took 11 min on an EPYC, 1 takes 3 to 4)
+                               # "The measurement's precision"; 5 took 11 min on an EPYC, 1 takes about 3)
   jitter_um: 1.0               # micrometres (at most 1000)
   n_jobs: 2
   time_step: 0.004166666666666667   # s (1/240)

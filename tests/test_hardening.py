@@ -545,6 +545,8 @@ def test_every_stage_runs_through_run_stage():
      "params.yaml: simulate.knock_side must be one of away, near, got 'left'"),
     ("simulate", ("objects_per_shape: 8", "objects_per_shape: eight"),
      "params.yaml: simulate.objects_per_shape must be an integer >= 1, got 'eight'"),
+    ("generate", ("ball_radius: 0.015", "ball_radius: -0.015"),  # every stage checks simulate's
+     "params.yaml: simulate.ball_radius must be a number > 0, got -0.015"),
     ("simulate", ("literal_measure: false", "literal_measure: maybe"),
      "params.yaml: simulate.literal_measure must be true or false, got 'maybe'"),
     ("generate", ("n_jobs: 2                    # parallel workers", "n_jobs: two  # parallel workers"),

@@ -13,11 +13,12 @@ import numpy as np
 import pybullet as p
 import pytest
 import trimesh
+import yaml
 
 from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_grasp
 from stablegrasp.cli import main
 from stablegrasp.errors import InputError
-from stablegrasp.params import load_params
+from stablegrasp.params import RULES, load_params
 from stablegrasp.sim import FAILURES, robot, scene
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import critical_mass, median_run, moved_contacts
@@ -187,16 +188,20 @@ def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
 
 @pytest.mark.parametrize("group, value, problem", [
     ("simulate", {"knock_side": "left"}, "simulate.knock_side must be one of away, near, got 'left'"),
-    ("simulate", {"time_step": 0}, "simulate.time_step must be a positive number, got 0"),
-    ("simulate", {"observe_time": "half a second"}, "simulate.observe_time must be a positive number"),
-    ("simulate", {"tolerance": float("nan")}, "simulate.tolerance must be a positive number"),
+    ("simulate", {"time_step": 0}, "simulate.time_step must be a number > 0, got 0"),
+    ("simulate", {"observe_time": "half a second"}, "simulate.observe_time must be a number > 0"),
+    ("simulate", {"tolerance": float("nan")}, "simulate.tolerance must be a number > 0"),
     ("simulate", {"ramp_gap": -0.001}, "simulate.ramp_gap must be a number >= 0"),
     ("simulate", {"aim_below": None}, "simulate.aim_below must be a number, got None"),
-    ("simulate", {"incline_deg": 90}, "simulate.incline_deg must be a number of degrees between 0 and 90"),
+    ("simulate", {"incline_deg": 90}, "simulate.incline_deg must be a number > 0 and < 90, got 90"),
     ("simulate", {"cone_friction": "yes"}, "simulate.cone_friction must be true or false"),
-    ("simulate", {"robot_offset": [0.5]}, "simulate.robot_offset must be two numbers"),
-    ("simulate", {"mass_bounds": [2.0, 0.0]}, "simulate.mass_bounds must be two numbers [low, high] (kg)"),
-    ("simulate", {"mass_bounds": 2.0}, "simulate.mass_bounds must be two numbers [low, high] (kg)"),
+    ("simulate", {"robot_offset": [0.5]}, "simulate.robot_offset must be two numbers, got [0.5]"),
+    ("simulate", {"robot_offset": ["x", 0]}, "simulate.robot_offset must be two numbers"),
+    ("simulate", {"mass_bounds": [2.0, 0.0]},
+     "simulate.mass_bounds must be two numbers [low, high], low < high, >= 0, got [2.0, 0.0]"),
+    ("simulate", {"mass_bounds": [1.0, 1.0]}, "simulate.mass_bounds must be two numbers [low, high], low < high"),
+    ("simulate", {"mass_bounds": [-1.0, 1.0]}, "simulate.mass_bounds must be two numbers [low, high], low < high, >= 0"),
+    ("simulate", {"mass_bounds": 2.0}, "simulate.mass_bounds must be two numbers [low, high]"),
     ("label", {"mu": -0.5}, "label.mu must be a positive number"),
 ])
 def test_bad_scene_parameter_is_a_one_line_params_error(group, value, problem):
@@ -204,6 +209,19 @@ def test_bad_scene_parameter_is_a_one_line_params_error(group, value, problem):
         SimConfig.from_params({group: value})
     assert str(caught.value).startswith(f"params.yaml: {problem}")
     assert "\n" not in str(caught.value)
+
+
+def test_every_scene_value_has_its_params_rule_and_params_yaml_is_refused_before_any_stage(tmp_path):
+    """SimConfig checks its simulate fields by params.RULES, so load_params (which every stage
+    calls first) refuses a bad scene value before a stage starts work, not only simulate."""
+    scene = {name for name in SimConfig.__dataclass_fields__} - {"mu", "torsion_k", "n_max"}
+    assert {f"simulate.{name}" for name in scene} <= set(RULES)
+    params = load_params()
+    params["simulate"]["ball_radius"] = -0.015
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    with pytest.raises(InputError, match=r": simulate.ball_radius must be a number > 0, got -0.015$"):
+        load_params(path)
 
 
 def test_scene_parameters_of_the_project_are_accepted_as_the_labels_read_them():
@@ -224,7 +242,7 @@ def test_numbers_yaml_reads_as_text_are_the_numbers_they_spell(tmp_path):
     assert params["simulate"]["time_step"] == "4e-3"
     config = SimConfig.from_params(params)
     assert (config.time_step, config.mass_bounds, config.torsion_k) == (0.004, (0.0, 2.0), 1e4)
-    with pytest.raises(InputError, match="simulate.time_step must be a positive number, got '4 ms'"):
+    with pytest.raises(InputError, match="simulate.time_step must be a number > 0, got '4 ms'"):
         SimConfig.from_params({"simulate": {"time_step": "4 ms"}})
 
 

@@ -45,9 +45,10 @@ class Rule(NamedTuple):
     """What one value of ``params.yaml`` must be.
 
     kind : "count" (an integer; an ``n_jobs`` may also be joblib's -1), "number" (anything
-    ``float`` reads, finite), "range" (two such numbers, low <= high), "flag" (true or false),
-    "text" (a non-empty string) or "choice" (one of ``choices``). least, most : the bounds of a
-    count, a number or both ends of a range, inclusive unless ``above`` / ``below``.
+    ``float`` reads, finite), "pair" (two such numbers), "range" (two such numbers, low <= high,
+    or low < high if ``strict``), "flag" (true or false), "text" (a non-empty string) or
+    "choice" (one of ``choices``). least, most : the bounds of a count, a number or both numbers
+    of a pair or range, inclusive unless ``above`` / ``below``.
     """
 
     kind: str
@@ -56,6 +57,7 @@ class Rule(NamedTuple):
     above: bool = False
     below: bool = False
     choices: tuple[str, ...] = ()
+    strict: bool = False
 
 
 def _count(least: int) -> Rule:
@@ -76,10 +78,10 @@ _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(
 
 #: The values of ``params.yaml`` that :func:`load_params` checks before any stage starts work, by
 #: dotted key (``*``: any name at that level), with those of :func:`choice_rules`. Absent keys are
-#: the stages' to default. The ``simulate`` group's scene numbers and counts and the stability
-#: model's ``label`` numbers are checked by their configs (``SimConfig``, ``StabilityConfig``) and
-#: ``sim.experiments.stage_counts``, ``train.model`` by the network it builds
-#: (``model.weights.build_l2g``).
+#: the stages' to default. The ``simulate`` rules are also the ones ``sim.scene.SimConfig`` checks
+#: when it is built and ``sim.experiments.stage_counts`` when it reads the stage's counts. The
+#: stability model's ``label`` numbers are checked by its config (``StabilityConfig``, a
+#: package of its own), ``train.model`` by the network it builds (``model.weights.build_l2g``).
 RULES: dict[str, Rule] = {
     "base.seed": _count(0),
     "generate.objects_per_shape": _count(1),
@@ -160,9 +162,34 @@ RULES: dict[str, Rule] = {
     "evaluate.reference_pairs": _count(1),
     "evaluate.rule_distance": _POSITIVE,
     "evaluate.rule_angle_deg": _number(0, 180, above=True),
+    "simulate.objects_per_shape": _count(1),
+    "simulate.validity_grasps": _count(1),
+    "simulate.validity_objects": _count(1),
+    "simulate.zero_grasps": _count(0),
     "simulate.literal_measure": _FLAG,
+    "simulate.approach_angles": _count(1),
+    "simulate.mass_bounds": Rule("range", 0, strict=True),
+    "simulate.tolerance": _POSITIVE,
     "simulate.repeats": _count(1),
     "simulate.jitter_um": _number(0, MAX_JITTER_UM, above=True),
+    "simulate.n_jobs": _count(1),
+    "simulate.time_step": _POSITIVE,
+    "simulate.robot_offset": Rule("pair"),
+    **{f"simulate.{name}": _POSITIVE for name in (
+        "carry_height", "approach_distance", "retreat_step", "approach_time", "close_time",
+        "carry_time", "settle_time", "ball_radius", "drop_height")},
+    "simulate.max_retreat": _AT_LEAST_0,
+    "simulate.incline_deg": _number(0, 90, above=True, below=True),
+    "simulate.run_length": _POSITIVE,
+    "simulate.ramp_gap": _AT_LEAST_0,
+    "simulate.aim_along_axis": Rule("number"),
+    "simulate.aim_below": Rule("number"),
+    # Where the ball comes from (see ``sim.trial``): the design's side, away from the palm (or
+    # the robot), first; "near" is its mirror, for experiments.
+    "simulate.knock_side": Rule("choice", choices=("away", "near")),
+    **{f"simulate.{name}": _POSITIVE for name in (
+        "roll_timeout", "observe_time", "slip_tolerance", "turn_tolerance_deg")},
+    "simulate.cone_friction": _FLAG,
     "speed.literal_pairs": _count(1),
 }
 
@@ -243,12 +270,17 @@ def check_value(key: str, value: Any, rule: Rule, path: str | Path) -> None:
     if rule.kind == "count":
         checked_count(key, value, int(rule.least or 0), path)
         return
+    bounds = _bounds(rule)
     if rule.kind == "number":
-        ok, wanted = _in_bounds(yaml_number(value), rule), f"a number {_bounds(rule)}"
-    elif rule.kind == "range":
-        pair = [yaml_number(v) for v in value] if isinstance(value, list) else []
-        ok = len(pair) == 2 and all(_in_bounds(v, rule) for v in pair) and pair[0] <= pair[1]
-        wanted = f"two numbers [low, high], low <= high, {_bounds(rule)}"
+        ok, wanted = _in_bounds(yaml_number(value), rule), f"a number {bounds}".rstrip()
+    elif rule.kind in ("pair", "range"):
+        pair = [yaml_number(v) for v in value] if isinstance(value, (list, tuple)) else []
+        ok = len(pair) == 2 and all(_in_bounds(v, rule) for v in pair)
+        wanted = f"two numbers {bounds}".rstrip()
+        if rule.kind == "range":
+            ok = ok and (pair[0] < pair[1] if rule.strict else pair[0] <= pair[1])
+            wanted = f"two numbers [low, high], low {'<' if rule.strict else '<='} high" + (
+                f", {bounds}" if bounds else "")
     elif rule.kind == "flag":
         ok, wanted = isinstance(value, bool), "true or false"
     elif rule.kind == "text":

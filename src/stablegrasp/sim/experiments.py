@@ -94,7 +94,7 @@ from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
                                 read_split)
-from stablegrasp.params import JITTER_UM, PARAMS_NAME, checked_count, rng
+from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import (CriticalMass, critical_mass, median_run,
@@ -131,10 +131,10 @@ BOOTSTRAP_RESAMPLES = 2000
 CONFIDENCE = 0.95
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
-#: The stage's own counts in ``simulate`` (the scene's numbers are ``SimConfig``'s) and the
-#: least each may be (``n_jobs`` may also be joblib's -1).
-STAGE_COUNTS = {"objects_per_shape": 1, "validity_grasps": 1, "validity_objects": 1,
-                "zero_grasps": 0, "approach_angles": 1, "n_jobs": 1}
+#: The stage's own counts in ``simulate`` (the scene's numbers are ``SimConfig``'s); the least
+#: each may be is its rule's in ``params.RULES`` (``n_jobs`` may also be joblib's -1).
+STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zero_grasps",
+                "approach_angles", "n_jobs")
 
 
 class Paths(StagePaths):
@@ -721,8 +721,9 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
 def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
     """The ``STAGE_COUNTS`` of the ``simulate`` params group; a missing or bad one is an
     InputError naming it."""
-    return {name: checked_count(f"simulate.{name}", sim.get(name), least, PARAMS_NAME)
-            for name, least in STAGE_COUNTS.items()}
+    return {name: checked_count(f"simulate.{name}", sim.get(name),
+                                int(RULES[f"simulate.{name}"].least), PARAMS_NAME)
+            for name in STAGE_COUNTS}
 
 
 def repeat_jitter(sim: dict[str, Any], jitter_um: float | None = None) -> float:

@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
 from stablegrasp.labelling import config_from_params
-from stablegrasp.params import PARAMS_NAME, finite_number, yaml_number
+from stablegrasp.params import PARAMS_NAME, RULES, check_value, yaml_number
 from stablegrasp.shapes import HAND_OPENING, mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -80,19 +80,11 @@ REST_POSE = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 #: ``panda_grasptarget`` in the grasp frame: its y closes (grasp X), its z points from the palm to
 #: the fingertips (minus grasp Z), so its x is grasp Y. R_link = R_grasp @ LINK_FROM_GRASP.
 LINK_FROM_GRASP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-#: The ``simulate`` numbers that must be positive (s, m, degrees and, for ``tolerance``, kg).
-_POSITIVE = ("time_step", "carry_height", "approach_distance", "retreat_step", "approach_time",
-             "close_time", "carry_time", "settle_time", "ball_radius", "drop_height",
-             "run_length", "roll_timeout", "observe_time", "slip_tolerance",
-             "turn_tolerance_deg", "tolerance")
-#: Where the ball comes from (``knock_side``; see ``trial``): the design's side, away from the
-#: palm (or the robot), first; "near" is its mirror, for experiments.
-KNOCK_SIDES = ("away", "near")
-
-
-def _finite_pair(value: Any) -> bool:
-    """``value`` is a tuple or list of two finite numbers."""
-    return isinstance(value, (tuple, list)) and len(value) == 2 and all(map(finite_number, value))
+#: Where the ball may come from (``knock_side``, its rule in ``params.RULES``; see ``trial``).
+KNOCK_SIDES = RULES["simulate.knock_side"].choices
+#: The fields that ``label`` gives (read and checked as the labels read them); every other field
+#: is ``simulate``'s, with its rule in ``params.RULES``.
+_FROM_LABEL = ("mu", "torsion_k", "n_max")
 
 
 @dataclass(frozen=True)
@@ -129,30 +121,16 @@ class SimConfig:
     tolerance: float = 0.02
 
     def __post_init__(self) -> None:
-        """Every value checked, so that a bad ``params.yaml`` is one line, not a traceback."""
-        def bad(name: str, problem: str) -> InputError:
-            return InputError(PARAMS_NAME, f"simulate.{name} must be {problem}, "
-                                           f"got {getattr(self, name)!r}")
-
-        if self.knock_side not in KNOCK_SIDES:
-            raise bad("knock_side", f"one of {', '.join(KNOCK_SIDES)}")
-        if not isinstance(self.cone_friction, bool):
-            raise bad("cone_friction", "true or false")
-        for name in _POSITIVE:
-            if not (finite_number(getattr(self, name)) and getattr(self, name) > 0):
-                raise bad(name, "a positive number")
-        for name in ("max_retreat", "ramp_gap"):
-            if not (finite_number(getattr(self, name)) and getattr(self, name) >= 0):
-                raise bad(name, "a number >= 0")
-        for name in ("aim_along_axis", "aim_below"):
-            if not finite_number(getattr(self, name)):
-                raise bad(name, "a number")
-        if not (finite_number(self.incline_deg) and 0 < self.incline_deg < 90):
-            raise bad("incline_deg", "a number of degrees between 0 and 90")
-        if not _finite_pair(self.robot_offset):
-            raise bad("robot_offset", "two numbers [x, y] (m)")
-        if not (_finite_pair(self.mass_bounds) and 0 <= self.mass_bounds[0] < self.mass_bounds[1]):
-            raise bad("mass_bounds", "two numbers [low, high] (kg), 0 <= low < high")
+        """Every ``simulate`` value checked by its rule in ``params.RULES`` (a bad one is one
+        line naming params.yaml, not a traceback) and then held as the scene uses it: numbers
+        as floats (YAML 1.1 reads ``1e-3`` as text), pairs as tuples of floats."""
+        for name in self.__dataclass_fields__:
+            if name in _FROM_LABEL:
+                continue
+            key, value = f"simulate.{name}", getattr(self, name)
+            check_value(key, value, RULES[key], PARAMS_NAME)
+            object.__setattr__(self, name, tuple(map(yaml_number, value))
+                               if isinstance(value, (list, tuple)) else yaml_number(value))
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> "SimConfig":
@@ -163,10 +141,9 @@ class SimConfig:
         to the stage and are skipped here.
         """
         sim = params.get("simulate") or {}
-        kwargs = {k: (tuple(map(yaml_number, v)) if isinstance(v, list) else yaml_number(v))
-                  for k, v in sim.items() if k in cls.__dataclass_fields__}
+        kwargs = {k: v for k, v in sim.items() if k in cls.__dataclass_fields__}
         stability = config_from_params(params.get("label") or {})
-        kwargs.update({k: getattr(stability, k) for k in ("mu", "torsion_k", "n_max")})
+        kwargs.update({k: getattr(stability, k) for k in _FROM_LABEL})
         return cls(**kwargs)
 
     @property
