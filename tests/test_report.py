@@ -1,11 +1,14 @@
 """The report page and the merged metrics, from a small set of stage metrics."""
 
 import json
+import subprocess
+from pathlib import Path
 
 import pytest
 
 from stablegrasp.errors import InputError
-from stablegrasp.report import build_report, fmt
+from stablegrasp.params import REPO_ROOT
+from stablegrasp.report import Record, build_report, fmt, glance_lines, load_metrics
 from stablegrasp.shapes import KINDS
 
 
@@ -70,6 +73,51 @@ def test_report_merges_metrics_and_links_figures(tmp_path):
     assert "on 0 of 6 shapes (none); the whole 95 % interval lies below it on 1 (sphere)." in text
     assert "on 1 of 6 shapes (sphere); of the others, within the bisection's resolution" in text
     assert "resolution of it on 1 (two hemispheres)." in text
+    # the report opens with the figures at a glance: the predictor's ratio, rho and the masses
+    assert text.index("## At a glance") < text.index("## The dataset")
+    assert "| sphere | 0.5 | 0.25 | 0.63 | 0.41 to 0.79 | – | – | – | – |" in text
+    assert "| cylinder | 0.6 | 0.25 | – | – |" in text
+    assert ("rho at least 0.7 on 0 of 6 shapes (none); the network's grasp at least 0.9 of the "
+            "analytic best's critical mass and above the intuitive grasp's on 1 of 6 (sphere)."
+            in text)
+    assert "answered in 61 ms a cloud" in text
+
+
+def _glance(folder):
+    view = {stage: Record(data, folder / f"{stage}.json")
+            for stage, data in load_metrics(folder).items()}
+    return "\n".join(glance_lines(view)).rstrip("\n")
+
+
+def _committed_metrics(tmp_path):
+    """reports/metrics/ as the checkout's last commit holds it, in ``tmp_path``; None where
+    there is no git history."""
+    listed = subprocess.run(["git", "ls-tree", "--name-only", "HEAD", "reports/metrics/"],
+                            cwd=REPO_ROOT, capture_output=True, text=True)
+    if listed.returncode != 0 or not listed.stdout.strip():
+        return None
+    for name in listed.stdout.split():
+        shown = subprocess.run(["git", "show", f"HEAD:{name}"], cwd=REPO_ROOT,
+                               capture_output=True, check=True)
+        (tmp_path / Path(name).name).write_bytes(shown.stdout)
+    return tmp_path
+
+
+def test_readme_results_at_a_glance_are_the_metrics(tmp_path):
+    """The README's table is glance_lines of reports/metrics/: of the working tree (a change
+    that moved the figures brings the README with it: copy the table from reports/report.md),
+    or of the last commit (a `dvc repro` on another kind of CPU may rebuild other figures into
+    the working tree, and the README speaks of the committed run)."""
+    readme = (REPO_ROOT / "README.md").read_text(encoding="utf-8")
+    start = readme.index("\n", readme.index("<!-- glance:")) + 1
+    shown = readme[start:readme.index("<!-- /glance -->")].rstrip("\n")
+    committed = _committed_metrics(tmp_path)
+    assert shown in {_glance(REPO_ROOT / "reports" / "metrics"),
+                     *([_glance(committed)] if committed else [])}
+
+
+def test_no_glance_without_the_predictor_and_the_physics(tmp_path):
+    assert glance_lines({"generate": Record({"objects": 1}, tmp_path / "generate.json")}) == []
 
 
 def test_literal_measure_has_its_column_when_taken(tmp_path):

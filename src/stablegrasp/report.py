@@ -256,6 +256,51 @@ def claims_lines(claims: Metrics) -> list[str]:
             f"of it on {len(near)} ({_shapes(near)}).", ""]
 
 
+def glance_lines(m: Metrics) -> list[str]:
+    """The pipeline's main figures that the data decide (not the machine's timings): per shape
+    the predictor's stability ratio and the physics' rho and critical masses, then the paper's
+    claims counted. The README's "Results at a glance" is these lines of the committed
+    metrics (``tests/test_report.py`` holds it to them)."""
+    pred, sim = m.get("predictor", {}), m.get("simulate", {})
+    if not pred and not sim:
+        return []
+    rows = [[kind, _get(pred, kind, "stability_ratio"), _get(pred, kind, "success_at_0.9"),
+             _get(sim, kind, "spearman"), _get(sim, kind, "spearman_interval"),
+             *(_get(sim, kind, grasp) for grasp in ("network", "analytic_best", "intuitive",
+                                                     "random"))] for kind in KINDS]
+    out = table(["shape", "stability ratio", "success@0.9", "rho(S, critical mass)",
+                 "95 % interval", "critical mass (kg): network", "analytic best", "intuitive",
+                 "random"], rows)
+    claims = sim.get("claims", {})
+    if claims:
+        shapes = len(KINDS)
+        fig10, rho, net = (claims.require(k, dict) for k in ("fig10", "spearman", "network"))
+        met, met_net = rho.require("met", list), net.require("met", list)
+        out += [f"The paper's claims: Fig. 10's longer span holds the heavier ball in "
+                f"{fmt(fig10.get('longer_holds_more'))} of {fmt(fig10.get('boxes'))} boxes (S "
+                f"agrees in {fmt(fig10.get('S_agrees'))}); rho at least "
+                f"{fmt(rho.get('threshold'))} on {len(met)} of {shapes} shapes ({_shapes(met)}); "
+                f"the network's grasp at least {fmt(net.get('of_best'))} of the analytic best's "
+                f"critical mass and above the intuitive grasp's on {len(met_net)} of {shapes} "
+                f"({_shapes(met_net)}).", ""]
+    return out
+
+
+def glance_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
+    """The report's first section: :func:`glance_lines`, then this run's speeds."""
+    lines = glance_lines(m)
+    if not lines:
+        return []
+    pred, speed = m.get("predictor", {}), m.get("speed", {})
+    return (["## At a glance", "",
+             "The stability ratio is the predictor's top grasp's S over the best keypoint "
+             "pair's, on the test split; rho and the critical masses (medians over the "
+             "simulated test objects) are the physics' (sections below).", ""] + lines +
+            [f"On this machine the predictor answered in {fmt(pred.get('latency_ms'))} ms a cloud "
+             f"(median), and the analytic search's fast traversal was "
+             f"{fmt(speed.get('ratio_wall'))} times faster than the paper's literal method.", ""])
+
+
 def runs_lines(sim: Metrics) -> list[str]:
     """How many times the simulate stage bisected each grasp (``simulate.repeats``), when more
     than once."""
@@ -486,8 +531,9 @@ def _mean(by_kind: Any) -> float | None:
     return sum(values) / len(values) if values else None
 
 
-SECTIONS: tuple[Callable[[Metrics, Path, Path], list[str]], ...] = (dataset_section, labels_section, predictor_section, physics_section,
-                     speed_section, ablations_section)
+SECTIONS: tuple[Callable[[Metrics, Path, Path], list[str]], ...] = (
+    glance_section, dataset_section, labels_section, predictor_section, physics_section,
+    speed_section, ablations_section)
 
 
 def params_section(params: Mapping[str, Any]) -> list[str]:
