@@ -91,13 +91,16 @@ def _glance(folder):
 
 def _committed_metrics(tmp_path):
     """reports/metrics/ as the checkout's last commit holds it, in ``tmp_path``; None where
-    there is no git history."""
-    listed = subprocess.run(["git", "ls-tree", "--name-only", "HEAD", "reports/metrics/"],
-                            cwd=REPO_ROOT, capture_output=True, text=True)
+    there is no git or no git history."""
+    try:
+        listed = subprocess.run(["git", "ls-tree", "--name-only", "HEAD", "reports/metrics/"],
+                                cwd=REPO_ROOT, capture_output=True, text=True)
+    except OSError:  # no git on this machine
+        return None
     if listed.returncode != 0 or not listed.stdout.strip():
         return None
-    for name in listed.stdout.split():
-        shown = subprocess.run(["git", "show", f"HEAD:{name}"], cwd=REPO_ROOT,
+    for name in listed.stdout.split():  # relative to REPO_ROOT, also inside a larger repository
+        shown = subprocess.run(["git", "show", f"HEAD:./{name}"], cwd=REPO_ROOT,
                                capture_output=True, check=True)
         (tmp_path / Path(name).name).write_bytes(shown.stdout)
     return tmp_path

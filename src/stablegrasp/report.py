@@ -258,9 +258,9 @@ def claims_lines(claims: Metrics) -> list[str]:
 
 def glance_lines(m: Metrics) -> list[str]:
     """The pipeline's main figures that the data decide (not the machine's timings): per shape
-    the predictor's stability ratio and the physics' rho and critical masses, then the paper's
-    claims counted. The README's "Results at a glance" is these lines of the committed
-    metrics (``tests/test_report.py`` holds it to them)."""
+    the predictor's mean stability ratio and the physics' rho and critical masses, then the
+    paper's claims counted. The README's "Results at a glance" is these lines of the metrics in
+    ``reports/metrics/`` (``tests/test_report.py`` holds it to them)."""
     pred, sim = m.get("predictor", {}), m.get("simulate", {})
     if not pred and not sim:
         return []
@@ -268,7 +268,7 @@ def glance_lines(m: Metrics) -> list[str]:
              _get(sim, kind, "spearman"), _get(sim, kind, "spearman_interval"),
              *(_get(sim, kind, grasp) for grasp in ("network", "analytic_best", "intuitive",
                                                      "random"))] for kind in KINDS]
-    out = table(["shape", "stability ratio", "success@0.9", "rho(S, critical mass)",
+    out = table(["shape", "mean stability ratio", "success@0.9", "rho(S, critical mass)",
                  "95 % interval", "critical mass (kg): network", "analytic best", "intuitive",
                  "random"], rows)
     claims = sim.get("claims", {})
@@ -294,8 +294,9 @@ def glance_section(m: Metrics, figures: Path, report_dir: Path) -> list[str]:
     pred, speed = m.get("predictor", {}), m.get("speed", {})
     return (["## At a glance", "",
              "The stability ratio is the predictor's top grasp's S over the best keypoint "
-             "pair's, on the test split; rho and the critical masses (medians over the "
-             "simulated test objects) are the physics' (sections below).", ""] + lines +
+             "pair's, averaged over the test split; rho is over the validity grasps and the "
+             "critical masses are medians over the simulated test objects (the physics, "
+             "below).", ""] + lines +
             [f"On this machine the predictor answered in {fmt(pred.get('latency_ms'))} ms a cloud "
              f"(median), and the analytic search's fast traversal was "
              f"{fmt(speed.get('ratio_wall'))} times faster than the paper's literal method.", ""])
