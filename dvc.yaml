@@ -222,7 +222,6 @@ stages:
       - src/stablegrasp/surface.py
       - src/stablegrasp/labelling.py
       - src/stablegrasp/model
-      - src/stablegrasp/evaluation.py
       - src/stablegrasp/grasp.py
       - src/stablegrasp/shapes.py
       - src/stablegrasp/errors.py
@@ -266,16 +265,9 @@ stages:
       - src/stablegrasp/mechanics
       - src/stablegrasp/errors.py
       - src/stablegrasp/layout.py
-      - src/stablegrasp/loader.py
-      - src/stablegrasp/sensing.py
-      - src/stablegrasp/keypoints.py
-      - src/stablegrasp/labelling.py
       - src/stablegrasp/params.py
-      - src/stablegrasp/plots/common.py
-      - src/stablegrasp/plots/labels.py
       - src/stablegrasp/shapes.py
       - src/stablegrasp/storage.py
-      - src/stablegrasp/plots/__init__.py
       - data/objects
       - data/keypoints
     params:

@@ -18,7 +18,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from stablegrasp.labelling import config_from_params, label_dataset
+from stablegrasp.labelling import label_dataset
+from stablegrasp.mechanics import StabilityConfig
 from stablegrasp.params import REPO_ROOT, load_params
 from stablegrasp.speed import measure, timed
 
@@ -30,7 +31,7 @@ def main() -> None:
     parser.add_argument("--source", default="sampled", help="cloud source of the keypoints")
     args = parser.parse_args()
     params = load_params()
-    config = config_from_params(params["label"])
+    config = StabilityConfig.from_params(params["label"])
     result = measure(REPO_ROOT / "data/objects", REPO_ROOT / "data/keypoints", config,
                      args.source, args.pairs, params["base"]["seed"])
     if not result["by_kind"]:

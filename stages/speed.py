@@ -1,7 +1,7 @@
 """Stage ``speed``: the analytic search per scene, fast traversal against the paper's method."""
 
 from stablegrasp.errors import run_stage
-from stablegrasp.labelling import config_from_params
+from stablegrasp.mechanics import StabilityConfig
 from stablegrasp.params import REPO_ROOT, load_params
 from stablegrasp.speed import measure
 from stablegrasp.storage import save_json
@@ -11,7 +11,7 @@ def main() -> None:
     params = load_params()
     save_json(REPO_ROOT / "reports/metrics/speed.json",
               measure(REPO_ROOT / "data/objects", REPO_ROOT / "data/keypoints",
-                      config_from_params(params["label"]), params["speed"]["source"],
+                      StabilityConfig.from_params(params["label"]), params["speed"]["source"],
                       params["speed"]["literal_pairs"], params["base"]["seed"]))
 
 

@@ -62,6 +62,17 @@ def test_a_stage_depends_on_all_the_code_it_runs(stage):
     assert missing == [], f"dvc.yaml: stage {stage} runs but does not list {missing}"
 
 
+@pytest.mark.parametrize("stage", sorted(STAGES))
+def test_a_stage_depends_on_no_code_it_does_not_run(stage):
+    """A listed module that the stage no longer imports would rerun it for nothing."""
+    script = ROOT / STAGES[stage]["cmd"].split()[1]
+    code = code_of(script) | {str(script.relative_to(ROOT))}
+    unused = [d for d in STAGES[stage]["deps"] if d.endswith(".py") and d not in code
+              or (ROOT / d).is_dir() and d.startswith("src/")
+              and not any(f.startswith(d.rstrip("/") + "/") for f in code)]
+    assert unused == [], f"dvc.yaml: stage {stage} lists {unused}, which it does not run"
+
+
 def test_the_import_closure_finds_lazy_imports():
     """simulate imports the mechanics inside a function; the closure must see it."""
     assert "src/stablegrasp/mechanics/stability.py" in code_of(ROOT / "stages/simulate.py")

@@ -547,6 +547,8 @@ def test_every_stage_runs_through_run_stage():
      "params.yaml: simulate.objects_per_shape must be an integer >= 1, got 'eight'"),
     ("generate", ("ball_radius: 0.015", "ball_radius: -0.015"),  # every stage checks simulate's
      "params.yaml: simulate.ball_radius must be a number > 0, got -0.015"),
+    ("generate", ("mu: 0.5", "mu: -0.5"),  # and the stability model's, before label runs
+     "params.yaml: label.mu must be a number > 0, got -0.5"),
     ("simulate", ("literal_measure: false", "literal_measure: maybe"),
      "params.yaml: simulate.literal_measure must be true or false, got 'maybe'"),
     ("generate", ("n_jobs: 2                    # parallel workers", "n_jobs: two  # parallel workers"),

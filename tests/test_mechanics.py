@@ -255,16 +255,29 @@ def test_literal_method_baseline():
     assert literal_pair_stability(*one_face, center=c, mass=0.1, config=cfg) == 0.0
 
 
-def test_config_validation_and_params():
-    with pytest.raises(ValueError, match="^StabilityConfig.mu must be a positive number"):
+def test_config_is_checked_by_the_params_rules():
+    """Every field has its rule in params.RULES (so load_params refuses a bad label value before
+    any stage starts), and a config built directly is checked by the same rules."""
+    from stablegrasp.errors import InputError
+    from stablegrasp.params import RULES
+
+    assert {f"label.{f.name}" for f in dataclasses.fields(StabilityConfig)} <= set(RULES)
+    with pytest.raises(InputError, match="^params.yaml: label.mu must be a number > 0, got -1.0$"):
         StabilityConfig(mu=-1.0)
-    with pytest.raises(ValueError, match="^StabilityConfig.torque_length must be a number or one of"):
+    with pytest.raises(InputError, match="^params.yaml: label.torque_length must be a number > 0 "
+                                         "or one of object_radius, grasp_span, got 'span'$"):
         StabilityConfig(torque_length="span")
-    with pytest.raises(ValueError, match="^StabilityConfig.torsion_alpha must be a number of at least 1"):
+    with pytest.raises(InputError, match="^params.yaml: label.torsion_alpha must be a number >= 1"):
         StabilityConfig(torsion_alpha=0.5)
+    with pytest.raises(InputError, match="^params.yaml: label.n_directions must be an integer"):
+        StabilityConfig(n_directions=2000.0)
+    with pytest.raises(InputError, match="^params.yaml: label.g must be a number > 0, got None$"):
+        StabilityConfig.from_params({"g": None})  # an empty YAML value is no default
     cfg = StabilityConfig.from_params({"torsion_k": "1.0e4", "n_max": 20, "n_jobs": 2,
                                        "torque_length": 0.05})
     assert cfg.torsion_k == 1.0e4 and cfg.n_max == 20.0 and cfg.torque_length == 0.05
+    assert type(cfg.n_max) is float and type(cfg.n_directions) is int
+    assert StabilityConfig(torque_length="grasp_span").torque_length == "grasp_span"
     with pytest.raises(ValueError, match="^p2 must be a finite 3-vector$"):
         pair_stability([0, 0, 0], [1, 0, 0], [0, 0, np.nan], [-1, 0, 0], center=[0, 0, 0],
                        mass=0.1, config=CFG)

@@ -69,6 +69,15 @@ def _with(key: str, value) -> dict:
     ("train.weight_decay", -1e-4, "train.weight_decay must be a number >= 0"),
     ("train.match_radius", ".inf", "train.match_radius must be a number >= 0"),
     ("label.n_jobs", None, "label.n_jobs must be an integer >= 1"),
+    # the stability model's numbers, which only label's own config had checked
+    ("label.mu", None, "label.mu must be a number > 0, got None"),
+    ("label.torsion_alpha", 0.5, "label.torsion_alpha must be a number >= 1, got 0.5"),
+    ("label.torque_length", "span",
+     "label.torque_length must be a number > 0 or one of object_radius, grasp_span, got 'span'"),
+    ("label.torque_length", 0, "label.torque_length must be a number > 0 or one of"),
+    ("label.n_directions", 8, "label.n_directions must be an integer >= 16, got 8"),
+    ("label.mu", 10**400, "label.mu must be a number > 0, got 1000"),  # was an OverflowError
+    ("label.backend", "ray", "label.backend must be one of loky, dask, got 'ray'"),
     # open3d's normal estimation crashed the process on 0 neighbours
     ("generate.normal_neighbours", 0, "generate.normal_neighbours must be an integer >= 3, got 0"),
     ("generate.sizes.cylinder.height", [0.12, 0.04],

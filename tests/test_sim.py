@@ -202,7 +202,7 @@ def test_knock_side_starts_the_ball_away_from_or_near_the_robot(side):
     ("simulate", {"mass_bounds": [1.0, 1.0]}, "simulate.mass_bounds must be two numbers [low, high], low < high"),
     ("simulate", {"mass_bounds": [-1.0, 1.0]}, "simulate.mass_bounds must be two numbers [low, high], low < high, >= 0"),
     ("simulate", {"mass_bounds": 2.0}, "simulate.mass_bounds must be two numbers [low, high]"),
-    ("label", {"mu": -0.5}, "label.mu must be a positive number"),
+    ("label", {"mu": -0.5}, "label.mu must be a number > 0, got -0.5"),
 ])
 def test_bad_scene_parameter_is_a_one_line_params_error(group, value, problem):
     with pytest.raises(InputError) as caught:

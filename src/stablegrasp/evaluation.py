@@ -45,7 +45,6 @@ from tqdm import tqdm
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
 from stablegrasp.inference import Predictor, one_core
-from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta, read_split
 from stablegrasp.mechanics import StabilityConfig, pair_stability
 from stablegrasp.model.losses import rotation_angle
@@ -278,7 +277,7 @@ def evaluate(params: dict, paths: Paths, model: Path | None = None) -> dict:
     Returns the metrics written to ``paths.metrics``.
     """
     config = EvaluationConfig.from_params(params)
-    stability_config = config_from_params(params["label"])
+    stability_config = StabilityConfig.from_params(params["label"])
     test_ids = read_split(paths.models / "split.json")["test"]
     predictor = Predictor.load(model or paths.models / "l2g.pt", params=params)
     lines_only = predictor.with_refinement(network_candidates=False)

@@ -38,7 +38,7 @@ from stablegrasp.errors import SERVICE_TIMEOUT, InputError, about
 from stablegrasp.layout import read_index, read_keypoints, read_meta
 from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
 from stablegrasp.mechanics import config as mconfig
-from stablegrasp.params import PARAMS_NAME, finite_number
+from stablegrasp.params import PARAMS_NAME, RULES, check_value, finite_number
 from stablegrasp.shapes import KINDS, SOURCES
 from stablegrasp.storage import load_json, load_npz, save_json, save_npz
 
@@ -51,15 +51,6 @@ MECHANICS_DIR = Path(mconfig.__file__).parent
 _LABEL_KEYS = ("S", "epsilon", "force_closure", "best_pair", "fingerprint")
 #: Computed clouds between two flushes of the time record.
 TIMES_FLUSH_EVERY = 50
-
-
-def config_from_params(group: Mapping[str, Any]) -> StabilityConfig:
-    """The stability config of the ``label`` params group; a bad value is an InputError naming
-    params.yaml and its key (``label.mu must be ...``)."""
-    try:
-        return StabilityConfig.from_params(group)
-    except (TypeError, ValueError) as exc:
-        raise InputError(PARAMS_NAME, str(exc).replace("StabilityConfig.", "label.", 1)) from None
 
 
 @functools.lru_cache(maxsize=1)
@@ -167,8 +158,7 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
         with joblib.parallel_config(backend="loky", n_jobs=n_jobs):
             yield
         return
-    if backend != "dask":
-        raise InputError(PARAMS_NAME, f"label.backend must be loky or dask, got {backend!r}")
+    check_value("label.backend", backend, RULES["label.backend"], PARAMS_NAME)
     from dask.distributed import Client, LocalCluster
 
     with contextlib.ExitStack() as stack:
@@ -315,7 +305,7 @@ def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: s
     (None: keep none, time only what this run computes). Returns the metrics dict.
     """
     objects_dir, keypoints_dir, out_dir = Path(objects_dir), Path(keypoints_dir), Path(out_dir)
-    config = config_from_params(group)
+    config = StabilityConfig.from_params(group)
     objects = [(o["id"], o["kind"]) for o in read_index(objects_dir / "index.json")]
     _prune(out_dir, {oid for oid, _ in objects})
     tasks = [(oid, source) for oid, _ in objects for source in SOURCES]
@@ -393,7 +383,7 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray | None, params: Map
     from stablegrasp.loader import canonical_rows
     from stablegrasp.params import rng
 
-    config = config_from_params(params["label"])
+    config = StabilityConfig.from_params(params["label"])
     kp = params["keypoints"]
     rows = canonical_rows(points)
     distinct = points[rows]

@@ -45,10 +45,11 @@ class Rule(NamedTuple):
     """What one value of ``params.yaml`` must be.
 
     kind : "count" (an integer; an ``n_jobs`` may also be joblib's -1), "number" (anything
-    ``float`` reads, finite), "pair" (two such numbers), "range" (two such numbers, low <= high,
-    or low < high if ``strict``), "flag" (true or false), "text" (a non-empty string) or
-    "choice" (one of ``choices``). least, most : the bounds of a count, a number or both numbers
-    of a pair or range, inclusive unless ``above`` / ``below``.
+    ``float`` reads, finite; or one of ``choices``, where it has them), "pair" (two such
+    numbers), "range" (two such numbers, low <= high, or low < high if ``strict``), "flag" (true
+    or false), "text" (a non-empty string) or "choice" (one of ``choices``). least, most : the
+    bounds of a count, a number or both numbers of a pair or range, inclusive unless ``above`` /
+    ``below``.
     """
 
     kind: str
@@ -79,9 +80,10 @@ _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(
 #: The values of ``params.yaml`` that :func:`load_params` checks before any stage starts work, by
 #: dotted key (``*``: any name at that level), with those of :func:`choice_rules`. Absent keys are
 #: the stages' to default. The ``simulate`` rules are also the ones ``sim.scene.SimConfig`` checks
-#: when it is built and ``sim.experiments.stage_counts`` when it reads the stage's counts. The
-#: stability model's ``label`` numbers are checked by its config (``StabilityConfig``, a
-#: package of its own), ``train.model`` by the network it builds (``model.weights.build_l2g``).
+#: when it is built and ``sim.experiments.stage_counts`` when it reads the stage's counts; the
+#: ``label`` rules of the stability model's fields are the ones ``mechanics.StabilityConfig``
+#: checks.
+#: ``train.model`` is checked by the network it builds (``model.weights.build_l2g``).
 RULES: dict[str, Rule] = {
     "base.seed": _count(0),
     "generate.objects_per_shape": _count(1),
@@ -105,8 +107,15 @@ RULES: dict[str, Rule] = {
     "generate.normal_neighbours": _count(3),
     "keypoints.count": _count(2),
     "keypoints.normal_weight": _AT_LEAST_0,
+    # The stability model of Eq. 1-3. Below alpha = 1 the contact set of Eq. 2 has no closed
+    # convex hull here; the torque length is metres or the name of a length of the object.
+    **{f"label.{name}": _POSITIVE for name in ("mu", "torsion_k", "n_max", "f_ref", "g")},
+    "label.torsion_alpha": _number(1),
+    "label.torque_length": Rule("number", 0, above=True, choices=("object_radius", "grasp_span")),
     "label.gravity": _FLAG,
+    "label.n_directions": _count(16),
     "label.n_jobs": _count(1),
+    "label.backend": Rule("choice", choices=("loky", "dask")),
     "pretrain.epochs": _count(1),
     "pretrain.batch_size": _count(2),
     "pretrain.lr": _POSITIVE,
@@ -225,13 +234,13 @@ def yaml_number(value: Any) -> Any:
     dot, as a string); anything else, a bool too, unchanged for the caller's own check."""
     if isinstance(value, bool):
         return value
-    if isinstance(value, (int, float)):
-        return float(value)
-    if isinstance(value, str):
+    if isinstance(value, (int, float, str)):
         try:
             return float(value)
-        except ValueError:
+        except ValueError:  # text that is no number
             pass
+        except OverflowError:  # an int past float's range (10**400): refused as infinite
+            return math.inf
     return value
 
 
@@ -247,8 +256,11 @@ def number(value: Any) -> bool:
 
 
 def finite_number(value: Any) -> bool:
-    """``value`` is a finite int or float (not a bool)."""
-    return number(value) and math.isfinite(value)
+    """``value`` is a finite int or float (not a bool); an int past float's range is not."""
+    try:
+        return number(value) and math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _in_bounds(value: Any, rule: Rule) -> bool:
@@ -272,7 +284,10 @@ def check_value(key: str, value: Any, rule: Rule, path: str | Path) -> None:
         return
     bounds = _bounds(rule)
     if rule.kind == "number":
-        ok, wanted = _in_bounds(yaml_number(value), rule), f"a number {bounds}".rstrip()
+        ok = _in_bounds(yaml_number(value), rule) or (isinstance(value, str)
+                                                      and value in rule.choices)
+        wanted = f"a number {bounds}".rstrip() + (
+            f" or one of {', '.join(rule.choices)}" if rule.choices else "")
     elif rule.kind in ("pair", "range"):
         pair = [yaml_number(v) for v in value] if isinstance(value, (list, tuple)) else []
         ok = len(pair) == 2 and all(_in_bounds(v, rule) for v in pair)

@@ -54,7 +54,6 @@ from scipy.spatial import cKDTree
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE
-from stablegrasp.labelling import config_from_params
 from stablegrasp.mechanics import StabilityConfig, pairs_stability
 from stablegrasp.params import PARAMS_NAME
 from stablegrasp.surface import contact_normal, edge_normals
@@ -102,7 +101,7 @@ class RefinementConfig:
             raise InputError(PARAMS_NAME, f"unknown predict keys: {sorted(unknown)}")
         density = float((params.get("generate") or {}).get("density", cls.density))
         return cls(**group, density=density,
-                   stability=config_from_params(params.get("label") or {}))
+                   stability=StabilityConfig.from_params(params.get("label") or {}))
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
-from stablegrasp.params import finite_number, integer, yaml_number
+from stablegrasp.params import PARAMS_NAME, RULES, check_value, yaml_number
 
 #: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
 #: or less: the domain D is flat and S = 0 exactly.
@@ -65,8 +65,6 @@ DIRECTION_SEED = 20240611
 #: The paper's literal method: the seed of its sampled force combinations.
 LITERAL_SEED = 7
 
-TORQUE_LENGTH_NAMES = ("object_radius", "grasp_span")
-
 
 @dataclasses.dataclass(frozen=True)
 class StabilityConfig:
@@ -90,37 +88,20 @@ class StabilityConfig:
     n_directions: int = 2000
 
     def __post_init__(self) -> None:
-        for name in ("mu", "torsion_k", "n_max", "f_ref", "g"):
-            value = getattr(self, name)
-            if not (finite_number(value) and value > 0):
-                raise ValueError(f"StabilityConfig.{name} must be a positive number, got {value!r}")
-        if not (finite_number(self.torsion_alpha) and self.torsion_alpha >= 1.0):
-            raise ValueError("StabilityConfig.torsion_alpha must be a number of at least 1 "
-                             f"(below 1 the contact set has no closed convex hull here), "
-                             f"got {self.torsion_alpha!r}")
-        if isinstance(self.torque_length, str):
-            if self.torque_length not in TORQUE_LENGTH_NAMES:
-                raise ValueError(f"StabilityConfig.torque_length must be a number or one of "
-                                 f"{TORQUE_LENGTH_NAMES}, got {self.torque_length!r}")
-        elif not (finite_number(self.torque_length) and self.torque_length > 0):
-            raise ValueError(f"StabilityConfig.torque_length must be positive, got "
-                             f"{self.torque_length!r}")
-        if not isinstance(self.gravity, bool):
-            raise ValueError(f"StabilityConfig.gravity must be true or false, got {self.gravity!r}")
-        if not (integer(self.n_directions) and self.n_directions >= 16):
-            raise ValueError(f"StabilityConfig.n_directions must be an integer >= 16, got "
-                             f"{self.n_directions!r}")
+        """Every field checked by its rule in ``params.RULES`` (``label.<field>``: a bad one is
+        one line naming params.yaml, not a traceback) and then held as the model uses it:
+        numbers as floats (YAML 1.1 reads ``1e-3`` as text)."""
+        for field in dataclasses.fields(self):
+            key, value = f"label.{field.name}", getattr(self, field.name)
+            check_value(key, value, RULES[key], PARAMS_NAME)
+            if RULES[key].kind == "number":
+                object.__setattr__(self, field.name, yaml_number(value))
 
     @classmethod
     def from_params(cls, group: Mapping[str, Any]) -> "StabilityConfig":
         """The config from the ``label`` params group (keys that are not fields are ignored)."""
         names = {f.name for f in dataclasses.fields(cls)}
-        values = {k: v for k, v in group.items() if k in names}
-        for name in ("mu", "torsion_k", "torsion_alpha", "n_max", "f_ref", "g", "torque_length"):
-            values[name] = yaml_number(values[name]) if name in values else None
-            if values[name] is None:
-                del values[name]
-        return cls(**values)
+        return cls(**{k: v for k, v in group.items() if k in names})
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a plain dict (for fingerprints and JSON)."""

@@ -91,9 +91,9 @@ from tqdm import tqdm
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
-from stablegrasp.labelling import config_from_params
 from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
                                 read_split)
+from stablegrasp.mechanics import StabilityConfig
 from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, checked_count, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
@@ -741,7 +741,7 @@ def build_jobs(params: dict[str, Any], paths: Paths, config: SimConfig) -> _Buil
 
     counts = stage_counts(params.get("simulate") or {})
     seed = int(params["base"]["seed"])
-    builder = _Builder(config_from_params(params["label"]),
+    builder = _Builder(StabilityConfig.from_params(params["label"]),
                        tuple(float(a) for a in approach_angles(counts["approach_angles"])),
                        RefinementConfig.from_params(params).edge_tolerance, config,
                        counts["n_jobs"])

@@ -56,7 +56,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
-from stablegrasp.labelling import config_from_params
+from stablegrasp.mechanics import StabilityConfig
 from stablegrasp.params import PARAMS_NAME, RULES, check_value, yaml_number
 from stablegrasp.shapes import HAND_OPENING, mass_properties
 
@@ -142,7 +142,7 @@ class SimConfig:
         """
         sim = params.get("simulate") or {}
         kwargs = {k: v for k, v in sim.items() if k in cls.__dataclass_fields__}
-        stability = config_from_params(params.get("label") or {})
+        stability = StabilityConfig.from_params(params.get("label") or {})
         kwargs.update({k: getattr(stability, k) for k in _FROM_LABEL})
         return cls(**kwargs)
 
