@@ -306,6 +306,17 @@ def check_value(key: str, value: Any, rule: Rule, path: str | Path) -> None:
         raise InputError(path, f"{key} must be {wanted}, got {value!r}")
 
 
+def checked_field(key: str, value: Any) -> Any:
+    """``value`` checked by its rule ``RULES[key]`` (an InputError naming params.yaml), as a
+    config holds it: a number as a float (YAML 1.1 reads ``1e-3`` as text), a pair or range as
+    a tuple of floats, anything else as it is (``SimConfig``, ``StabilityConfig``)."""
+    rule = RULES[key]
+    check_value(key, value, rule, PARAMS_NAME)
+    if rule.kind == "number":
+        return yaml_number(value)
+    return tuple(map(yaml_number, value)) if rule.kind in ("pair", "range") else value
+
+
 def values_at(params: Any, parts: list[str], prefix: str = "") -> Iterator[tuple[str, Any]]:
     """(dotted key, value) of every value of ``params`` at the path ``parts`` (``*``: any key)."""
     if not parts:

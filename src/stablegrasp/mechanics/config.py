@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
-from stablegrasp.params import PARAMS_NAME, RULES, check_value, yaml_number
+from stablegrasp.params import checked_field
 
 #: A grasp matrix whose smallest singular value is below this fraction of its largest has rank 5
 #: or less: the domain D is flat and S = 0 exactly.
@@ -88,14 +88,11 @@ class StabilityConfig:
     n_directions: int = 2000
 
     def __post_init__(self) -> None:
-        """Every field checked by its rule in ``params.RULES`` (``label.<field>``: a bad one is
-        one line naming params.yaml, not a traceback) and then held as the model uses it:
-        numbers as floats (YAML 1.1 reads ``1e-3`` as text)."""
+        """Every field checked by its rule ``label.<field>`` and held as
+        ``params.checked_field`` gives it (a bad one is one line naming params.yaml)."""
         for field in dataclasses.fields(self):
-            key, value = f"label.{field.name}", getattr(self, field.name)
-            check_value(key, value, RULES[key], PARAMS_NAME)
-            if RULES[key].kind == "number":
-                object.__setattr__(self, field.name, yaml_number(value))
+            object.__setattr__(self, field.name, checked_field(f"label.{field.name}",
+                                                               getattr(self, field.name)))
 
     @classmethod
     def from_params(cls, group: Mapping[str, Any]) -> "StabilityConfig":

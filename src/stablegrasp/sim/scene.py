@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
 from stablegrasp.mechanics import StabilityConfig
-from stablegrasp.params import PARAMS_NAME, RULES, check_value, yaml_number
+from stablegrasp.params import RULES, checked_field
 from stablegrasp.shapes import HAND_OPENING, mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -121,16 +121,12 @@ class SimConfig:
     tolerance: float = 0.02
 
     def __post_init__(self) -> None:
-        """Every ``simulate`` value checked by its rule in ``params.RULES`` (a bad one is one
-        line naming params.yaml, not a traceback) and then held as the scene uses it: numbers
-        as floats (YAML 1.1 reads ``1e-3`` as text), pairs as tuples of floats."""
+        """Every ``simulate`` value checked by its rule ``simulate.<field>`` and held as
+        ``params.checked_field`` gives it (a bad one is one line naming params.yaml)."""
         for name in self.__dataclass_fields__:
-            if name in _FROM_LABEL:
-                continue
-            key, value = f"simulate.{name}", getattr(self, name)
-            check_value(key, value, RULES[key], PARAMS_NAME)
-            object.__setattr__(self, name, tuple(map(yaml_number, value))
-                               if isinstance(value, (list, tuple)) else yaml_number(value))
+            if name not in _FROM_LABEL:
+                object.__setattr__(self, name, checked_field(f"simulate.{name}",
+                                                             getattr(self, name)))
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> "SimConfig":
