@@ -589,6 +589,32 @@ def test_ctrl_c_is_one_line_and_exit_130(cwd, tmp_path, capfd, monkeypatch):
     assert "Traceback" not in err
 
 
+def test_running_out_of_memory_is_one_line(cwd, tmp_path, capfd, monkeypatch):
+    """An allocation past the machine's memory (a count of params.yaml or an input too large
+    for it) is one line and exit 1, in the CLI and in a stage, not numpy's traceback."""
+    import stablegrasp.labelling
+    from stablegrasp.errors import EXIT_OUT_OF_MEMORY, run_stage
+
+    def too_large(*args, **kwargs):
+        return np.empty((1 << 50, 6))  # 48 PiB: numpy's _ArrayMemoryError, a MemoryError
+
+    monkeypatch.setattr(stablegrasp.labelling, "label_user_cloud", too_large)
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    capfd.readouterr()
+    assert main(["label", str(cloud)]) == EXIT_OUT_OF_MEMORY == 1
+    out, err = capfd.readouterr()
+    last = err.splitlines()[-1]  # after the note that the cloud's normals are estimated
+    assert out == "" and last.startswith("stablegrasp: error: out of memory: Unable to allocate ")
+    assert last.endswith("; a value of params.yaml or an input is too large for this machine")
+    assert "Traceback" not in err
+    with pytest.raises(SystemExit) as done:
+        run_stage(too_large)
+    assert done.value.code == EXIT_OUT_OF_MEMORY
+    [line] = capfd.readouterr().err.splitlines()
+    assert ": error: out of memory: Unable to allocate " in line
+
+
 def test_label_answers_for_the_cloud_whatever_its_name_or_place(cwd, tmp_path, capfd):
     """The same points under another name, in another layout of the same array, in another
     order, each listed twice, or moved half a metre, give the same keypoints and pairs (S to
@@ -663,12 +689,34 @@ def test_plot_is_refused_where_it_cannot_go_and_a_read_only_one_kept(model_path,
     kept.chmod(0o444)
     blocker = tmp_path / "afile"
     blocker.write_text("")
-    for plot, problem in ((kept, "read-only"), (blocker / "x.png", "is a file, not a folder")):
+    loop = tmp_path / "loop.png"  # a link to a link back to it: Path.resolve's RuntimeError
+    loop.symlink_to(tmp_path / "back.png")
+    (tmp_path / "back.png").symlink_to(loop)
+    for plot, problem in ((kept, "read-only"), (blocker / "x.png", "is a file, not a folder"),
+                          (loop, "cannot write the plot: Symlink loop"),
+                          (tmp_path / f"{'a' * 260}.png", "cannot write the plot: File name too long")):
         capfd.readouterr()
         assert main(["predict", str(cloud), "--model", str(model_path), "--plot", str(plot)]) == 2
         err = capfd.readouterr().err
         assert len(err.strip().splitlines()) == 1 and problem in err, err
     assert kept.read_bytes() == b"\x89PNG old"
+
+
+def test_a_title_in_a_script_the_font_lacks_saves_without_a_warning(tmp_path):
+    """A cloud named in Chinese put matplotlib's two-line glyph warning on stderr."""
+    import warnings
+
+    import matplotlib.pyplot as plt
+
+    from stablegrasp.plots.common import save_figure
+
+    fig, ax = plt.subplots()
+    ax.set_title("雲.npy")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        save_figure(fig, tmp_path / "x.png")
+    assert (tmp_path / "x.png").stat().st_size > 0
+    assert not [w for w in caught if "Glyph" in str(w.message)]
 
 
 def test_closed_stdout_is_an_error_not_a_lost_answer(tmp_path):
@@ -677,6 +725,34 @@ def test_closed_stdout_is_an_error_not_a_lost_answer(tmp_path):
     done = subprocess.run(f"'{STABLEGRASP}' label '{cloud}' >&-", shell=True, capture_output=True,
                           timeout=120)
     assert done.returncode == 2 and b"standard output is closed" in done.stderr
+
+
+def test_an_answer_that_standard_output_cannot_take_is_one_line(tmp_path):
+    """A full disk (/dev/full) used to end in the OSError's traceback, and a second one when
+    Python flushed what was left at exit; a reader that has gone ends the command quietly."""
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    done = subprocess.run(f"'{STABLEGRASP}' label '{cloud}' --json > /dev/full", shell=True,
+                          capture_output=True, timeout=120)
+    [line] = done.stderr.decode().strip().splitlines()[-1:]
+    assert done.returncode == 2 and "Traceback" not in done.stderr.decode()
+    assert line == ("stablegrasp: error: standard output: cannot write the answer: "
+                    "No space left on device")
+    done = subprocess.run(f"'{STABLEGRASP}' label '{cloud}' --top 1000 --json | head -c 1",
+                          shell=True, capture_output=True, timeout=120)
+    assert done.stdout == b"{" and b"Traceback" not in done.stderr and b"Error" not in done.stderr
+
+
+def test_a_model_path_that_is_no_model_says_what_it_is(tmp_path, capfd):
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, good_cloud())
+    for model, named, problem in (
+            (tmp_path, tmp_path, "is not a file: a model is the .pt file `train` writes"),
+            (cloud, tmp_path / "cloud.json", "no such file: a model (cloud.npy here) needs its "
+                                             "settings beside it (`train` writes both)")):
+        capfd.readouterr()
+        assert main(["predict", str(cloud), "--model", str(model)]) == 2
+        assert capfd.readouterr().err == f"stablegrasp: error: {named}: {problem}\n"
 
 
 def test_a_bare_pickle_as_the_model_is_one_line_without_torchs_warning(tmp_path):

@@ -99,7 +99,8 @@ def test_ambiguous_orientation_is_refused(shape):
     (POINTS[:10], ("only 10 points",)),
     (np.vstack([POINTS, [[np.nan, 0, 0]]]), ("non-finite",)),
     (POINTS * 1000, ("metres",)),
-    (np.zeros((100, 3)), ("identical",)),
+    (np.zeros((100, 3)), ("only 1 distinct point (100 in all)",)),
+    (POINTS * 1e-6, ("identical",)),
     (np.hstack([POINTS, np.zeros_like(POINTS)]), ("not unit",)),
     (np.hstack([POINTS, 2 * NORMALS]), ("not unit",)),
     (np.hstack([POINTS, np.full_like(POINTS, np.nan)]), ("normals", "finite")),
@@ -264,13 +265,14 @@ def test_ascii_ply_rows_must_match_the_header(tmp_path):
     extra = _ascii_ply(tmp_path / "extra.ply", "xyz", POINTS, extra_rows="0 0 0\n")
     _rejects(extra, "extra.ply", "201 data lines for the 200 rows")
     # rows of another element after the points are its own, and a long header is read whole
-    faces = _ascii_ply(tmp_path / "faces.ply", "xyz", POINTS,
+    edges = _ascii_ply(tmp_path / "edges.ply", "xyz", POINTS,
                        extra_header="comment a long header\n" * 400,
-                       extra_rows="3 0 1 2\n").read_text()
-    faces = faces.replace("end_header", "element face 1\nproperty list uchar int vertex_indices\nend_header")
-    (tmp_path / "faces.ply").write_text(faces)
-    assert len(faces.split("end_header")[0]) > 4096
-    assert loader.load_cloud(tmp_path / "faces.ply").points == pytest.approx(POINTS, abs=1e-6)
+                       extra_rows="0 1\n").read_text()
+    edges = edges.replace("end_header", "element edge 1\nproperty int vertex1\n"
+                                        "property int vertex2\nend_header")
+    (tmp_path / "edges.ply").write_text(edges)
+    assert len(edges.split("end_header")[0]) > 4096
+    assert loader.load_cloud(tmp_path / "edges.ply").points == pytest.approx(POINTS, abs=1e-6)
 
 
 def test_a_forged_count_with_a_list_property_is_refused(tmp_path):
@@ -282,3 +284,155 @@ def test_a_forged_count_with_a_list_property_is_refused(tmp_path):
     path = tmp_path / "list.ply"
     path.write_bytes(head.encode() + rows.tobytes())
     _rejects(path, "list.ply", "truncated file", "points of at least 13 bytes")
+
+
+def test_repeated_points_count_once_toward_the_minimum(tmp_path):
+    """A cloud is a set (canonical_rows): 49 distinct points listed 41 times are 49 points."""
+    for distinct in (49, 4):
+        path = tmp_path / f"tiled{distinct}.npy"
+        np.save(path, np.tile(POINTS[:distinct].T, 41))
+        assert _rejects(path) == (f"{path}: only {distinct} distinct points ({41 * distinct} in "
+                                  "all); at least 50 are needed")
+    assert _rejects(POINTS[:49]) == "cloud.npy: only 49 points; at least 50 are needed"
+    # 50 distinct points are enough, repeated or not, the repeats first or not; all are kept
+    tiled = loader.load_cloud_array(np.tile(POINTS[:50].T, 41))
+    assert len(tiled) == 2050 and tiled.points == pytest.approx(np.tile(POINTS[:50], (41, 1)))
+    assert len(loader.load_cloud_array(np.vstack([np.repeat(POINTS[:1], 300, axis=0),
+                                                  POINTS[:50]]))) == 350
+
+
+def _pcd(path, fields, sizes, types, data, body, counts=None, count=len(POINTS)):
+    counts = counts or [1] * len(fields)
+    path.write_bytes(
+        f"VERSION .7\nFIELDS {' '.join(fields)}\nSIZE {' '.join(map(str, sizes))}\n"
+        f"TYPE {' '.join(types)}\nCOUNT {' '.join(map(str, counts))}\nWIDTH {count}\nHEIGHT 1\n"
+        f"VIEWPOINT 0 0 0 1 0 0 0\nPOINTS {count}\nDATA {data}\n".encode() + body)
+    return path
+
+
+def _ascii_rows(rows) -> bytes:
+    return "".join(" ".join(f"{v:.6f}" for v in row) + "\n" for row in rows).encode()
+
+
+def test_ascii_pcd_rows_must_match_the_header(tmp_path):
+    """open3d skips a short line of an ASCII PCD and pads the cloud's end with (0, 0, 0)."""
+    good = tmp_path / "good.pcd"
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(POINTS))
+    pc.normals = o3d.utility.Vector3dVector(NORMALS)
+    assert o3d.io.write_point_cloud(str(good), pc, write_ascii=True)
+    head, _, body = good.read_bytes().partition(b"DATA ascii\n")
+    lines = body.splitlines(keepends=True)
+    for name, line in (("short", b"0.1 0.2 0.3 0 0 \n"), ("long", b"0.1 0.2 0.3 0 0 1 0.5\n")):
+        path = tmp_path / f"{name}.pcd"
+        path.write_bytes(head + b"DATA ascii\n" + b"".join(lines[:5] + [line] + lines[6:]))
+        numbers = len(line.split())
+        assert _rejects(path) == (f"{path}: data line 6 holds {numbers} numbers for the 6 "
+                                  "values of a point")
+    # a field of COUNT 4 gives each point's line 4 of its values
+    rows = np.hstack([POINTS, np.ones((len(POINTS), 4))])
+    counted = _pcd(tmp_path / "counted.pcd", ["x", "y", "z", "h"], [4] * 4, "FFFF", "ascii",
+                   _ascii_rows(rows), counts=[1, 1, 1, 4])
+    assert loader.load_cloud(counted).points == pytest.approx(POINTS, abs=1e-6)
+    _pcd(counted, ["x", "y", "z", "h"], [4] * 4, "FFFF", "ascii", _ascii_rows(rows[:, :5]),
+         counts=[1, 1, 1, 4])
+    assert _rejects(counted) == (f"{counted}: data line 1 holds 5 numbers for the 7 values of a "
+                                 "point")
+
+
+def _lzf_literal(raw: bytes) -> bytes:
+    """``raw`` as an LZF stream of literal runs (up to 32 bytes, each after its length - 1)."""
+    return b"".join(bytes([len(raw[k:k + 32]) - 1]) + raw[k:k + 32] for k in range(0, len(raw), 32))
+
+
+def test_binary_pcd_fields_open3d_reads_as_zeros_are_refused(tmp_path):
+    """open3d 0.20 reads binary PCD fields only as 4-byte floats or 1-, 2- or 4-byte integers:
+    8-byte doubles come out as 0, the cloud as one point (or its normals as zero vectors)."""
+    xyz = ["x", "y", "z"]
+    double = _pcd(tmp_path / "double.pcd", xyz, [8] * 3, "FFF", "binary",
+                  POINTS.astype("<f8").tobytes())
+    assert _rejects(double) == (f"{double}: field x holds 8-byte floats in binary data, which "
+                                "open3d reads as 0; save it as 4-byte floats (SIZE 4)")
+    rows = np.zeros(len(POINTS), dtype=[("p", "<f4", 3), ("n", "<f8", 3)])
+    rows["p"], rows["n"] = POINTS, NORMALS
+    normals = _pcd(tmp_path / "normals.pcd", xyz + ["normal_x", "normal_y", "normal_z"],
+                   [4, 4, 4, 8, 8, 8], "FFFFFF", "binary", rows.tobytes())
+    assert _rejects(normals) == (f"{normals}: field normal_x holds 8-byte floats in binary "
+                                 "data, which open3d reads as 0; save it as 4-byte floats (SIZE 4)")
+    long_ints = _pcd(tmp_path / "long.pcd", xyz, [8] * 3, "iii", "binary",
+                     (POINTS * 1000).astype("<i8").tobytes())
+    assert _rejects(long_ints) == (f"{long_ints}: field x holds 8-byte integers in binary data, "
+                                   "which open3d reads as 0; save it as 4-byte floats (SIZE 4)")
+    raw = POINTS.T.astype("<f8").tobytes()  # compressed data go field by field
+    packed = _lzf_literal(raw)
+    compressed = _pcd(tmp_path / "compressed.pcd", xyz, [8] * 3, "FFF", "binary_compressed",
+                      np.array([len(packed), len(raw)], dtype="<u4").tobytes() + packed)
+    _rejects(compressed, "field x holds 8-byte floats in binary data")
+    # read right: the same stream of 4-byte floats, ASCII doubles, and a double nobody reads
+    raw = POINTS.T.astype("<f4").tobytes()
+    packed = _lzf_literal(raw)
+    _pcd(compressed, xyz, [4] * 3, "FFF", "binary_compressed",
+         np.array([len(packed), len(raw)], dtype="<u4").tobytes() + packed)
+    assert loader.load_cloud(compressed).points == pytest.approx(POINTS, abs=1e-6)
+    ascii_doubles = _pcd(tmp_path / "ascii.pcd", xyz, [8] * 3, "FFF", "ascii", _ascii_rows(POINTS))
+    assert loader.load_cloud(ascii_doubles).points == pytest.approx(POINTS, abs=1e-6)
+    stamped = np.zeros(len(POINTS), dtype=[("p", "<f4", 3), ("t", "<f8")])
+    stamped["p"], stamped["t"] = POINTS, 1.7e9
+    stamped = _pcd(tmp_path / "stamped.pcd", xyz + ["t"], [4, 4, 4, 8], "FFFF", "binary",
+                   stamped.tobytes())
+    assert loader.load_cloud(stamped).points == pytest.approx(POINTS, abs=1e-6)
+
+
+def test_a_ply_mesh_is_refused(tmp_path):
+    """open3d reads a mesh's vertices as a cloud: too few, and on its corners, for normals."""
+    box = o3d.geometry.TriangleMesh.create_box(0.05, 0.05, 0.05)
+    after = tmp_path / "after.ply"
+    assert o3d.io.write_triangle_mesh(str(after), box)
+    message = ("holds a mesh (12 faces), not a point cloud: sample points from its surface (the "
+               "mesh itself is critical-mass's input)")
+    assert _rejects(after) == f"{after}: {message}"
+    before = _ascii_ply(tmp_path / "before.ply", "xyz", POINTS, extra_header=(
+        "element face 12\nproperty list uchar int vertex_indices\n"))
+    assert _rejects(before) == f"{before}: {message}"
+    # a face element of no faces holds no mesh
+    empty = _ascii_ply(tmp_path / "empty.ply", "xyz", POINTS, extra_header=(
+        "element face 0\nproperty list uchar int vertex_indices\n"))
+    assert loader.load_cloud(empty).points == pytest.approx(POINTS, abs=1e-6)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".pcd"])
+def test_a_header_announcing_no_points_says_so(tmp_path, suffix):
+    path = tmp_path / f"none{suffix}"
+    if suffix == ".ply":
+        _ascii_ply(path, "xyz", POINTS[:0])
+    else:
+        _pcd(path, ["x", "y", "z"], [4] * 3, "FFF", "ascii", b"", count=0)
+    assert _rejects(path) == f"{path}: the header announces no points"
+
+
+def test_a_binary_ply_in_the_wrong_byte_order_says_so(tmp_path, capfd):
+    """Read the other way round, float32 values cast to doubles (their low bytes 0) are all
+    subnormal, other values of every magnitude: not identical points, nor millimetres."""
+    head = ("ply\nformat binary_big_endian 1.0\nelement vertex 200\nproperty double x\n"
+            "property double y\nproperty double z\nend_header\n")
+    values = POINTS.astype(np.float32).astype("<f8")
+    path = tmp_path / "swapped.ply"
+    path.write_bytes(head.encode() + values.tobytes())
+    first = abs(float(values.view(">f8")[0, 0]))
+    assert 0 < first < 1e-300
+    assert _rejects(path) == (f"{path}: the values are not plausible coordinates (such as "
+                              f"{first:.3g}): check the file's byte order")
+    floats = tmp_path / "floats.ply"
+    floats.write_bytes(head.replace("double", "float").encode() + POINTS.astype("<f4").tobytes())
+    _rejects(floats, "floats.ply", "check the file's byte order")
+    # the right byte order is read, and a point of NaN is reported as one
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack([POINTS, [[np.nan] * 3]])))
+    nan = tmp_path / "nan.ply"
+    assert o3d.io.write_point_cloud(str(nan), pc)
+    assert _rejects(nan) == f"{nan}: 1 points have non-finite coordinates (NaN or inf)"
+    # one subnormal coordinate in a file in the right order is no sign of the wrong one
+    one_odd = POINTS.astype("<f8")
+    one_odd[0, 0] = 1e-39
+    odd = tmp_path / "one_odd.ply"
+    odd.write_bytes(head.replace("big", "little").encode() + one_odd.tobytes())
+    assert loader.load_cloud(odd).points[0, 0] == 1e-39
+    capfd.readouterr()

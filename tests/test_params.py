@@ -75,9 +75,17 @@ def _with(key: str, value) -> dict:
     ("label.torque_length", "span",
      "label.torque_length must be a number > 0 or one of object_radius, grasp_span, got 'span'"),
     ("label.torque_length", 0, "label.torque_length must be a number > 0 or one of"),
-    ("label.n_directions", 8, "label.n_directions must be an integer >= 16, got 8"),
+    ("label.n_directions", 8, "label.n_directions must be an integer >= 16 and <= 1048576, got 8"),
     ("label.mu", 10**400, "label.mu must be a number > 0, got 1000"),  # was an OverflowError
     ("label.backend", "ray", "label.backend must be one of loky, dask, got 'ray'"),
+    # numpy's 48 GiB traceback for 2^30 directions; open3d's C++ error for a huge image
+    ("label.n_directions", 2**20 + 1,
+     "label.n_directions must be an integer >= 16 and <= 1048576, got 1048577"),
+    ("generate.cameras.width", 240_000,
+     "generate.cameras.width must be an integer >= 1 and <= 4096, got 240000"),
+    # an address for a dask cluster, or nothing: a number or a list used to reach the handshake
+    ("label.scheduler", 8786, "label.scheduler must be a string (empty: none), got 8786"),
+    ("label.scheduler", ["tcp://a:8786"], "label.scheduler must be a string (empty: none)"),
     # open3d's normal estimation crashed the process on 0 neighbours
     ("generate.normal_neighbours", 0, "generate.normal_neighbours must be an integer >= 3, got 0"),
     ("generate.sizes.cylinder.height", [0.12, 0.04],
@@ -133,10 +141,10 @@ def test_every_rule_names_a_key_of_the_project_params():
         assert list(values_at(params, pattern.split("."))), pattern
 
 
-def test_numbers_as_float_reads_them_and_joblibs_minus_one_are_accepted(tmp_path):
+def test_numbers_as_text_joblibs_minus_one_and_values_at_a_rules_edge_are_accepted(tmp_path):
     params = load_params(PARAMS_FILE)
     params["train"].update(lr="1e-3", match_radius=0)  # YAML 1.1 reads 1e-3 as text
-    params["label"]["n_jobs"] = -1
+    params["label"].update(n_jobs=-1, n_directions=2**20, scheduler=None)  # None: a local cluster
     del params["generate"]["n_jobs"]  # absent: the stage's default
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(params))

@@ -352,6 +352,21 @@ def test_load_mesh_rejects_bad_files(tmp_path):
         load_mesh(tmp_path / "cloud.xyz")
 
 
+def test_a_closed_mesh_with_a_zero_area_or_repeated_triangle_is_closed(tmp_path):
+    """A triangle over three copies of one vertex, or a triangle listed twice, made a closed
+    box read as "not watertight"."""
+    box_mesh = trimesh.creation.box(extents=[0.04, 0.03, 0.06])
+    zero = trimesh.Trimesh(np.vstack([box_mesh.vertices, box_mesh.vertices[[0, 0, 0]]]),
+                           np.vstack([box_mesh.faces, [[8, 9, 10]]]), process=False)
+    twice = trimesh.Trimesh(box_mesh.vertices, np.vstack([box_mesh.faces, box_mesh.faces[:1]]),
+                            process=False)
+    for name, mesh in (("zero.obj", zero), ("twice.obj", twice)):
+        mesh.export(tmp_path / name)
+        loaded = load_mesh(tmp_path / name)
+        assert len(loaded.faces) == 12 and len(loaded.vertices) == 8, name
+        assert loaded.volume == pytest.approx(0.04 * 0.03 * 0.06)
+
+
 def test_a_convex_hull_pybullet_cannot_take_is_one_line(monkeypatch):
     """pybullet's createCollisionShape takes at most MAX_SHAPE_VERTICES vertices in one list,
     and one more fails with no reason given."""
@@ -546,11 +561,27 @@ def test_cli_bad_input_is_one_line_and_no_stdout(tmp_path, capsys):
                  ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp),
                   "--jitter-um", "0"],
                  ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp),
+                  "--jitter-um", "100"],  # without --repeats it would change nothing
+                 ["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp),
                   "--repeats", "0"]):
         assert main(argv) == 2
         captured = capsys.readouterr()
         assert captured.out == ""
         assert len(captured.err.strip().splitlines()) == 1
+
+
+def test_cli_says_when_a_grasp_is_wider_than_the_hand(tmp_path, capsys):
+    """No approach angle can help a grasp wider than the Panda opens, so the answer says so
+    instead of naming the angles it tried."""
+    trimesh.creation.box(extents=[0.1, 0.1, 0.1]).export(tmp_path / "box.obj")
+    grasp = tmp_path / "g.json"
+    grasp.write_text(json.dumps({"c1": [0.05, 0, 0], "c2": [-0.05, 0, 0], "angle": np.pi / 2}))
+    assert main(["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp)]) == 0
+    assert ("critical mass: 0.000 kg (held before the ball: no (infeasible for the Panda: the "
+            "contacts are 100.0 mm apart, and the hand opens 80 mm))") in capsys.readouterr().out
+    assert main(["critical-mass", str(tmp_path / "box.obj"), "--grasp", str(grasp), "--json"]) == 0
+    answer = json.loads(capsys.readouterr().out)
+    assert answer["held"] is False and answer["feasible_angle"] is None
 
 
 def test_intuitive_grasp_is_the_narrowest_chord_through_the_centre():

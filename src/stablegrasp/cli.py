@@ -7,6 +7,7 @@ problem, a non-zero exit code, and nothing on stdout.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -16,10 +17,14 @@ from typing import Optional
 
 import typer
 
-from stablegrasp.errors import EXIT_BAD_INPUT, InputError, about
+from stablegrasp.errors import EXIT_BAD_INPUT, EXIT_OUT_OF_MEMORY, InputError, about, out_of_memory
 
 #: The exit code of a command stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
 EXIT_INTERRUPTED = 130
+
+#: Past this many points, open3d's orientation of estimated normals takes minutes (a spanning
+#: tree of their planes: about 5 s for 20 000 points of a cylinder, over two minutes for 100 000).
+SLOW_NORMALS = 20_000
 
 app = typer.Typer(
     add_completion=False,
@@ -31,22 +36,40 @@ app = typer.Typer(
 
 
 def _emit(payload: dict, as_json: bool, text: str) -> None:
-    typer.echo(json.dumps(payload, indent=2) if as_json else text)
+    """Print the answer. A reader that has gone (``| head``) ends the command quietly; a
+    standard output that cannot take it (a full disk, /dev/full) is one line, exit 2."""
+    try:
+        typer.echo(json.dumps(payload, indent=2) if as_json else text)
+    except OSError as exc:
+        # What is left in the buffer would fail again, with a traceback, when Python exits.
+        with contextlib.suppress(OSError, ValueError):  # no descriptor: a test's captured stdout
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        if isinstance(exc, BrokenPipeError):
+            return
+        raise InputError("standard output", f"cannot write the answer: "
+                                            f"{exc.strerror or exc}") from None
 
 
 def _plot_target(plot: Path) -> Path:
     """The file ``--plot`` writes: ``plot``, or the file a link there points to. Refused before
     any work if it does not end in ``.png`` (so it is never the cloud or a model), is there
-    but is no regular file (a folder, a device such as /dev/null) or is read-only, or if a
-    folder on its way is a file (missing folders are made)."""
+    but is no regular file (a folder, a device such as /dev/null) or is read-only, if a
+    folder on its way is a file (missing folders are made), or if the path cannot be followed
+    (a loop of links, a name too long for the file system)."""
     if plot.suffix.lower() != ".png":
         raise InputError(plot, "--plot writes a PNG: give a file name that ends in .png")
-    target = plot.resolve()
-    if target.exists() and not target.is_file():
-        raise InputError(plot, "is there and is not a regular file; --plot does not replace it")
-    if target.exists() and not target.stat().st_mode & 0o222:
-        raise InputError(plot, "is there and read-only; --plot does not replace it")
-    folder = next(parent for parent in target.parents if parent.exists())
+    try:
+        target = plot.resolve()
+        if target.exists() and not target.is_file():
+            raise InputError(plot, "is there and is not a regular file; --plot does not replace it")
+        if target.exists() and not target.stat().st_mode & 0o222:
+            raise InputError(plot, "is there and read-only; --plot does not replace it")
+        folder = next(parent for parent in target.parents if parent.exists())
+    except (OSError, RuntimeError) as exc:  # RuntimeError: Path.resolve's loop of links
+        raise InputError(plot, f"cannot write the plot: {getattr(exc, 'strerror', None) or exc}"
+                         ) from None
     if not folder.is_dir():
         raise InputError(plot, f"cannot write the plot: {folder} is a file, not a folder")
     return target
@@ -66,7 +89,9 @@ def label(
     params = load_params()
     data = load_cloud(cloud)
     if data.normals is None:
-        typer.echo(f"stablegrasp: {cloud} has no normals; estimating them (open3d)", err=True)
+        slow = (f": {len(data.points)} points may take minutes; pass normals to skip it"
+                if len(data.points) > SLOW_NORMALS else "")
+        typer.echo(f"stablegrasp: {cloud} has no normals; estimating them (open3d){slow}", err=True)
     result = label_user_cloud(data.points, data.normals, params, cloud, top)
     lines = [f"{cloud}: {result['points']} points, {result['keypoints']} keypoints, "
              f"mass {result['mass']:.3f} kg, {result['pairs_holding']} pairs hold",
@@ -169,11 +194,15 @@ def critical_mass(
                                         place_on_table)
     from stablegrasp.sim.scene import SimConfig, SimObject, silenced
     from stablegrasp.sim.trial import choose_approach
+    from stablegrasp.shapes import HAND_OPENING
 
     with silenced(2):  # pybullet's import prints its build time on stderr
         import pybullet  # noqa: F401
     if jitter_um is not None:  # the bounds of simulate.jitter_um
         check_value("--jitter-um", jitter_um, RULES["simulate.jitter_um"], "critical-mass")
+        if repeats == 1:  # it would change nothing: the first run takes the grasp as given
+            raise InputError("critical-mass", "--jitter-um moves the contacts in the runs after "
+                                              "the first: give --repeats 2 or more with it")
     shape = load_mesh(mesh)
     the_grasp = load_grasp(grasp)
     check_grasp_on_mesh(shape, the_grasp, mesh, grasp)
@@ -196,7 +225,11 @@ def critical_mass(
         spread = (f", the median of {repeats} runs ({min(masses):.3f} to {max(masses):.3f} kg; "
                   f"the contacts moved by {jitter * 1e6:g} um in all but the first)")
     held = "yes" if result.held else "no"
-    if not result.feasible:
+    if not result.feasible and the_grasp.width > HAND_OPENING:  # no angle can help
+        payload["feasible_angle"] = None
+        held += (f" (infeasible for the Panda: the contacts are {the_grasp.width * 1000:.1f} mm "
+                 f"apart, and the hand opens {HAND_OPENING * 1000:.0f} mm)")
+    elif not result.feasible:
         fan = approach_angles(stage_counts(params.get("simulate") or {})["approach_angles"])
         theta = choose_approach(body, the_grasp.c1, the_grasp.c2, [float(a) for a in fan], config)
         payload["feasible_angle"] = theta
@@ -236,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"stablegrasp: error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except MemoryError as err:
+        print(f"stablegrasp: error: {out_of_memory(err)}", file=sys.stderr)
+        return EXIT_OUT_OF_MEMORY
     except (typer.Exit, SystemExit) as exc:
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))
         return int(code or 0)

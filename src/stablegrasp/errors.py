@@ -17,6 +17,9 @@ from typing import Callable, Iterator
 #: The exit code of a command stopped by bad input.
 EXIT_BAD_INPUT = 2
 
+#: The exit code of a command that ran out of memory (see :func:`out_of_memory`).
+EXIT_OUT_OF_MEMORY = 1
+
 #: Seconds a service that the parameters name (an MLflow tracking server, a dask scheduler) has
 #: to answer before a stage stops with one line (MLflow's client retries an absent server for
 #: about four minutes, dask waits 30 s by default).
@@ -58,10 +61,19 @@ def about(source: str | Path) -> Iterator[None]:
         raise InputError(source, err.problem) from None
 
 
+def out_of_memory(err: MemoryError) -> str:
+    """The one line that reports ``err``: an allocation larger than the machine allows, which a
+    count of ``params.yaml`` or an input too large for it causes (the checks bound only what
+    they can bound without knowing the machine)."""
+    detail = " ".join(str(err).split()) or "an allocation failed"
+    return f"out of memory: {detail}; a value of params.yaml or an input is too large for this machine"
+
+
 def run_stage(main: Callable[[], object]) -> None:
     """Run a script's ``main`` (a DVC stage, ``stages/<name>.py``, or a benchmark) with INFO
     logging; bad input (a broken ``params.yaml``, an unreadable file) ends it with one line on
-    stderr, ``<script>: error: <file>: <problem>``, and ``EXIT_BAD_INPUT``. Outputs are written
+    stderr, ``<script>: error: <file>: <problem>``, and ``EXIT_BAD_INPUT``; running out of memory
+    with one line too (:func:`out_of_memory`) and ``EXIT_OUT_OF_MEMORY``. Outputs are written
     atomically, so none is left half-written."""
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -69,3 +81,6 @@ def run_stage(main: Callable[[], object]) -> None:
     except InputError as err:
         print(f"{Path(sys.argv[0]).stem}: error: {err}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT) from None
+    except MemoryError as err:
+        print(f"{Path(sys.argv[0]).stem}: error: {out_of_memory(err)}", file=sys.stderr)
+        raise SystemExit(EXIT_OUT_OF_MEMORY) from None

@@ -89,10 +89,12 @@ class Predictor:
         path = Path(path) if path is not None else DEFAULT_MODEL
         if not path.is_file():
             hint = " (train one with `dvc repro train`, or pass --model)" if path == DEFAULT_MODEL else ""
-            raise InputError(path, f"no such model file{hint}")
+            raise InputError(path, "is not a file: a model is the .pt file `train` writes"
+                             if path.exists() else f"no such model file{hint}")
         meta_file = metadata_path(path)
         if not meta_file.is_file():
-            raise InputError(meta_file, "no such file: a model needs its l2g.json beside it")
+            raise InputError(meta_file, f"no such file: a model ({path.name} here) needs its "
+                                        "settings beside it (`train` writes both)")
         net, meta = load_l2g(path, meta_file)
         params = load_params() if params is None else params
         seed = int(params["base"]["seed"]) if seed is None else seed

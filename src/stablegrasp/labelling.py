@@ -311,7 +311,7 @@ def label_dataset(objects_dir: str | Path, keypoints_dir: str | Path, out_dir: s
     tasks = [(oid, source) for oid, _ in objects for source in SOURCES]
     n_jobs = int(group.get("n_jobs", 1))
     start = time.perf_counter()
-    with _backend(str(group.get("backend", "loky")), str(group.get("scheduler") or ""), n_jobs):
+    with _backend(str(group.get("backend", "loky")), str(group.get("scheduler") or "").strip(), n_jobs):
         results = joblib.Parallel(return_as="generator")(
             joblib.delayed(label_one)(oid, source, str(objects_dir), str(keypoints_dir),
                                       str(out_dir), config) for oid, source in tasks)

@@ -3,10 +3,11 @@
 A cloud is read from ``.npy`` (3 x n, n x 3, 6 x n or n x 6: rows or columns x, y, z and
 optionally nx, ny, nz; never unpickled), ``.ply`` or ``.pcd`` (through open3d, with or without
 normals), or taken from an array already in memory. Whatever its origin it must be finite, have
-at least :data:`MIN_POINTS` points, look like metres (an extent between :data:`MIN_EXTENT_M` and
-:data:`MAX_EXTENT_M`), and carry unit normals where it has any (small deviations are
-renormalised) that point outwards, away from the points' mean, at most points. Every failure is
-an :class:`~stablegrasp.errors.InputError`: one line naming the file and the problem.
+at least :data:`MIN_POINTS` distinct points, look like metres (an extent between
+:data:`MIN_EXTENT_M` and :data:`MAX_EXTENT_M`), and carry unit normals where it has any (small
+deviations are renormalised) that point outwards, away from the points' mean, at most points.
+Every failure is an :class:`~stablegrasp.errors.InputError`: one line naming the file and the
+problem.
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ MIN_EXTENT_M = 1e-4
 NORMAL_TOLERANCE = 0.05
 #: How much of a ``.ply``/``.pcd`` file is read to find its header's end (and check it).
 HEADER_BYTES = 65536
+#: Magnitudes (m) outside which no coordinate of a binary file lies unless its bytes were read
+#: in the wrong order: below float32's smallest normal number, or above 1e30.
+PLAUSIBLE_M = (float(np.finfo(np.float32).tiny), 1e30)
+#: The share of a binary file's non-zero coordinates outside ``PLAUSIBLE_M`` past which its
+#: bytes are taken to have been read in the wrong order.
+ODD_SHARE = 0.01
 _WIDTHS = (3, 6)
 
 
@@ -91,8 +98,14 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
     if not np.all(np.isfinite(points)):
         raise InputError(source, f"{np.count_nonzero(~np.isfinite(points).all(axis=1))} points "
                                  "have non-finite coordinates (NaN or inf)")
-    if len(points) < MIN_POINTS:
-        raise InputError(source, f"only {len(points)} points; at least {MIN_POINTS} are needed")
+    # A repeated point counts once (canonical_rows); enough distinct points among the first
+    # rows settle it without sorting them all.
+    if len(canonical_rows(points[:4 * MIN_POINTS])) < MIN_POINTS:
+        distinct = len(canonical_rows(points))
+        if distinct < MIN_POINTS:
+            counted = (f"{distinct} points" if distinct == len(points) else
+                       f"{distinct} distinct point{'s' * (distinct != 1)} ({len(points)} in all)")
+            raise InputError(source, f"only {counted}; at least {MIN_POINTS} are needed")
     with np.errstate(over="ignore"):  # 1e308 and -1e308 are inf apart: refused as too large
         extent = float(np.max(np.ptp(points, axis=0)))
     if extent > MAX_EXTENT_M:
@@ -133,21 +146,27 @@ _PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "us
                    "float": 4, "float32": 4, "double": 8, "float64": 8}
 #: The names a point's normal has in each format.
 _NORMAL_FIELDS = {".ply": ("nx", "ny", "nz"), ".pcd": ("normal_x", "normal_y", "normal_z")}
+#: The (TYPE, SIZE) of the binary PCD fields open3d reads (TYPE in any case); any other, as 0.
+_PCD_BINARY_FIELDS = {("F", 4), ("I", 1), ("I", 2), ("I", 4), ("U", 1), ("U", 2), ("U", 4)}
+#: What a message calls the values of each PCD TYPE.
+_PCD_TYPE_NAMES = {"F": "floats", "I": "integers", "U": "unsigned integers"}
 
 
 @dataclass(frozen=True)
 class _Layout:
     """What a ``.ply``/``.pcd`` header says of its points: how many (None where it does not
     say), their fields in file order, the fewest bytes one takes in a binary file (None where
-    the header does not say), whether that is exact (no list property), and the data's
-    encoding, ``"ascii"``, ``"binary"`` or ``"compressed"``; of an ASCII PLY also the data lines
-    before the points (other elements first) and the lines of all its elements; and what in the
-    header open3d would misread, if anything."""
+    the header does not say), whether that is exact (no list property), the numbers on a
+    point's line in an ASCII file (None where a list property makes it vary or the header does
+    not say), and the data's encoding, ``"ascii"``, ``"binary"`` or ``"compressed"``; of an
+    ASCII PLY also the data lines before the points (other elements first) and the lines of all
+    its elements; and what in the header open3d would misread, if anything."""
 
     count: int | None
     fields: list[str]
     point_bytes: int | None
     exact: bool
+    width: int | None
     data: str
     lines_before: int = 0
     lines: int | None = None
@@ -178,43 +197,62 @@ def _ply_layout(head: str) -> _Layout:
     before = sum(n for n in numbers[:vertex] if n is not None)
     lines = sum(numbers) if None not in numbers else None
     data = "ascii" if re.search(r"^format\s+ascii\b", head, flags=re.M) else "binary"
+    faces = sum(number or 0 for name, number in counts if name == "face")
     # open3d's reader moves to the next point at z (and normal at nz): "z y x" shifts each one.
     late = next((t for t in (("x", "y", "z"), _NORMAL_FIELDS[".ply"]) if set(t) <= set(fields)
                  and fields.index(t[2]) < max(fields.index(t[0]), fields.index(t[1]))), None)
-    problem = None if late is None else (
-        f"the properties come in the order {' '.join(f for f in fields if f in late)}; open3d "
-        f"reads them right only with {late[2]} after {late[0]} and {late[1]}")
-    return _Layout(count, fields, size, exact, data, before, lines, problem)
+    problem = None
+    if faces:  # open3d would take its vertices for a cloud, and estimate meaningless normals
+        problem = (f"holds a mesh ({faces} faces), not a point cloud: sample points from its "
+                   "surface (the mesh itself is critical-mass's input)")
+    elif late is not None:
+        problem = (f"the properties come in the order {' '.join(f for f in fields if f in late)}; "
+                   f"open3d reads them right only with {late[2]} after {late[0]} and {late[1]}")
+    return _Layout(count, fields, size, exact, len(fields) if exact else None, data, before,
+                   lines, problem)
 
 
 def _pcd_layout(head: str) -> _Layout:
     """The layout of a PCD header (``head``: up to its ``DATA`` line)."""
     lines = {words[0]: words[1:] for words in map(str.split, head.splitlines()) if words}
+    fields = lines.get("FIELDS", [])
     points = (lines.get("POINTS") or [""])[0]
     count = int(points) if points.isdecimal() else None
     data = (lines.get("DATA") or [""])[0]
     try:
         sizes = [int(v) for v in lines["SIZE"]]
         counts = [int(v) for v in lines.get("COUNT", ["1"] * len(sizes))]
-        size = sum(a * b for a, b in zip(sizes, counts))
     except (KeyError, ValueError):
-        size = None
+        sizes = counts = None
+    size = None if sizes is None else sum(a * b for a, b in zip(sizes, counts))
     # open3d reads the data as binary only where DATA spells it so; anything else, as ASCII.
     kind = {"binary": "binary", "binary_compressed": "compressed"}.get(data, "ascii")
-    problem = (f"DATA {data}: open3d reads binary data only where DATA says {data.lower()} "
-               "(lower case)" if kind == "ascii" and data.lower() in ("binary", "binary_compressed")
-               else None)
-    return _Layout(count, lines.get("FIELDS", []), size, True, kind, problem=problem)
+    used = ("x", "y", "z", *_NORMAL_FIELDS[".pcd"])
+    zeroed = next(((name, type_.upper(), bytes_) for name, type_, bytes_
+                   in zip(fields, lines.get("TYPE", []), sizes or [])
+                   if name in used and (type_.upper(), bytes_) not in _PCD_BINARY_FIELDS), None)
+    problem = None
+    if kind == "ascii" and data.lower() in ("binary", "binary_compressed"):
+        problem = (f"DATA {data}: open3d reads binary data only where DATA says {data.lower()} "
+                   "(lower case)")
+    elif kind != "ascii" and zeroed is not None:
+        name, type_, bytes_ = zeroed
+        problem = (f"field {name} holds {bytes_}-byte "
+                   f"{_PCD_TYPE_NAMES.get(type_, f'values of TYPE {type_}')} in binary data, "
+                   "which open3d reads as 0; save it as 4-byte floats (SIZE 4)")
+    return _Layout(count, fields, size, True, None if counts is None else sum(counts), kind,
+                   problem=problem)
 
 
-def _header_count(path: Path, file_size: int) -> int:
-    """The number of points the ``.ply``/``.pcd`` header announces. Checks the magic; that the
-    points have x, y and z and all three normal fields or none (open3d fills a missing field with
-    whatever its memory held); nothing open3d would misread (``_Layout.problem``); and that
-    the file holds that many points: in an ASCII file that many data lines, each of a PLY with
-    one number per property (open3d reads the numbers in a row, whatever the lines), in a binary
-    one that many points' bytes, in a compressed PCD that many points' bytes once uncompressed
-    (a forged count would otherwise have open3d allocate for it, or read past its buffer)."""
+def _header_layout(path: Path, file_size: int) -> _Layout:
+    """The layout the ``.ply``/``.pcd`` header announces, checked: the magic; that it announces
+    points; that they have x, y and z and all three normal fields or none (open3d fills a missing
+    field with whatever its memory held); nothing open3d would misread (``_Layout.problem``);
+    and that the file holds that many points: in an ASCII file that many data lines, each with
+    ``_Layout.width`` numbers (open3d reads a PLY's numbers in a row, whatever the lines, and
+    skips a PCD's short line), in a binary one that many points' bytes, in a compressed PCD
+    that many points' bytes once uncompressed (a forged count would otherwise have open3d
+    allocate for it, or read past its buffer)."""
     with open(path, "rb") as fh:
         head = fh.read(HEADER_BYTES).decode("latin-1")
     suffix = path.suffix.lower()
@@ -233,6 +271,8 @@ def _header_count(path: Path, file_size: int) -> int:
     count, fields = layout.count, layout.fields
     if count is None:
         raise InputError(path, "the header does not say how many points the file holds")
+    if count == 0:
+        raise InputError(path, "the header announces no points")
     missing = [axis for axis in "xyz" if axis not in fields]
     if missing:
         raise InputError(path, f"the points have no {', '.join(missing)} field (fields: "
@@ -252,27 +292,25 @@ def _header_count(path: Path, file_size: int) -> int:
         each = f"{layout.point_bytes} bytes" if layout.exact else f"at least {layout.point_bytes} bytes"
         raise InputError(path, f"truncated file: {file_size - data_start} bytes of data "
                                f"for the {count} points of {each} its header announces")
-    return count
+    return layout
 
 
 def _check_ascii_rows(path: Path, data_start: int, layout: _Layout, ply: bool) -> None:
-    """An ASCII file holds a data line for each point its header announces; in a PLY whose
-    points have no list property each point's line holds one number per property, and the file
-    no more lines than its elements announce."""
+    """An ASCII file holds a data line for each point its header announces, each of
+    ``layout.width`` numbers where that is known (one per PLY property, the sum of a PCD's
+    COUNT), and a PLY no more lines than its elements announce."""
     rows = [line for line in path.read_bytes()[data_start:].splitlines() if line.strip()]
     points = rows[layout.lines_before:layout.lines_before + layout.count]
     if len(points) < layout.count:
         raise InputError(path, f"truncated file: {len(points)} data lines for the {layout.count} "
                                "points its header announces")
-    if not ply:
-        return
-    if layout.exact:
-        width = len(layout.fields)
-        wrong = next((k for k, row in enumerate(points) if len(row.split()) != width), None)
-        if wrong is not None:
-            raise InputError(path, f"data line {layout.lines_before + wrong + 1} holds "
-                                   f"{len(points[wrong].split())} numbers for the {width} "
-                                   "properties of a point")
+    width = layout.width
+    wrong = None if width is None else next(
+        (k for k, row in enumerate(points) if len(row.split()) != width), None)
+    if wrong is not None:
+        raise InputError(path, f"data line {layout.lines_before + wrong + 1} holds "
+                               f"{len(points[wrong].split())} numbers for the {width} "
+                               f"{'properties' if ply else 'values'} of a point")
     if layout.lines is not None and len(rows) > layout.lines:
         raise InputError(path, f"{len(rows)} data lines for the {layout.lines} rows its header's "
                                "elements announce")
@@ -318,7 +356,7 @@ def _captured_stderr() -> Iterator[list[str]]:
 def _read_open3d(path: Path, file_size: int) -> Cloud:
     import open3d as o3d
 
-    expected = _header_count(path, file_size)
+    layout = _header_layout(path, file_size)
     with _captured_stderr() as messages, \
             o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path), format=path.suffix.lower()[1:],
@@ -327,11 +365,25 @@ def _read_open3d(path: Path, file_size: int) -> Cloud:
     complaint = next((ln for ln in messages if "error" in ln.lower()), None)
     if complaint is not None:
         raise InputError(path, f"broken or truncated file ({complaint.strip()})")
-    if len(points) == 0 or len(points) != expected:
-        raise InputError(path, f"broken or truncated file: read {len(points)} of the {expected} "
-                               "points its header announces")
+    if len(points) != layout.count:
+        raise InputError(path, f"broken or truncated file: read {len(points)} of the "
+                               f"{layout.count} points its header announces")
+    if layout.data != "ascii":
+        _check_byte_order(path, points)
     normals = np.asarray(cloud.normals) if cloud.has_normals() else None
     return _validated(points, normals, path)
+
+
+def _check_byte_order(path: Path, points: np.ndarray) -> None:
+    """Binary coordinates read in the wrong byte order (a PLY whose format line names the other
+    one) take magnitudes of every order, or are all subnormal: refused naming that cause, which
+    the finiteness and extent checks would misname, where more than ``ODD_SHARE`` of the
+    non-zero ones are implausible (one odd value alone is the extent check's to judge)."""
+    magnitude = np.abs(points[np.isfinite(points) & (points != 0.0)])
+    odd = magnitude[(magnitude < PLAUSIBLE_M[0]) | (magnitude > PLAUSIBLE_M[1])]
+    if len(odd) > ODD_SHARE * len(magnitude):
+        raise InputError(path, f"the values are not plausible coordinates (such as {odd[0]:.3g}): "
+                               "check the file's byte order")
 
 
 def load_cloud(path: str | Path) -> Cloud:

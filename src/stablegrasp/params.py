@@ -47,9 +47,9 @@ class Rule(NamedTuple):
     kind : "count" (an integer; an ``n_jobs`` may also be joblib's -1), "number" (anything
     ``float`` reads, finite; or one of ``choices``, where it has them), "pair" (two such
     numbers), "range" (two such numbers, low <= high, or low < high if ``strict``), "flag" (true
-    or false), "text" (a non-empty string) or "choice" (one of ``choices``). least, most : the
-    bounds of a count, a number or both numbers of a pair or range, inclusive unless ``above`` /
-    ``below``.
+    or false), "text" (a non-empty string), "optional text" (a string or nothing: empty or absent
+    means none) or "choice" (one of ``choices``). least, most : the bounds of a count, a number
+    or both numbers of a pair or range, inclusive unless ``above`` / ``below``.
     """
 
     kind: str
@@ -61,8 +61,8 @@ class Rule(NamedTuple):
     strict: bool = False
 
 
-def _count(least: int) -> Rule:
-    return Rule("count", least)
+def _count(least: int, most: int | None = None) -> Rule:
+    return Rule("count", least, most)
 
 
 def _number(least: float, most: float | None = None, above: bool = False,
@@ -73,6 +73,16 @@ def _number(least: float, most: float | None = None, above: bool = False,
 #: How far (micrometres) a repeated bisection moves each contact (``simulate.jitter_um``,
 #: ``critical-mass --jitter-um``) by default, and at most: 1 mm is already a move a hand makes.
 JITTER_UM, MAX_JITTER_UM = 1.0, 1000.0
+
+#: The most directions Eq. 1's mean may be estimated over (``label.n_directions``): 2^20, whose
+#: set takes 48 MiB and with which ``stablegrasp label`` takes about a minute for one cloud of 50
+#: keypoints (seconds at the default 2000). At 2^30 the set alone would take 48 GiB.
+MAX_DIRECTIONS = 1 << 20
+
+#: The widest and tallest simulated depth image (``generate.cameras``), in pixels: wider than any
+#: depth camera's sensor. At 4096 x 4096 a generate worker peaks at about 3.5 GB; a size
+#: it cannot allocate stops it with a C++ error, not Python's MemoryError.
+MAX_IMAGE_SIDE = 4096
 
 _FLAG, _TEXT = Rule("flag"), Rule("text")
 _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(0, 1)
@@ -95,8 +105,8 @@ RULES: dict[str, Rule] = {
     "generate.mesh.sphere_subdivisions": _count(1),
     "generate.mesh.sections": _count(3),
     "generate.cameras.count": _count(1),
-    "generate.cameras.width": _count(1),
-    "generate.cameras.height": _count(1),
+    "generate.cameras.width": _count(1, MAX_IMAGE_SIDE),
+    "generate.cameras.height": _count(1, MAX_IMAGE_SIDE),
     "generate.cameras.fov_deg": _number(0, 180, above=True, below=True),
     "generate.cameras.distance": _POSITIVE,
     "generate.cameras.elevation_deg": _number(0, 90, above=True, below=True),
@@ -113,9 +123,10 @@ RULES: dict[str, Rule] = {
     "label.torsion_alpha": _number(1),
     "label.torque_length": Rule("number", 0, above=True, choices=("object_radius", "grasp_span")),
     "label.gravity": _FLAG,
-    "label.n_directions": _count(16),
+    "label.n_directions": _count(16, MAX_DIRECTIONS),
     "label.n_jobs": _count(1),
     "label.backend": Rule("choice", choices=("loky", "dask")),
+    "label.scheduler": Rule("optional text"),  # empty (or blank): a local cluster
     "pretrain.epochs": _count(1),
     "pretrain.batch_size": _count(2),
     "pretrain.lr": _POSITIVE,
@@ -219,13 +230,16 @@ def choice_rules() -> dict[str, Rule]:
             "speed.source": Rule("choice", choices=SOURCES)}
 
 
-def checked_count(key: str, value: Any, least: int, path: str | Path) -> int:
-    """``value`` if it is an integer at or above ``least`` (an ``n_jobs`` may also be joblib's
-    -1), else an InputError naming ``path`` and the dotted ``key``."""
+def checked_count(key: str, value: Any, least: int, path: str | Path,
+                  most: int | None = None) -> int:
+    """``value`` if it is an integer at or above ``least`` and at most ``most`` (an ``n_jobs``
+    may also be joblib's -1), else an InputError naming ``path`` and the dotted ``key``."""
     jobs = key.rpartition(".")[2] == "n_jobs"
-    if integer(value) and (value >= least or (jobs and value == -1)):
+    if integer(value) and ((least <= value and (most is None or value <= most))
+                           or (jobs and value == -1)):
         return value
     raise InputError(path, f"{key} must be an integer >= {least}"
+                           f"{f' and <= {most}' if most is not None else ''}"
                            f"{' (or -1: every core)' if jobs else ''}, got {value!r}")
 
 
@@ -280,7 +294,8 @@ def _bounds(rule: Rule) -> str:
 def check_value(key: str, value: Any, rule: Rule, path: str | Path) -> None:
     """An InputError naming ``path`` and the dotted ``key`` unless ``value`` keeps ``rule``."""
     if rule.kind == "count":
-        checked_count(key, value, int(rule.least or 0), path)
+        checked_count(key, value, int(rule.least or 0), path,
+                      None if rule.most is None else int(rule.most))
         return
     bounds = _bounds(rule)
     if rule.kind == "number":
@@ -300,6 +315,8 @@ def check_value(key: str, value: Any, rule: Rule, path: str | Path) -> None:
         ok, wanted = isinstance(value, bool), "true or false"
     elif rule.kind == "text":
         ok, wanted = isinstance(value, str) and bool(value.strip()), "a non-empty string"
+    elif rule.kind == "optional text":
+        ok, wanted = value is None or isinstance(value, str), "a string (empty: none)"
     else:
         ok, wanted = value in rule.choices, f"one of {', '.join(rule.choices)}"
     if not ok:

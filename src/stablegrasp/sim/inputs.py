@@ -59,6 +59,14 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
     if not np.all(np.isfinite(mesh.vertices)):
         raise InputError(path, "has non-finite vertex coordinates")
     mesh.process()
+    # A triangle over one vertex twice (zero area once the copies of a vertex are merged) or a
+    # triangle listed twice adds nothing to the surface, but it leaves edges that other than two
+    # faces share, which makes a closed surface read as open.
+    faces = mesh.faces
+    mesh.update_faces((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+                      & (faces[:, 2] != faces[:, 0]))
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
     if not mesh.is_watertight:
         raise InputError(path, "is not watertight (mass and inertia need a closed surface)")
     if not mesh.is_winding_consistent:
