@@ -178,7 +178,7 @@ def critical_mass(
     touch where they meet the object, not necessarily at c1 and c2: how far from them (m) is
     pad_offsets, and the text says it in mm. A grasp the Panda cannot execute at its angle is
     not held; feasible_angle is then the first of simulate.approach_angles' fan at which it can
-    (null: none).
+    (null: none, as for contacts further apart than the hand opens).
 
     The answer is deterministic but moves with a nanometre of the contacts, often by a bisection
     step or two: --repeats 5 bisects four more times with the contacts moved by a micrometre
@@ -188,13 +188,13 @@ def critical_mass(
 
     from stablegrasp.grasp import approach_angles
     from stablegrasp.params import RULES, check_value, load_params, rng
+    from stablegrasp.shapes import HAND_OPENING
     from stablegrasp.sim.critical_mass import median_run, repeated_critical_masses
     from stablegrasp.sim.experiments import repeat_jitter, stage_counts
     from stablegrasp.sim.inputs import (check_grasp_on_mesh, load_grasp, load_mesh, object_mass,
                                         place_on_table)
     from stablegrasp.sim.scene import SimConfig, SimObject, silenced
     from stablegrasp.sim.trial import choose_approach
-    from stablegrasp.shapes import HAND_OPENING
 
     with silenced(2):  # pybullet's import prints its build time on stderr
         import pybullet  # noqa: F401
