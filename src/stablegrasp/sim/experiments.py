@@ -94,7 +94,7 @@ from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
                                 read_split)
 from stablegrasp.mechanics import StabilityConfig
-from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, checked_count, rng
+from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, check_value, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import (CriticalMass, critical_mass, median_run,
@@ -721,9 +721,10 @@ def _film_strip(builder: _Builder, jobs: list[Job], results: list[dict[str, Any]
 def stage_counts(sim: dict[str, Any]) -> dict[str, int]:
     """The ``STAGE_COUNTS`` of the ``simulate`` params group; a missing or bad one is an
     InputError naming it."""
-    return {name: checked_count(f"simulate.{name}", sim.get(name),
-                                int(RULES[f"simulate.{name}"].least), PARAMS_NAME)
-            for name in STAGE_COUNTS}
+    counts = {name: sim.get(name) for name in STAGE_COUNTS}
+    for name, value in counts.items():  # by the whole rule, its bounds both ways
+        check_value(f"simulate.{name}", value, RULES[f"simulate.{name}"], PARAMS_NAME)
+    return counts
 
 
 def repeat_jitter(sim: dict[str, Any], jitter_um: float | None = None) -> float:
