@@ -327,3 +327,25 @@ def test_one_core_limits_torch_and_blas_and_restores_them():
         assert all(pool["num_threads"] == 1 for pool in threadpool_info())
     assert torch.get_num_threads() == 2
     assert [pool["num_threads"] for pool in threadpool_info()] == before
+
+
+def test_cli_predict_reads_only_the_points_and_names_strays(saved_model, tmp_path, capsys):
+    """The network reads the points alone: a file's normals, inward ones too, change nothing. A
+    point apart from the rest is taken as the object's, and stderr says so."""
+    cloud = box_cloud(300)
+    plain, inward = tmp_path / "plain.npy", tmp_path / "inward.npy"
+    np.save(plain, cloud)
+    towards = cloud.mean(axis=0) - cloud
+    np.save(inward, np.hstack([cloud, towards / np.linalg.norm(towards, axis=1, keepdims=True)]))
+    runs = [_run(capsys, "predict", path, "--model", saved_model, "--json")
+            for path in (plain, inward)]
+    assert [code for code, _, _ in runs] == [0, 0] and [err for _, _, err in runs] == ["", ""]
+    assert runs[0][1] == runs[1][1]
+    stray = tmp_path / "stray.npy"
+    np.save(stray, np.vstack([cloud, cloud.mean(axis=0) + [0.5, 0.0, 0.0]]))
+    code, out, err = _run(capsys, "predict", stray, "--model", saved_model, "--json")
+    assert code == 0 and json.loads(out)["grasps"]
+    assert err.splitlines()[0] == (
+        f"stablegrasp: {stray}: 1 of its 301 points lies apart from the rest (its 8 nearest over "
+        "20 times further off than a typical point's); it counts in the object's hull, mass and "
+        "grasps: remove it if it is noise")

@@ -151,6 +151,21 @@ def test_cli_label_prints_top_pairs(tmp_path, capsys):
     rows = capsys.readouterr().out.strip().splitlines()
     assert sum(row.split()[3].startswith("~") for row in rows[2:-1]) == estimated
     assert rows[-1].startswith("~: S on a prefix of the direction set")
+    assert capsys.readouterr().err == ""
+
+
+def test_cli_label_says_a_stray_point_is_taken_as_the_objects(tmp_path, capsys):
+    """A point 1 m off multiplies the hull's mass: stderr names it, and the answer is the cloud's
+    as given (not silently cleaned)."""
+    rng = np.random.default_rng(4)
+    p, n, _, _ = shape_cloud("rectangular_prism", rng, 300)
+    cloud = tmp_path / "stray.npy"
+    np.save(cloud, np.vstack([np.hstack([p, n]), [*(p.mean(axis=0) + [1.0, 0, 0]), 1.0, 0, 0]]))
+    assert cli.main(["label", str(cloud), "--top", "1", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["mass"] > 5 * 700 * 0.05 * 0.04 * 0.07
+    assert captured.err.startswith(f"stablegrasp: {cloud}: 1 of its 301 points lies apart from "
+                                   "the rest")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

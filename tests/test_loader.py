@@ -97,6 +97,7 @@ def test_ambiguous_orientation_is_refused(shape):
     (np.ones(600), ("2-D",)),
     (np.ones((2, 3, 100)), ("2-D",)),
     (POINTS[:10], ("only 10 points",)),
+    (POINTS[:1], ("only 1 point;",)),
     (np.vstack([POINTS, [[np.nan, 0, 0]]]), ("non-finite",)),
     (POINTS * 1000, ("metres",)),
     (np.zeros((100, 3)), ("only 1 distinct point (100 in all)",)),
@@ -393,6 +394,9 @@ def test_a_ply_mesh_is_refused(tmp_path):
     before = _ascii_ply(tmp_path / "before.ply", "xyz", POINTS, extra_header=(
         "element face 12\nproperty list uchar int vertex_indices\n"))
     assert _rejects(before) == f"{before}: {message}"
+    strips = _ascii_ply(tmp_path / "strips.ply", "xyz", POINTS, extra_header=(
+        "element tristrips 1\nproperty list int int vertex_indices\n"))
+    assert _rejects(strips) == f"{strips}: {message.replace('12 faces', '1 triangle strip')}"
     # a face element of no faces holds no mesh
     empty = _ascii_ply(tmp_path / "empty.ply", "xyz", POINTS, extra_header=(
         "element face 0\nproperty list uchar int vertex_indices\n"))
@@ -436,3 +440,39 @@ def test_a_binary_ply_in_the_wrong_byte_order_says_so(tmp_path, capfd):
     odd.write_bytes(head.replace("big", "little").encode() + one_odd.tobytes())
     assert loader.load_cloud(odd).points[0, 0] == 1e-39
     capfd.readouterr()
+
+
+def test_points_apart_from_the_rest_are_found_once_each():
+    """A stray return (or a cluster of up to STRAY_NEIGHBOURS) lies apart; an evenly sampled
+    surface, of any density, has none; a repeated stray is one point."""
+    for count in (50, 2000):
+        points, _ = sphere_cloud(count)
+        assert len(loader.stray_points(points)) == 0
+        stray = np.vstack([points, [[1.0, 0.0, 0.0]]])
+        assert loader.stray_points(stray).tolist() == [count]
+        repeated = np.vstack([points, [[1.0, 0.0, 0.0]] * 3])
+        assert loader.stray_points(repeated).tolist() == [count]
+    cluster = np.random.default_rng(3).normal([0.5, 0.0, 0.0], 1e-3, (loader.STRAY_NEIGHBOURS, 3))
+    assert sorted(loader.stray_points(np.vstack([POINTS, cluster]))) == list(
+        range(200, 200 + loader.STRAY_NEIGHBOURS))
+    crowd = np.random.default_rng(3).normal([0.5, 0.0, 0.0], 1e-3, (30, 3))  # a second object
+    assert len(loader.stray_points(np.vstack([POINTS, crowd]))) == 0
+
+
+def test_normals_not_kept_are_not_checked(tmp_path):
+    """A caller that reads only the points (predict) takes a file whose normals are wrong."""
+    inward = tmp_path / "inward.npy"
+    np.save(inward, np.hstack([POINTS, -NORMALS]))
+    _rejects(inward, "point inwards")
+    cloud = loader.load_cloud(inward, keep_normals=False)
+    assert cloud.normals is None and cloud.points == pytest.approx(POINTS)
+    partial = _ascii_ply(tmp_path / "partial.ply", ["x", "y", "z", "nx", "ny"],
+                         np.hstack([POINTS, NORMALS[:, :2]]))
+    _rejects(partial, "normal fields nx ny but not all")
+    assert loader.load_cloud(partial, keep_normals=False).points == pytest.approx(POINTS, abs=1e-6)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(POINTS))
+    pc.normals = o3d.utility.Vector3dVector(-NORMALS)
+    binary = tmp_path / "inward.pcd"
+    assert o3d.io.write_point_cloud(str(binary), pc)
+    _rejects(binary, "point inwards")
+    assert loader.load_cloud(binary, keep_normals=False).normals is None

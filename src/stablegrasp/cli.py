@@ -75,6 +75,22 @@ def _plot_target(plot: Path) -> Path:
     return target
 
 
+def _warn_of_strays(cloud: Path, points) -> None:
+    """Say on stderr how many of the points ``(n, 3)`` of ``cloud`` lie apart from the rest
+    (``stray_points``): they are taken as the object's, which a stray return is not."""
+    from stablegrasp.loader import STRAY_FACTOR, STRAY_NEIGHBOURS, stray_points
+
+    count = len(stray_points(points))
+    if count:
+        one = count == 1
+        typer.echo(f"stablegrasp: {cloud}: {count} of its {len(points)} points "
+                   f"{'lies' if one else 'lie'} apart from the rest ({'its' if one else 'their'} "
+                   f"{STRAY_NEIGHBOURS} nearest over {STRAY_FACTOR:g} times further off than a "
+                   f"typical point's); {'it counts' if one else 'they count'} in the object's "
+                   f"hull, mass and grasps: remove {'it if it is' if one else 'them if they are'}"
+                   " noise", err=True)
+
+
 @app.command()
 def label(
     cloud: Path = typer.Argument(..., help="A cloud: .npy (3xn, nx3, 6xn, nx6), .ply or .pcd."),
@@ -88,6 +104,7 @@ def label(
 
     params = load_params()
     data = load_cloud(cloud)
+    _warn_of_strays(cloud, data.points)
     if data.normals is None:
         slow = (f": {len(data.points)} points may take minutes; pass normals to skip it"
                 if len(data.points) > SLOW_NORMALS else "")
@@ -130,7 +147,8 @@ def predict(
     from stablegrasp.loader import load_cloud
 
     target = None if plot is None else _plot_target(plot)
-    points = load_cloud(cloud).points
+    points = load_cloud(cloud, keep_normals=False).points  # the network reads only the points
+    _warn_of_strays(cloud, points)
     predictor = Predictor.load(model)
     with about(cloud):
         grasps = predictor.predict(points, top=top, refine=refine)

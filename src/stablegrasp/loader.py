@@ -5,9 +5,10 @@ optionally nx, ny, nz; never unpickled), ``.ply`` or ``.pcd`` (through open3d, w
 normals), or taken from an array already in memory. Whatever its origin it must be finite, have
 at least :data:`MIN_POINTS` distinct points, look like metres (an extent between
 :data:`MIN_EXTENT_M` and :data:`MAX_EXTENT_M`), and carry unit normals where it has any (small
-deviations are renormalised) that point outwards, away from the points' mean, at most points.
-Every failure is an :class:`~stablegrasp.errors.InputError`: one line naming the file and the
-problem.
+deviations are renormalised) that point outwards, away from the points' mean, at most points
+(unless the caller reads only the points, ``keep_normals=False``). Every failure is an
+:class:`~stablegrasp.errors.InputError`: one line naming the file and the problem. Points that
+lie apart from the rest (:func:`stray_points`) are not refused: the commands say so.
 """
 
 from __future__ import annotations
@@ -42,6 +43,12 @@ PLAUSIBLE_M = (float(np.finfo(np.float32).tiny), 1e30)
 #: The share of a binary file's non-zero coordinates outside ``PLAUSIBLE_M`` past which its
 #: bytes are taken to have been read in the wrong order.
 ODD_SHARE = 0.01
+#: A point lies apart from the rest (:func:`stray_points`) where its ``STRAY_NEIGHBOURS``-th
+#: nearest distinct point is more than ``STRAY_FACTOR`` times further than a typical point's
+#: (the median). Measured: at most 4.5 times on the pipeline's 2 400 clouds and keypoint sets,
+#: 9.3 on raw single depth views of its objects (the points just above the table's cut).
+STRAY_NEIGHBOURS = 8
+STRAY_FACTOR = 20.0
 _WIDTHS = (3, 6)
 
 
@@ -76,6 +83,24 @@ def canonical_rows(points: np.ndarray) -> np.ndarray:
     return order[new].astype(np.int64)
 
 
+def stray_points(points: np.ndarray) -> np.ndarray:
+    """``(k,)`` int64: a row (the first, as :func:`canonical_rows`) of each point of ``points``
+    ``(n, 3)`` that lies apart from the rest, such as a sensor's stray return: a point whose
+    ``STRAY_NEIGHBOURS``-th nearest distinct point is more than ``STRAY_FACTOR`` times the
+    median such distance away (so a cluster of up to ``STRAY_NEIGHBOURS`` points is apart too).
+    The object's hull takes such points in, and with it the mass and the grasps."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64)
+    rows = canonical_rows(points)
+    distinct = points[rows]
+    k = min(STRAY_NEIGHBOURS, len(distinct) - 1)
+    if k < 1:
+        return np.zeros(0, dtype=np.int64)
+    reach = cKDTree(distinct).query(distinct, k=k + 1)[0][:, -1]
+    return rows[reach > STRAY_FACTOR * np.median(reach)]
+
+
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
     """``array`` as ``(n, 3)`` or ``(n, 6)``, whichever way round it came."""
     if array.ndim != 2:
@@ -103,7 +128,7 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
     if len(canonical_rows(points[:4 * MIN_POINTS])) < MIN_POINTS:
         distinct = len(canonical_rows(points))
         if distinct < MIN_POINTS:
-            counted = (f"{distinct} points" if distinct == len(points) else
+            counted = (f"{distinct} point{'s' * (distinct != 1)}" if distinct == len(points) else
                        f"{distinct} distinct point{'s' * (distinct != 1)} ({len(points)} in all)")
             raise InputError(source, f"only {counted}; at least {MIN_POINTS} are needed")
     with np.errstate(over="ignore"):  # 1e308 and -1e308 are inf apart: refused as too large
@@ -130,20 +155,26 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
     return Cloud(points, normals, Path(source))
 
 
-def load_cloud_array(array: np.ndarray, source: str | Path = "<array>") -> Cloud:
+def load_cloud_array(array: np.ndarray, source: str | Path = "<array>",
+                     keep_normals: bool = True) -> Cloud:
     """A validated :class:`Cloud` from ``array`` shaped 3xn, nx3, 6xn or nx6 (xyz, then
-    normals); ``source`` names it in error messages."""
+    normals); ``source`` names it in error messages. With ``keep_normals`` false the normals
+    are neither checked nor kept (for a caller that reads only the points)."""
     array = np.asarray(array)
     if array.dtype.kind not in "iuf":
         raise InputError(source, f"expected a numeric array, got dtype {array.dtype}")
     array = _orient(array, source)
-    return _validated(array[:, :3], array[:, 3:] if array.shape[1] == 6 else None, source)
+    normals = array[:, 3:] if keep_normals and array.shape[1] == 6 else None
+    return _validated(array[:, :3], normals, source)
 
 
 #: Bytes of each PLY property type.
 _PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2,
                    "int16": 2, "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4,
                    "float": 4, "float32": 4, "double": 8, "float64": 8}
+#: The PLY elements that make a file a mesh (its triangles, listed or in strips), and what one of
+#: each is called.
+_PLY_MESH_ELEMENTS = {"face": "face", "tristrips": "triangle strip"}
 #: The names a point's normal has in each format.
 _NORMAL_FIELDS = {".ply": ("nx", "ny", "nz"), ".pcd": ("normal_x", "normal_y", "normal_z")}
 #: The (TYPE, SIZE) of the binary PCD fields open3d reads (TYPE in any case); any other, as 0.
@@ -197,14 +228,15 @@ def _ply_layout(head: str) -> _Layout:
     before = sum(n for n in numbers[:vertex] if n is not None)
     lines = sum(numbers) if None not in numbers else None
     data = "ascii" if re.search(r"^format\s+ascii\b", head, flags=re.M) else "binary"
-    faces = sum(number or 0 for name, number in counts if name == "face")
+    meshed = [f"{number} {_PLY_MESH_ELEMENTS[name]}{'s' * (number != 1)}"
+              for name, number in counts if name in _PLY_MESH_ELEMENTS and number]
     # open3d's reader moves to the next point at z (and normal at nz): "z y x" shifts each one.
     late = next((t for t in (("x", "y", "z"), _NORMAL_FIELDS[".ply"]) if set(t) <= set(fields)
                  and fields.index(t[2]) < max(fields.index(t[0]), fields.index(t[1]))), None)
     problem = None
-    if faces:  # open3d would take its vertices for a cloud, and estimate meaningless normals
-        problem = (f"holds a mesh ({faces} faces), not a point cloud: sample points from its "
-                   "surface (the mesh itself is critical-mass's input)")
+    if meshed:  # open3d would take its vertices for a cloud, and estimate meaningless normals
+        problem = (f"holds a mesh ({' and '.join(meshed)}), not a point cloud: sample points "
+                   "from its surface (the mesh itself is critical-mass's input)")
     elif late is not None:
         problem = (f"the properties come in the order {' '.join(f for f in fields if f in late)}; "
                    f"open3d reads them right only with {late[2]} after {late[0]} and {late[1]}")
@@ -244,11 +276,11 @@ def _pcd_layout(head: str) -> _Layout:
                    problem=problem)
 
 
-def _header_layout(path: Path, file_size: int) -> _Layout:
+def _header_layout(path: Path, file_size: int, keep_normals: bool = True) -> _Layout:
     """The layout the ``.ply``/``.pcd`` header announces, checked: the magic; that it announces
-    points; that they have x, y and z and all three normal fields or none (open3d fills a missing
-    field with whatever its memory held); nothing open3d would misread (``_Layout.problem``);
-    and that the file holds that many points: in an ASCII file that many data lines, each with
+    points; that they have x, y and z, and all three normal fields or none where the normals are
+    kept (open3d fills a missing field with whatever its memory held); nothing open3d would
+    misread (``_Layout.problem``); and that the file holds that many points: in an ASCII file that many data lines, each with
     ``_Layout.width`` numbers (open3d reads a PLY's numbers in a row, whatever the lines, and
     skips a PCD's short line), in a binary one that many points' bytes, in a compressed PCD
     that many points' bytes once uncompressed (a forged count would otherwise have open3d
@@ -278,7 +310,7 @@ def _header_layout(path: Path, file_size: int) -> _Layout:
         raise InputError(path, f"the points have no {', '.join(missing)} field (fields: "
                                f"{' '.join(fields) or 'none'})")
     normals = [name for name in _NORMAL_FIELDS[suffix] if name in fields]
-    if normals and len(normals) < 3:
+    if keep_normals and normals and len(normals) < 3:
         raise InputError(path, f"the points have the normal fields {' '.join(normals)} but not "
                                f"all of {' '.join(_NORMAL_FIELDS[suffix])}")
     if layout.problem is not None:
@@ -353,10 +385,10 @@ def _captured_stderr() -> Iterator[list[str]]:
             lines.extend(sink.read().decode("utf-8", "replace").splitlines())
 
 
-def _read_open3d(path: Path, file_size: int) -> Cloud:
+def _read_open3d(path: Path, file_size: int, keep_normals: bool) -> Cloud:
     import open3d as o3d
 
-    layout = _header_layout(path, file_size)
+    layout = _header_layout(path, file_size, keep_normals)
     with _captured_stderr() as messages, \
             o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path), format=path.suffix.lower()[1:],
@@ -370,7 +402,7 @@ def _read_open3d(path: Path, file_size: int) -> Cloud:
                                f"{layout.count} points its header announces")
     if layout.data != "ascii":
         _check_byte_order(path, points)
-    normals = np.asarray(cloud.normals) if cloud.has_normals() else None
+    normals = np.asarray(cloud.normals) if keep_normals and cloud.has_normals() else None
     return _validated(points, normals, path)
 
 
@@ -386,8 +418,10 @@ def _check_byte_order(path: Path, points: np.ndarray) -> None:
                                "check the file's byte order")
 
 
-def load_cloud(path: str | Path) -> Cloud:
-    """Read and validate the cloud at ``path`` (``.npy``, ``.ply`` or ``.pcd``)."""
+def load_cloud(path: str | Path, keep_normals: bool = True) -> Cloud:
+    """Read and validate the cloud at ``path`` (``.npy``, ``.ply`` or ``.pcd``); with
+    ``keep_normals`` false its normals are neither checked nor kept (for a caller that reads
+    only the points)."""
     path = Path(path)
     file_size = regular_file(path)
     if file_size == 0:
@@ -396,4 +430,6 @@ def load_cloud(path: str | Path) -> Cloud:
     if suffix not in (".npy", ".ply", ".pcd"):
         raise InputError(path, f"unsupported file type {path.suffix or '(none)'!r}; expected "
                                ".npy, .ply or .pcd")
-    return load_cloud_array(load_npy(path), path) if suffix == ".npy" else _read_open3d(path, file_size)
+    if suffix == ".npy":
+        return load_cloud_array(load_npy(path), path, keep_normals)
+    return _read_open3d(path, file_size, keep_normals)
