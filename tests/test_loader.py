@@ -443,33 +443,47 @@ def test_a_binary_ply_in_the_wrong_byte_order_says_so(tmp_path, capfd):
 
 
 def test_points_apart_from_the_rest_are_found_once_each():
-    """A stray return (or a cluster of up to STRAY_NEIGHBOURS) lies apart; an evenly sampled
-    surface, of any density, has none; a repeated stray is one point."""
+    """A stray return, or a group of any size out of reach, lies apart; an evenly sampled surface,
+    of any density, has none, nor has a row of points far apart that chains to it (a face a
+    depth camera saw edge on); a repeated stray is one point."""
     for count in (50, 2000):
         points, _ = sphere_cloud(count)
-        assert len(loader.stray_points(points)) == 0
+        found = loader.stray_points(points)
+        assert len(found.rows) == 0 and found.distinct == count
         stray = np.vstack([points, [[1.0, 0.0, 0.0]]])
-        assert loader.stray_points(stray).tolist() == [count]
-        repeated = np.vstack([points, [[1.0, 0.0, 0.0]] * 3])
-        assert loader.stray_points(repeated).tolist() == [count]
-    cluster = np.random.default_rng(3).normal([0.5, 0.0, 0.0], 1e-3, (loader.STRAY_NEIGHBOURS, 3))
-    assert sorted(loader.stray_points(np.vstack([POINTS, cluster]))) == list(
-        range(200, 200 + loader.STRAY_NEIGHBOURS))
-    crowd = np.random.default_rng(3).normal([0.5, 0.0, 0.0], 1e-3, (30, 3))  # a second object
-    assert len(loader.stray_points(np.vstack([POINTS, crowd]))) == 0
+        assert loader.stray_points(stray).rows.tolist() == [count]
+        repeated = loader.stray_points(np.vstack([points, [[1.0, 0.0, 0.0]] * 3]))
+        assert repeated.rows.tolist() == [count] and repeated.distinct == count + 1
+    link = loader.stray_points(POINTS).link
+    assert link > 0.0
+    for size in (3, 30):
+        group = np.random.default_rng(3).normal([0.5, 0.0, 0.0], 1e-3, (size, 3))
+        assert sorted(loader.stray_points(np.vstack([POINTS, group])).rows) == list(
+            range(200, 200 + size))
+    # a row out to 0.2 m in steps of half a link: its points' 8th nearest are 4 steps away
+    steps = np.arange(1, int(0.2 / (0.5 * link)) + 1)
+    row = [0.03, 0.0, 0.03] + np.outer(steps, [0.5 * link, 0.0, 0.0])
+    assert len(loader.stray_points(np.vstack([POINTS, row])).rows) == 0
+    cut = np.vstack([POINTS, row + [link, 0.0, 0.0]])  # a step longer than a link: all apart
+    assert len(loader.stray_points(cut).rows) == len(row)
 
 
-def test_normals_not_kept_are_not_checked(tmp_path):
-    """A caller that reads only the points (predict) takes a file whose normals are wrong."""
+def test_normals_not_kept_are_not_checked_but_their_fields_are(tmp_path):
+    """A caller that reads only the points (predict) takes a file whose normals' values are
+    wrong, but not a header open3d would misread."""
     inward = tmp_path / "inward.npy"
     np.save(inward, np.hstack([POINTS, -NORMALS]))
     _rejects(inward, "point inwards")
     cloud = loader.load_cloud(inward, keep_normals=False)
     assert cloud.normals is None and cloud.points == pytest.approx(POINTS)
-    partial = _ascii_ply(tmp_path / "partial.ply", ["x", "y", "z", "nx", "ny"],
-                         np.hstack([POINTS, NORMALS[:, :2]]))
-    _rejects(partial, "normal fields nx ny but not all")
-    assert loader.load_cloud(partial, keep_normals=False).points == pytest.approx(POINTS, abs=1e-6)
+    # some normal fields but not all: refused all the same, for open3d crashes on such a PCD
+    partial = (_ascii_ply(tmp_path / "partial.ply", ["x", "y", "z", "nx", "ny"],
+                          np.hstack([POINTS, NORMALS[:, :2]])),
+               _pcd(tmp_path / "partial.pcd", ["x", "y", "z", "normal_x", "normal_y"], [4] * 5,
+                    "FFFFF", "binary", np.hstack([POINTS, NORMALS[:, :2]]).astype("<f4").tobytes()))
+    for path in partial:
+        with pytest.raises(InputError, match="normal fields .* but not all"):
+            loader.load_cloud(path, keep_normals=False)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(POINTS))
     pc.normals = o3d.utility.Vector3dVector(-NORMALS)
     binary = tmp_path / "inward.pcd"

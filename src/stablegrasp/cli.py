@@ -78,17 +78,18 @@ def _plot_target(plot: Path) -> Path:
 def _warn_of_strays(cloud: Path, points) -> None:
     """Say on stderr how many of the points ``(n, 3)`` of ``cloud`` lie apart from the rest
     (``stray_points``): they are taken as the object's, which a stray return is not."""
-    from stablegrasp.loader import STRAY_FACTOR, STRAY_NEIGHBOURS, stray_points
+    from stablegrasp.loader import STRAY_FACTOR, stray_points
 
-    count = len(stray_points(points))
+    strays = stray_points(points)
+    count = len(strays.rows)
     if count:
         one = count == 1
-        typer.echo(f"stablegrasp: {cloud}: {count} of its {len(points)} points "
-                   f"{'lies' if one else 'lie'} apart from the rest ({'its' if one else 'their'} "
-                   f"{STRAY_NEIGHBOURS} nearest over {STRAY_FACTOR:g} times further off than a "
-                   f"typical point's); {'it counts' if one else 'they count'} in the object's "
-                   f"hull, mass and grasps: remove {'it if it is' if one else 'them if they are'}"
-                   " noise", err=True)
+        typer.echo(f"stablegrasp: {cloud}: {count} of its {strays.distinct} "
+                   f"{'points' if strays.distinct == len(points) else 'distinct points'} "
+                   f"{'lies' if one else 'lie'} apart from the rest (over {strays.link * 1000:.1f}"
+                   f" mm from them, {STRAY_FACTOR:g} times their usual spacing); "
+                   f"{'it counts' if one else 'they count'} in the object's hull, mass and "
+                   f"grasps: remove {'it if it is' if one else 'them if they are'} noise", err=True)
 
 
 @app.command()
@@ -104,7 +105,6 @@ def label(
 
     params = load_params()
     data = load_cloud(cloud)
-    _warn_of_strays(cloud, data.points)
     if data.normals is None:
         slow = (f": {len(data.points)} points may take minutes; pass normals to skip it"
                 if len(data.points) > SLOW_NORMALS else "")
@@ -126,6 +126,7 @@ def label(
     if not all(pair["exact"] for pair in result["pairs"]):
         lines.append("~: S on a prefix of the direction set only (the traversal refines the "
                      "pairs that lead)")
+    _warn_of_strays(cloud, data.points)
     _emit(result, as_json, "\n".join(lines))
 
 
@@ -148,7 +149,6 @@ def predict(
 
     target = None if plot is None else _plot_target(plot)
     points = load_cloud(cloud, keep_normals=False).points  # the network reads only the points
-    _warn_of_strays(cloud, points)
     predictor = Predictor.load(model)
     with about(cloud):
         grasps = predictor.predict(points, top=top, refine=refine)
@@ -166,6 +166,7 @@ def predict(
               f"{np.array2string(np.asarray(g.c1), precision=4)}  "
               f"{np.array2string(np.asarray(g.c2), precision=4)}"
               for i, g in enumerate(grasps, start=1)]
+    _warn_of_strays(cloud, points)
     if not grasps:
         typer.echo(f"stablegrasp: no grasp found on {cloud}", err=True)
     elif all(g.stability == 0 for g in grasps):  # checked (NaN: not) and none holds

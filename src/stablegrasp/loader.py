@@ -6,7 +6,7 @@ normals), or taken from an array already in memory. Whatever its origin it must 
 at least :data:`MIN_POINTS` distinct points, look like metres (an extent between
 :data:`MIN_EXTENT_M` and :data:`MAX_EXTENT_M`), and carry unit normals where it has any (small
 deviations are renormalised) that point outwards, away from the points' mean, at most points
-(unless the caller reads only the points, ``keep_normals=False``). Every failure is an
+(unless the caller reads only the points: ``keep_normals=False``). Every failure is an
 :class:`~stablegrasp.errors.InputError`: one line naming the file and the problem. Points that
 lie apart from the rest (:func:`stray_points`) are not refused: the commands say so.
 """
@@ -43,12 +43,13 @@ PLAUSIBLE_M = (float(np.finfo(np.float32).tiny), 1e30)
 #: The share of a binary file's non-zero coordinates outside ``PLAUSIBLE_M`` past which its
 #: bytes are taken to have been read in the wrong order.
 ODD_SHARE = 0.01
-#: A point lies apart from the rest (:func:`stray_points`) where its ``STRAY_NEIGHBOURS``-th
-#: nearest distinct point is more than ``STRAY_FACTOR`` times further than a typical point's
-#: (the median). Measured: at most 4.5 times on the pipeline's 2 400 clouds and keypoint sets,
-#: 9.3 on raw single depth views of its objects (the points just above the table's cut).
+#: Points lie apart from the rest (:func:`stray_points`) where no chain of steps each shorter than
+#: ``STRAY_FACTOR`` times the points' usual spacing joins them to the largest group of the cloud;
+#: the spacing is the median distance of a point to its ``STRAY_NEIGHBOURS``-th nearest. Measured
+#: (the factor each cloud needs to stay one group): at most 3.1 on the pipeline's 2 400 clouds and
+#: keypoint sets, 8.5 on its 2 400 raw depth views (113 and 166 where table points pass the cut).
 STRAY_NEIGHBOURS = 8
-STRAY_FACTOR = 20.0
+STRAY_FACTOR = 15.0
 _WIDTHS = (3, 6)
 
 
@@ -83,12 +84,27 @@ def canonical_rows(points: np.ndarray) -> np.ndarray:
     return order[new].astype(np.int64)
 
 
-def stray_points(points: np.ndarray) -> np.ndarray:
-    """``(k,)`` int64: a row (the first, as :func:`canonical_rows`) of each point of ``points``
-    ``(n, 3)`` that lies apart from the rest, such as a sensor's stray return: a point whose
-    ``STRAY_NEIGHBOURS``-th nearest distinct point is more than ``STRAY_FACTOR`` times the
-    median such distance away (so a cluster of up to ``STRAY_NEIGHBOURS`` points is apart too).
-    The object's hull takes such points in, and with it the mass and the grasps."""
+@dataclass(frozen=True)
+class Strays:
+    """What :func:`stray_points` found: ``rows`` ``(k,)`` int64, a row (the first) of each point
+    apart from the rest; ``distinct``, how many distinct points the cloud has; ``link`` (m), the
+    longest step that joins points into one group."""
+
+    rows: np.ndarray
+    distinct: int
+    link: float
+
+
+def stray_points(points: np.ndarray) -> Strays:
+    """The points of ``points`` ``(n, 3)`` that lie apart from the rest, such as a sensor's
+    stray returns or a second object: those that no chain of steps shorter than ``link``
+    (``STRAY_FACTOR`` times the median distance of a point to its ``STRAY_NEIGHBOURS``-th
+    nearest distinct one) joins to the cloud's largest such group. Single linkage: a face that
+    a depth camera saw edge on, a few points far apart in a row, stays joined; a cluster of any
+    size out of reach is apart. The object's hull takes such points in, and with it the mass
+    and the grasps."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     points = np.asarray(points, dtype=np.float64)
@@ -96,9 +112,23 @@ def stray_points(points: np.ndarray) -> np.ndarray:
     distinct = points[rows]
     k = min(STRAY_NEIGHBOURS, len(distinct) - 1)
     if k < 1:
-        return np.zeros(0, dtype=np.int64)
-    reach = cKDTree(distinct).query(distinct, k=k + 1)[0][:, -1]
-    return rows[reach > STRAY_FACTOR * np.median(reach)]
+        return Strays(np.zeros(0, dtype=np.int64), len(distinct), 0.0)
+    gaps, near = cKDTree(distinct).query(distinct, k=k + 1)
+    link = STRAY_FACTOR * float(np.median(gaps[:, -1]))
+    # Groups of the neighbour graph's short edges, then whole groups within a link of the
+    # largest one join it (a group that is its own neighbourhood may still lie close by).
+    short = gaps[:, 1:] < link
+    edges = coo_matrix((np.ones(int(short.sum())), (np.nonzero(short)[0], near[:, 1:][short])),
+                       shape=(len(distinct),) * 2)
+    labels = connected_components(edges, directed=False)[1]
+    joined = labels == np.argmax(np.bincount(labels))
+    while not joined.all():
+        reached = cKDTree(distinct[joined]).query(distinct[~joined], distance_upper_bound=link)[0]
+        groups = np.unique(labels[~joined][np.isfinite(reached)])
+        if len(groups) == 0:
+            break
+        joined |= np.isin(labels, groups)
+    return Strays(rows[~joined], len(distinct), link)
 
 
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
@@ -276,14 +306,14 @@ def _pcd_layout(head: str) -> _Layout:
                    problem=problem)
 
 
-def _header_layout(path: Path, file_size: int, keep_normals: bool = True) -> _Layout:
+def _header_layout(path: Path, file_size: int) -> _Layout:
     """The layout the ``.ply``/``.pcd`` header announces, checked: the magic; that it announces
-    points; that they have x, y and z, and all three normal fields or none where the normals are
-    kept (open3d fills a missing field with whatever its memory held); nothing open3d would
-    misread (``_Layout.problem``); and that the file holds that many points: in an ASCII file that many data lines, each with
-    ``_Layout.width`` numbers (open3d reads a PLY's numbers in a row, whatever the lines, and
-    skips a PCD's short line), in a binary one that many points' bytes, in a compressed PCD
-    that many points' bytes once uncompressed (a forged count would otherwise have open3d
+    points; that they have x, y and z and all three normal fields or none (open3d fills a missing
+    field with whatever its memory held, or crashes); nothing open3d would misread
+    (``_Layout.problem``); and that the file holds that many points: in an ASCII file that many data
+    lines, each with ``_Layout.width`` numbers (open3d reads a PLY's numbers in a row, whatever the
+    lines, and skips a PCD's short line), in a binary one that many points' bytes, in a compressed
+    PCD that many points' bytes once uncompressed (a forged count would otherwise have open3d
     allocate for it, or read past its buffer)."""
     with open(path, "rb") as fh:
         head = fh.read(HEADER_BYTES).decode("latin-1")
@@ -310,7 +340,7 @@ def _header_layout(path: Path, file_size: int, keep_normals: bool = True) -> _La
         raise InputError(path, f"the points have no {', '.join(missing)} field (fields: "
                                f"{' '.join(fields) or 'none'})")
     normals = [name for name in _NORMAL_FIELDS[suffix] if name in fields]
-    if keep_normals and normals and len(normals) < 3:
+    if normals and len(normals) < 3:
         raise InputError(path, f"the points have the normal fields {' '.join(normals)} but not "
                                f"all of {' '.join(_NORMAL_FIELDS[suffix])}")
     if layout.problem is not None:
@@ -388,7 +418,7 @@ def _captured_stderr() -> Iterator[list[str]]:
 def _read_open3d(path: Path, file_size: int, keep_normals: bool) -> Cloud:
     import open3d as o3d
 
-    layout = _header_layout(path, file_size, keep_normals)
+    layout = _header_layout(path, file_size)
     with _captured_stderr() as messages, \
             o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(str(path), format=path.suffix.lower()[1:],
@@ -420,8 +450,9 @@ def _check_byte_order(path: Path, points: np.ndarray) -> None:
 
 def load_cloud(path: str | Path, keep_normals: bool = True) -> Cloud:
     """Read and validate the cloud at ``path`` (``.npy``, ``.ply`` or ``.pcd``); with
-    ``keep_normals`` false its normals are neither checked nor kept (for a caller that reads
-    only the points)."""
+    ``keep_normals`` false the normals' values are neither checked nor kept (for a caller that
+    reads only the points), though a ``.ply``/``.pcd`` header must still name all three normal
+    fields or none, in a type open3d reads, for open3d to read the points safely."""
     path = Path(path)
     file_size = regular_file(path)
     if file_size == 0:
