@@ -346,17 +346,18 @@ def test_cli_predict_reads_only_the_points_and_names_strays(saved_model, tmp_pat
     np.save(stray, np.vstack([cloud, cloud.mean(axis=0) + [0.5, 0.0, 0.0]]))
     code, out, err = _run(capsys, "predict", stray, "--model", saved_model, "--json")
     assert code == 0 and json.loads(out)["grasps"]
-    link = stray_points(cloud).link * 1000
-    assert err.splitlines()[0] == (
+    link = stray_points(np.load(stray)).link * 1000
+    assert err.splitlines()[-1] == (  # after what the answer says of itself (none holds)
         f"stablegrasp: {stray}: 1 of its 301 points lies apart from the rest (over {link:.1f} mm "
         "from them, 15 times their usual spacing); it counts in the object's hull, mass and "
         "grasps: remove it if it is noise")
     np.save(stray, np.vstack([cloud, np.repeat(cloud.mean(axis=0) + [[0.5, 0.0, 0.0],
                                                                      [0.0, 0.6, 0.0]], 2, axis=0)]))
     code, out, err = _run(capsys, "predict", stray, "--model", saved_model, "--json")
-    assert code == 0 and err.startswith(f"stablegrasp: {stray}: 2 of its 302 distinct points lie "
-                                        "apart from the rest (over ")
-    assert err.endswith("they count in the object's hull, mass and grasps: remove them if they "
-                        "are noise\n")
+    warning = err.splitlines()[-1]
+    assert code == 0 and warning.startswith(f"stablegrasp: {stray}: 2 of its 302 distinct points "
+                                            "lie apart from the rest (over ")
+    assert warning.endswith("they count in the object's hull, mass and grasps: remove them if "
+                            "they are noise")
     code, out, err = _run(capsys, "predict", stray, "--model", tmp_path / "nothing.pt")
     assert code == 2 and err.count("\n") == 1 and "apart" not in err  # an error comes alone

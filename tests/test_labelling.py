@@ -148,10 +148,11 @@ def test_cli_label_prints_top_pairs(tmp_path, capsys):
     estimated = sum(not pair["exact"] for pair in pairs)
     assert len(pairs) == 50 * 49 // 2 and 0 < estimated < len(pairs)
     assert cli.main(["label", str(cloud), "--top", "2000"]) == 0
-    rows = capsys.readouterr().out.strip().splitlines()
+    captured = capsys.readouterr()
+    rows = captured.out.strip().splitlines()
     assert sum(row.split()[3].startswith("~") for row in rows[2:-1]) == estimated
     assert rows[-1].startswith("~: S on a prefix of the direction set")
-    assert capsys.readouterr().err == ""
+    assert captured.err == ""  # no point of the prism lies apart
 
 
 def test_cli_label_says_a_stray_point_is_taken_as_the_objects(tmp_path, capsys):

@@ -466,6 +466,39 @@ def test_points_apart_from_the_rest_are_found_once_each():
     assert len(loader.stray_points(np.vstack([POINTS, row])).rows) == 0
     cut = np.vstack([POINTS, row + [link, 0.0, 0.0]])  # a step longer than a link: all apart
     assert len(loader.stray_points(cut).rows) == len(row)
+    # tight groups of 30 (each its own neighbourhood) half a link off, or chained 0.6 links
+    # apart, are joined; the largest group is kept, even where it is not the largest
+    # neighbourhood: 5 chained groups of 60 against one of 100
+    gen = np.random.default_rng(3)
+    edge = POINTS.max(axis=0)
+    near = gen.normal(edge + [0.5 * link, 0.0, 0.0], 1e-4, (30, 3))
+    assert len(loader.stray_points(np.vstack([POINTS, near])).rows) == 0
+    chain = [gen.normal(edge + [0.6 * link * i, 0.0, 0.0], 1e-4, (30, 3)) for i in (1, 2, 3)]
+    assert len(loader.stray_points(np.vstack([POINTS, *chain])).rows) == 0
+    tight = gen.normal(0.0, 1e-3, (100, 3))
+    chained = np.vstack([gen.normal([1.0 + 0.02 * i, 0.0, 0.0], 1e-3, (60, 3)) for i in range(5)])
+    found = loader.stray_points(np.vstack([tight, chained]))
+    assert sorted(found.rows) == list(range(100))
+
+
+def test_single_linkage_is_scipys():
+    """The grid's groups are exactly scipy's single-linkage clusters cut below the link, on
+    clouds of every kind: blobs, clusters, a plane, a line of growing gaps."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    gen = np.random.default_rng(0)
+    for trial in range(40):
+        count, link = int(gen.integers(50, 400)), float(gen.uniform(0.002, 0.05))
+        points = [gen.normal(size=(count, 3)) * gen.uniform(0.01, 0.1),
+                  np.repeat(gen.uniform(0.0, 0.2, (count // 10 + 1, 3)), 10, axis=0)[:count]
+                  + gen.normal(0.0, 0.002, (count, 3)),
+                  np.c_[gen.uniform(0.0, 0.1, (count, 2)), np.zeros(count)],
+                  np.c_[gen.exponential(0.01, count).cumsum(), np.zeros((count, 2))]][trial % 4]
+        ours = loader._single_linkage(points, link)
+        theirs = fcluster(linkage(points, method="single"), t=np.nextafter(link, 0.0),
+                          criterion="distance")
+        pairs = set(zip(ours.tolist(), theirs.tolist()))
+        assert len(pairs) == len(set(ours.tolist())) == len(set(theirs.tolist()))
 
 
 def test_normals_not_kept_are_not_checked_but_their_fields_are(tmp_path):

@@ -77,7 +77,8 @@ def _plot_target(plot: Path) -> Path:
 
 def _warn_of_strays(cloud: Path, points) -> None:
     """Say on stderr how many of the points ``(n, 3)`` of ``cloud`` lie apart from the rest
-    (``stray_points``): they are taken as the object's, which a stray return is not."""
+    (``stray_points``): they are taken as the object's, which a stray return is not. Called
+    once the answer is out, so that an error comes alone."""
     from stablegrasp.loader import STRAY_FACTOR, stray_points
 
     strays = stray_points(points)
@@ -126,8 +127,8 @@ def label(
     if not all(pair["exact"] for pair in result["pairs"]):
         lines.append("~: S on a prefix of the direction set only (the traversal refines the "
                      "pairs that lead)")
-    _warn_of_strays(cloud, data.points)
     _emit(result, as_json, "\n".join(lines))
+    _warn_of_strays(cloud, data.points)
 
 
 @app.command()
@@ -166,13 +167,13 @@ def predict(
               f"{np.array2string(np.asarray(g.c1), precision=4)}  "
               f"{np.array2string(np.asarray(g.c2), precision=4)}"
               for i, g in enumerate(grasps, start=1)]
-    _warn_of_strays(cloud, points)
     if not grasps:
         typer.echo(f"stablegrasp: no grasp found on {cloud}", err=True)
     elif all(g.stability == 0 for g in grasps):  # checked (NaN: not) and none holds
         typer.echo(f"stablegrasp: none of the grasps found on {cloud} holds the object by S "
                    "(every S is 0)", err=True)
     _emit({"grasps": [g.to_json() for g in grasps]}, as_json, "\n".join(lines))
+    _warn_of_strays(cloud, points)
 
 
 @app.command("critical-mass")

@@ -14,6 +14,7 @@ lie apart from the rest (:func:`stray_points`) are not refused: the commands say
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import re
 import sys
@@ -87,8 +88,8 @@ def canonical_rows(points: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Strays:
     """What :func:`stray_points` found: ``rows`` ``(k,)`` int64, a row (the first) of each point
-    apart from the rest; ``distinct``, how many distinct points the cloud has; ``link`` (m), the
-    longest step that joins points into one group."""
+    apart from the rest; ``distinct``, how many distinct points the cloud has; ``link`` (m): steps
+    shorter than this join points into one group."""
 
     rows: np.ndarray
     distinct: int
@@ -97,14 +98,13 @@ class Strays:
 
 def stray_points(points: np.ndarray) -> Strays:
     """The points of ``points`` ``(n, 3)`` that lie apart from the rest, such as a sensor's
-    stray returns or a second object: those that no chain of steps shorter than ``link``
-    (``STRAY_FACTOR`` times the median distance of a point to its ``STRAY_NEIGHBOURS``-th
-    nearest distinct one) joins to the cloud's largest such group. Single linkage: a face that
-    a depth camera saw edge on, a few points far apart in a row, stays joined; a cluster of any
-    size out of reach is apart. The object's hull takes such points in, and with it the mass
-    and the grasps."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    stray returns or a second object: those outside the largest group of points that chains of
+    steps shorter than ``link`` join (single linkage; ``link`` is ``STRAY_FACTOR`` times the
+    median distance of a point to its ``STRAY_NEIGHBOURS``-th nearest distinct one). So a face a
+    depth camera saw edge on, a few points far apart in a row, stays joined, and a cluster of
+    any size out of reach is apart. The object's hull takes such points in, and with it the
+    mass and the grasps. A tie between largest groups goes to the one with the first grid cell
+    (:func:`_single_linkage`)."""
     from scipy.spatial import cKDTree
 
     points = np.asarray(points, dtype=np.float64)
@@ -113,22 +113,78 @@ def stray_points(points: np.ndarray) -> Strays:
     k = min(STRAY_NEIGHBOURS, len(distinct) - 1)
     if k < 1:
         return Strays(np.zeros(0, dtype=np.int64), len(distinct), 0.0)
-    gaps, near = cKDTree(distinct).query(distinct, k=k + 1)
-    link = STRAY_FACTOR * float(np.median(gaps[:, -1]))
-    # Groups of the neighbour graph's short edges, then whole groups within a link of the
-    # largest one join it (a group that is its own neighbourhood may still lie close by).
-    short = gaps[:, 1:] < link
-    edges = coo_matrix((np.ones(int(short.sum())), (np.nonzero(short)[0], near[:, 1:][short])),
-                       shape=(len(distinct),) * 2)
-    labels = connected_components(edges, directed=False)[1]
-    joined = labels == np.argmax(np.bincount(labels))
-    while not joined.all():
-        reached = cKDTree(distinct[joined]).query(distinct[~joined], distance_upper_bound=link)[0]
-        groups = np.unique(labels[~joined][np.isfinite(reached)])
-        if len(groups) == 0:
-            break
-        joined |= np.isin(labels, groups)
-    return Strays(rows[~joined], len(distinct), link)
+    link = STRAY_FACTOR * float(np.median(cKDTree(distinct).query(distinct, k=k + 1)[0][:, -1]))
+    groups = _single_linkage(distinct, link)
+    return Strays(rows[groups != np.argmax(np.bincount(groups))], len(distinct), link)
+
+
+#: Single linkage looks for neighbours this many grid cells away (cells of half a link).
+_REACH = 2
+#: Grid cells are at least this share of the cloud's extent (their indices fit int64).
+_FINEST_CELL = 2.0 ** -20
+
+
+def _single_linkage(points: np.ndarray, link: float) -> np.ndarray:
+    """``(n,)`` int64: the group of each point of ``points`` ``(n, 3)``: points that a chain of
+    steps shorter than ``link`` joins share one. The groups are numbered in the order of their
+    first cell of a grid of side ``link / 2`` (by x, then y, then z), on which it is exact:
+    the points of one cell are closer than ``link`` to each other, and two points closer than
+    ``link`` lie at most ``_REACH`` cells apart. Two such cells are joined outright where their
+    boxes' furthest corners are closer than ``link``, after a look at their points where only
+    the boxes' nearest sides are, and not at all otherwise. (The side is at least
+    ``_FINEST_CELL`` of the extent: below that, the points of one cell count as joined.)"""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    origin = points.min(axis=0)
+    side = max(link / 2.0, _FINEST_CELL * float(np.max(np.ptp(points, axis=0))))
+    cells, cell_of = np.unique(np.floor((points - origin) / side).astype(np.int64) + _REACH,
+                               axis=0, return_inverse=True)
+    cell_of = cell_of.ravel()
+    order = np.argsort(cell_of, kind="stable")
+    counts = np.bincount(cell_of, minlength=len(cells))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    members = points[order]
+    low = np.minimum.reduceat(members, starts, axis=0)
+    high = np.maximum.reduceat(members, starts, axis=0)
+    dims = cells.max(axis=0) + _REACH + 1
+    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]  # sorted, as cells are
+    near, far = [], []
+    for offset in itertools.product(range(-_REACH, _REACH + 1), repeat=3):
+        if offset <= (0, 0, 0):  # each pair once
+            continue
+        wanted = keys + (offset[0] * dims[1] + offset[1]) * dims[2] + offset[2]
+        at = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
+        a = np.flatnonzero(keys[at] == wanted)
+        b = at[a]
+        gap = np.linalg.norm(np.maximum(0.0, np.maximum(low[a] - high[b], low[b] - high[a])),
+                             axis=1)
+        span = np.linalg.norm(np.maximum(high[a] - low[b], high[b] - low[a]), axis=1)
+        close = gap < link
+        near.append(np.stack([a, b])[:, close & (span < link)])
+        far.append(np.stack([a, b])[:, close & (span >= link)])
+    near, far = np.hstack(near), np.hstack(far)
+    root = connected_components(coo_matrix((np.ones(near.shape[1]), (near[0], near[1])),
+                                           shape=(len(cells),) * 2), directed=False)[1]
+    parent = np.arange(root.max() + 1)
+
+    def find(node: int) -> int:
+        while parent[node] != node:
+            parent[node] = parent[parent[node]]
+            node = parent[node]
+        return node
+
+    for a, b in far.T:
+        top_a, top_b = find(root[a]), find(root[b])
+        if top_a == top_b:
+            continue
+        ours = members[starts[a]:starts[a] + counts[a]]
+        theirs = members[starts[b]:starts[b] + counts[b]]
+        if np.isfinite(cKDTree(theirs).query(ours, distance_upper_bound=link)[0]).any():
+            parent[max(top_a, top_b)] = min(top_a, top_b)
+    group = np.array([find(node) for node in range(len(parent))])[root][cell_of]
+    return np.unique(group, return_inverse=True)[1].ravel()
 
 
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
