@@ -1,12 +1,15 @@
-"""Random streams derive from base.seed and names only."""
+"""Random streams derive from base.seed and names only; params.yaml is checked as it is read."""
+
+from fnmatch import fnmatchcase
 
 import numpy as np
 import pytest
 import yaml
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import (ORDERS, PARAMS_FILE, RULES, choice_rules, find_root, int_seed,
-                                values_at, load_params, rng)
+from stablegrasp.params import (OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, RULES, STAGE_COUNTS,
+                                choice_rules, find_root, int_seed, load_params, required_keys,
+                                rng, values_at)
 
 
 def test_streams_are_repeatable_and_independent():
@@ -149,3 +152,59 @@ def test_numbers_as_text_joblibs_minus_one_and_values_at_a_rules_edge_are_accept
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(params))
     assert load_params(path)["train"]["lr"] == "1e-3"
+
+
+def _without(key: str) -> dict:
+    """The repository's params without the dotted ``key``."""
+    params = load_params(PARAMS_FILE)
+    *groups, name = key.split(".")
+    group = params
+    for part in groups:
+        group = group[part]
+    del group[name]
+    return params
+
+
+def test_a_key_the_stages_read_as_it_is_must_be_there(tmp_path):
+    """Each was a traceback where a stage read it (generate.points a KeyError, an empty base
+    group a TypeError), or a refusal only when its own stage started, after the others' work."""
+    path = tmp_path / "params.yaml"
+    required = required_keys()
+    assert {"base.seed", "generate.points", "train.model", "simulate.objects_per_shape",
+            "speed.source"} <= set(required)
+    for key in required:
+        path.write_text(yaml.safe_dump(_without(key)))
+        with pytest.raises(InputError) as err:
+            load_params(path)
+        assert str(err.value) == f"{path}: {key} is missing (the stages read it)"
+    path.write_text(yaml.safe_dump({**load_params(PARAMS_FILE), "base": None}))
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value) == f"{path}: base must be a group of keys (such as base.seed), got None"
+
+
+def test_a_key_read_with_a_default_may_be_left_out(tmp_path):
+    """The optional keys fall back to their configs' defaults (and the stages' own)."""
+    from stablegrasp.evaluation import EvaluationConfig
+    from stablegrasp.mechanics.config import StabilityConfig
+    from stablegrasp.refinement import RefinementConfig
+    from stablegrasp.sim.experiments import repeat_jitter, stage_counts
+    from stablegrasp.sim.scene import SimConfig
+
+    params = load_params(PARAMS_FILE)
+    for group in ("label", "predict", "evaluate"):
+        params[group] = {}
+    params["simulate"] = {name: params["simulate"][name] for name in STAGE_COUNTS}
+    del params["generate"]["n_jobs"], params["keypoints"]["normal_weight"]
+    params["train"]["augment"] = {}
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    loaded = load_params(path)
+    assert StabilityConfig.from_params(loaded["label"]) == StabilityConfig()
+    assert SimConfig.from_params(loaded) == SimConfig()
+    assert RefinementConfig.from_params(loaded).max_width == RefinementConfig().max_width
+    assert EvaluationConfig.from_params(loaded).top == EvaluationConfig().top
+    assert stage_counts(loaded["simulate"]) == params["simulate"]
+    assert repeat_jitter(loaded["simulate"]) > 0
+    assert not any(fnmatchcase(key, pattern) for key in REQUIRED for pattern in OPTIONAL
+                   if not key.startswith("simulate."))

@@ -18,7 +18,7 @@ import yaml
 from helpers_sim import BOX, box, centre_grasp, coarse, write_dataset, write_grasp
 from stablegrasp.cli import main
 from stablegrasp.errors import InputError
-from stablegrasp.params import RULES, load_params
+from stablegrasp.params import PARAMS_FILE, RULES, load_params
 from stablegrasp.sim import FAILURES, robot, scene
 from stablegrasp.sim import grasps as grasp_sets
 from stablegrasp.sim.critical_mass import critical_mass, median_run, moved_contacts
@@ -236,8 +236,11 @@ def test_numbers_yaml_reads_as_text_are_the_numbers_they_spell(tmp_path):
     """YAML 1.1 reads ``1e-3`` (no dot) as a string; the scene takes it as ``train.lr`` and the
     labels' ``torsion_k`` do, and still refuses text that spells no number."""
     path = tmp_path / "params.yaml"
-    path.write_text("base: {seed: 1}\nsimulate: {time_step: 4e-3, mass_bounds: [0, 2e0]}\n"
-                    "label: {torsion_k: 1e4}\n")
+    text = PARAMS_FILE.read_text()  # the repository's, these three lines spelt as YAML 1.1 text
+    for key, value in (("time_step", "4e-3"), ("mass_bounds", "[0, 2e0]"), ("torsion_k", "1e4")):
+        text, count = re.subn(rf"(?m)^(  {key}:).*$", rf"\g<1> {value}", text)
+        assert count == 1, key
+    path.write_text(text)
     params = load_params(path)
     assert params["simulate"]["time_step"] == "4e-3"
     config = SimConfig.from_params(params)

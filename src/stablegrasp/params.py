@@ -213,6 +213,20 @@ RULES: dict[str, Rule] = {
     "speed.literal_pairs": _count(1),
 }
 
+#: The ``simulate`` stage's own counts (the scene's numbers are ``SimConfig``'s), read as they are
+#: (``sim.experiments.stage_counts``); the least each may be is its rule's in ``RULES``.
+STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zero_grasps",
+                "approach_angles", "n_jobs")
+#: The keys of ``RULES`` that ``params.yaml`` may leave out, each read with a default where it is
+#: used (its config's field: ``StabilityConfig``, ``RefinementConfig``, ``EvaluationConfig``,
+#: ``SimConfig``; or the stage's own), but the ``simulate`` counts.
+OPTIONAL = ("generate.n_jobs", "keypoints.normal_weight", "label.*", "train.augment.*",
+            "predict.*", "evaluate.*", "simulate.*")
+#: Keys the stages read as they are that no plain key of ``RULES`` names: values their own
+#: code checks, and groups that ``RULES`` names only the keys inside of.
+REQUIRED = ("keypoints.method", "train.model", "train.accelerator", "train.devices",
+            "train.strategy", "train.split", "train.augment", "train.loss_weights",
+            "generate.sizes", *(f"simulate.{name}" for name in STAGE_COUNTS))
 
 #: Pairs of values that must come in order, ``low`` at most ``high`` (both checked by ``RULES``
 #: first), with what goes wrong otherwise.
@@ -345,9 +359,36 @@ def values_at(params: Any, parts: list[str], prefix: str = "") -> Iterator[tuple
                 yield from values_at(params[key], parts[1:], f"{prefix}.{key}" if prefix else key)
 
 
+def required_keys() -> list[str]:
+    """The dotted keys ``params.yaml`` must hold: the plain keys of ``RULES`` and
+    :func:`choice_rules` but the ``OPTIONAL`` ones, and ``REQUIRED``."""
+    from fnmatch import fnmatchcase
+
+    plain = [key for key in (*RULES, *choice_rules()) if "*" not in key
+             and not any(fnmatchcase(key, pattern) for pattern in OPTIONAL)]
+    return [*plain, *(key for key in REQUIRED if key not in plain)]
+
+
+def check_present(params: dict[str, Any], path: str | Path) -> None:
+    """An InputError naming ``path`` for the first of :func:`required_keys` that ``params``
+    lacks, or whose group is no mapping of keys (``base:`` with nothing under it is null)."""
+    for key in required_keys():
+        group, parts = params, key.split(".")
+        for depth, part in enumerate(parts):
+            if not isinstance(group, dict):
+                raise InputError(path, f"{'.'.join(parts[:depth])} must be a group of keys "
+                                       f"(such as {key}), got {group!r}")
+            if part not in group:
+                raise InputError(path, f"{'.'.join(parts[:depth + 1])} is missing (the stages "
+                                       "read it)")
+            group = group[part]
+
+
 def check_values(params: dict[str, Any], path: str | Path) -> None:
-    """An InputError naming ``path`` and the key for the first value of ``params`` that breaks
-    its rule in ``RULES`` or :func:`choice_rules`, then for the first pair out of ``ORDERS``."""
+    """An InputError naming ``path`` for the first key of :func:`required_keys` that ``params``
+    lacks, then for the first value that breaks its rule in ``RULES`` or :func:`choice_rules`,
+    then for the first pair out of ``ORDERS``."""
+    check_present(params, path)
     for pattern, rule in {**RULES, **choice_rules()}.items():
         for key, value in values_at(params, pattern.split(".")):
             check_value(key, value, rule, path)

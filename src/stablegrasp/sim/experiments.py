@@ -94,7 +94,7 @@ from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
                                 read_split)
 from stablegrasp.mechanics import StabilityConfig
-from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, check_value, rng
+from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, STAGE_COUNTS, check_value, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
 from stablegrasp.sim.critical_mass import (CriticalMass, critical_mass, median_run,
@@ -131,10 +131,6 @@ BOOTSTRAP_RESAMPLES = 2000
 CONFIDENCE = 0.95
 #: The Fig. 10 trial drawn as the film strip: box 2, longer span.
 FILM_BOX, FILM_SPAN = 2, "long"
-#: The stage's own counts in ``simulate`` (the scene's numbers are ``SimConfig``'s); the least
-#: each may be is its rule's in ``params.RULES`` (``n_jobs`` may also be joblib's -1).
-STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zero_grasps",
-                "approach_angles", "n_jobs")
 
 
 class Paths(StagePaths):
