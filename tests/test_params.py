@@ -7,9 +7,9 @@ import pytest
 import yaml
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import (OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, RULES, STAGE_COUNTS,
-                                choice_rules, find_root, int_seed, load_params, required_keys,
-                                rng, values_at)
+from stablegrasp.params import (OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, REQUIRED_GROUPS, RULES,
+                                STAGE_COUNTS, choice_rules, find_root, int_seed, load_params,
+                                required_keys, rng, values_at)
 
 
 def test_streams_are_repeatable_and_independent():
@@ -168,19 +168,27 @@ def _without(key: str) -> dict:
 def test_a_key_the_stages_read_as_it_is_must_be_there(tmp_path):
     """Each was a traceback where a stage read it (generate.points a KeyError, an empty base
     group a TypeError), or a refusal only when its own stage started, after the others' work."""
+    from stablegrasp.model.module import LOSSES
+
     path = tmp_path / "params.yaml"
     required = required_keys()
-    assert {"base.seed", "generate.points", "train.model", "simulate.objects_per_shape",
+    assert {"base.seed", "generate.points", "keypoints.normal_weight", "simulate.objects_per_shape",
             "speed.source"} <= set(required)
-    for key in required:
+    assert {f"train.loss_weights.{name}" for name in LOSSES} <= set(required)
+    for key in (*REQUIRED_GROUPS, *required):
         path.write_text(yaml.safe_dump(_without(key)))
         with pytest.raises(InputError) as err:
             load_params(path)
-        assert str(err.value) == f"{path}: {key} is missing (the stages read it)"
+        assert str(err.value) == f"{path}: {key} is missing (the pipeline reads it)"
+    for key in REQUIRED_GROUPS:
+        path.write_text(yaml.safe_dump(_with(key, None)))
+        with pytest.raises(InputError) as err:
+            load_params(path)
+        assert str(err.value) == f"{path}: {key} must be a group of keys, got null"
     path.write_text(yaml.safe_dump({**load_params(PARAMS_FILE), "base": None}))
     with pytest.raises(InputError) as err:
         load_params(path)
-    assert str(err.value) == f"{path}: base must be a group of keys (such as base.seed), got None"
+    assert str(err.value) == f"{path}: base must be a group of keys (such as base.seed), got null"
 
 
 def test_a_key_read_with_a_default_may_be_left_out(tmp_path):
@@ -192,10 +200,9 @@ def test_a_key_read_with_a_default_may_be_left_out(tmp_path):
     from stablegrasp.sim.scene import SimConfig
 
     params = load_params(PARAMS_FILE)
-    for group in ("label", "predict", "evaluate"):
-        params[group] = {}
+    params.update(label={}, predict=None, evaluate=None)
     params["simulate"] = {name: params["simulate"][name] for name in STAGE_COUNTS}
-    del params["generate"]["n_jobs"], params["keypoints"]["normal_weight"]
+    del params["generate"]["n_jobs"]
     params["train"]["augment"] = {}
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(params))

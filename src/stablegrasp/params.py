@@ -214,19 +214,25 @@ RULES: dict[str, Rule] = {
 }
 
 #: The ``simulate`` stage's own counts (the scene's numbers are ``SimConfig``'s), read as they are
-#: (``sim.experiments.stage_counts``); the least each may be is its rule's in ``RULES``.
+#: (``sim.experiments.stage_counts``); the least each may be is its rule's in ``RULES`` (an
+#: ``n_jobs`` may also be joblib's -1).
 STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zero_grasps",
                 "approach_angles", "n_jobs")
 #: The keys of ``RULES`` that ``params.yaml`` may leave out, each read with a default where it is
 #: used (its config's field: ``StabilityConfig``, ``RefinementConfig``, ``EvaluationConfig``,
 #: ``SimConfig``; or the stage's own), but the ``simulate`` counts.
-OPTIONAL = ("generate.n_jobs", "keypoints.normal_weight", "label.*", "train.augment.*",
-            "predict.*", "evaluate.*", "simulate.*")
+OPTIONAL = ("generate.n_jobs", "label.*", "train.augment.*", "predict.*", "evaluate.*",
+            "simulate.*")
 #: Keys the stages read as they are that no plain key of ``RULES`` names: values their own
-#: code checks, and groups that ``RULES`` names only the keys inside of.
-REQUIRED = ("keypoints.method", "train.model", "train.accelerator", "train.devices",
-            "train.strategy", "train.split", "train.augment", "train.loss_weights",
-            "generate.sizes", *(f"simulate.{name}" for name in STAGE_COUNTS))
+#: code checks, and the weights of ``model.module.LOSSES``.
+REQUIRED = ("keypoints.method", "train.accelerator", "train.devices", "train.strategy",
+            *(f"train.loss_weights.{name}" for name in
+              ("simplification", "projection", "prediction", "classification")),
+            *(f"simulate.{name}" for name in STAGE_COUNTS))
+#: Groups the stages read as they are, which must be mappings of keys (``RULES`` may name only
+#: keys inside them, or none).
+REQUIRED_GROUPS = ("label", "generate.sizes", "train.model", "train.split", "train.augment",
+                   "train.loss_weights")
 
 #: Pairs of values that must come in order, ``low`` at most ``high`` (both checked by ``RULES``
 #: first), with what goes wrong otherwise.
@@ -361,7 +367,7 @@ def values_at(params: Any, parts: list[str], prefix: str = "") -> Iterator[tuple
 
 def required_keys() -> list[str]:
     """The dotted keys ``params.yaml`` must hold: the plain keys of ``RULES`` and
-    :func:`choice_rules` but the ``OPTIONAL`` ones, and ``REQUIRED``."""
+    :func:`choice_rules` (not those with a ``*``) but the ``OPTIONAL`` ones, and ``REQUIRED``."""
     from fnmatch import fnmatchcase
 
     plain = [key for key in (*RULES, *choice_rules()) if "*" not in key
@@ -370,18 +376,21 @@ def required_keys() -> list[str]:
 
 
 def check_present(params: dict[str, Any], path: str | Path) -> None:
-    """An InputError naming ``path`` for the first of :func:`required_keys` that ``params``
-    lacks, or whose group is no mapping of keys (``base:`` with nothing under it is null)."""
-    for key in required_keys():
+    """An InputError naming ``path`` for the first of ``REQUIRED_GROUPS`` and
+    :func:`required_keys` that ``params`` lacks, or that lies in (or is) a group that is no
+    mapping of keys (``base:`` with nothing under it is null)."""
+    for key in (*REQUIRED_GROUPS, *required_keys()):
         group, parts = params, key.split(".")
         for depth, part in enumerate(parts):
-            if not isinstance(group, dict):
-                raise InputError(path, f"{'.'.join(parts[:depth])} must be a group of keys "
-                                       f"(such as {key}), got {group!r}")
             if part not in group:
-                raise InputError(path, f"{'.'.join(parts[:depth + 1])} is missing (the stages "
-                                       "read it)")
+                raise InputError(path, f"{'.'.join(parts[:depth + 1])} is missing (the pipeline "
+                                       "reads it)")
             group = group[part]
+            if not isinstance(group, dict) and (depth + 1 < len(parts) or key in REQUIRED_GROUPS):
+                shown = "null" if group is None else repr(group)
+                raise InputError(path, f"{'.'.join(parts[:depth + 1])} must be a group of keys"
+                                       f"{f' (such as {key})' if depth + 1 < len(parts) else ''}"
+                                       f", got {shown}")
 
 
 def check_values(params: dict[str, Any], path: str | Path) -> None:
