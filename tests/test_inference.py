@@ -206,7 +206,8 @@ def test_cli_predict_json(saved_model, tmp_path, capsys, fmt):
     code, out, err = _run(capsys, "predict", path, "--model", saved_model, "--top", 3, "--json")
     assert code == 0, err
     payload = json.loads(out)
-    assert set(payload) == {"grasps"} and 1 <= len(payload["grasps"]) <= 3
+    assert set(payload) == {"grasps", "warnings"} and 1 <= len(payload["grasps"]) <= 3
+    assert payload["warnings"] == []
     for g in payload["grasps"]:
         assert set(g) == GRASP_KEYS
         assert len(g["c1"]) == len(g["c2"]) == len(g["position"]) == 3 and len(g["quaternion"]) == 4
@@ -346,6 +347,9 @@ def test_cli_predict_reads_only_the_points_and_names_strays(saved_model, tmp_pat
     np.save(stray, np.vstack([cloud, cloud.mean(axis=0) + [0.5, 0.0, 0.0]]))
     code, out, err = _run(capsys, "predict", stray, "--model", saved_model, "--json")
     assert code == 0 and json.loads(out)["grasps"]
+    [warning] = json.loads(out)["warnings"]  # the JSON carries what stderr says
+    assert warning["kind"] == "points_apart" and warning["points"] == 1
+    assert warning["link"] == stray_points(np.load(stray)).link
     link = stray_points(np.load(stray)).link * 1000
     assert err.splitlines()[-1] == (  # after what the answer says of itself (none holds)
         f"stablegrasp: {stray}: 1 of its 301 points lies apart from the rest (over {link:.1f} mm "

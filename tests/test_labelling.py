@@ -164,9 +164,34 @@ def test_cli_label_says_a_stray_point_is_taken_as_the_objects(tmp_path, capsys):
     np.save(cloud, np.vstack([np.hstack([p, n]), [*(p.mean(axis=0) + [1.0, 0, 0]), 1.0, 0, 0]]))
     assert cli.main(["label", str(cloud), "--top", "1", "--json"]) == 0
     captured = capsys.readouterr()
-    assert json.loads(captured.out)["mass"] > 5 * 700 * 0.05 * 0.04 * 0.07
+    answer = json.loads(captured.out)
+    assert answer["mass"] > 5 * 700 * 0.05 * 0.04 * 0.07
     assert captured.err.startswith(f"stablegrasp: {cloud}: 1 of its 301 points lies apart from "
                                    "the rest")
+    [warning] = answer["warnings"]  # the JSON carries what stderr says
+    assert warning["kind"] == "points_apart" and warning["points"] == 1
+    assert captured.err == f"stablegrasp: {cloud}: {warning['message']}\n"
+
+
+def test_cli_label_says_when_normals_look_unoriented(tmp_path, capsys):
+    """Normals whose sides were left to chance give an S that means nothing, yet most of them
+    point outwards: stderr and the JSON say they look unoriented. The same points with their
+    outward normals are answered without a word."""
+    rng = np.random.default_rng(4)
+    p, n, _, _ = shape_cloud("rectangular_prism", rng, 600)
+    outward, unoriented = tmp_path / "outward.npy", tmp_path / "unoriented.npy"
+    np.save(outward, np.hstack([p, n]))
+    flipped = np.arange(len(p)) % 3 == 0  # a third, so that most still point outwards
+    np.save(unoriented, np.hstack([p, np.where(flipped[:, None], -n, n)]))
+    assert cli.main(["label", str(outward), "--top", "1", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["warnings"] == [] and captured.err == ""
+    assert cli.main(["label", str(unoriented), "--top", "1", "--json"]) == 0
+    captured = capsys.readouterr()
+    [warning] = json.loads(captured.out)["warnings"]
+    assert warning["kind"] == "normals_opposed" and warning["share"] > 0.3
+    assert captured.err == f"stablegrasp: {unoriented}: {warning['message']}\n"
+    assert warning["message"].startswith("the normals look unoriented: at ")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

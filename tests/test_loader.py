@@ -199,6 +199,55 @@ def test_inward_normals_are_refused_and_outward_ones_taken():
     _rejects(np.hstack([POINTS, -NORMALS]), "the normals point inwards at 100% of the points")
 
 
+def _box(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(count, 3)`` points of a turned 5 x 4 x 7 cm box's surface and their outward normals."""
+    from scipy.spatial.transform import Rotation
+
+    gen = np.random.default_rng(seed)
+    half = np.array([0.025, 0.02, 0.035])
+    areas = np.repeat([half[1] * half[2], half[0] * half[2], half[0] * half[1]], 2)
+    face = gen.choice(6, size=count, p=areas / areas.sum())
+    axis, sign = face // 2, np.where(face % 2 == 0, 1.0, -1.0)
+    points = gen.uniform(-half, half, (count, 3))
+    points[np.arange(count), axis] = sign * half[axis]
+    normals = np.zeros((count, 3))
+    normals[np.arange(count), axis] = sign
+    turn = Rotation.random(random_state=seed).as_matrix()
+    return points @ turn.T, normals @ turn.T
+
+
+def test_unoriented_normals_are_told_from_outward_ones():
+    """Outward normals agree with their neighbours' on one surface, across a box's edges too;
+    open3d's plane fits never turned outwards, or normals whose sides were drawn at random, do
+    not. The verdict is the distinct points', in any order; too few pairs give none."""
+    gen = np.random.default_rng(5)
+    for points, normals in (sphere_cloud(2000), _box(2000, 1), _box(300, 2), sphere_cloud(50)):
+        assert loader.opposed_normals(points, normals) < 0.02
+        sides = np.where(gen.random(len(points)) < 0.5, -1.0, 1.0)[:, None]
+        assert loader.opposed_normals(points, normals * sides) > 0.3
+        fitted = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        fitted.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(20))
+        if len(points) >= 300:  # too sparse below for a plane fit to agree with the surface
+            assert loader.opposed_normals(points, np.asarray(fitted.normals)) > loader.OPPOSED_SHARE
+    points, normals = _box(300, 3)
+    sides = np.where(gen.random(300) < 0.5, -1.0, 1.0)[:, None]
+    share = loader.opposed_normals(points, normals * sides)
+    order = gen.permutation(330) % 300  # shuffled, 30 points listed twice
+    assert loader.opposed_normals(points[order], (normals * sides)[order]) == share
+    assert np.isnan(loader.opposed_normals(points[:3], normals[:3]))
+
+
+def test_mostly_inward_normals_name_their_cause():
+    """Normals turned inwards are flipped; unoriented ones must be oriented, which flipping all
+    of them would not do."""
+    points, normals = _box(2000, 4)
+    assert "(flip them)" in _rejects(np.hstack([points, -normals]), "inwards at 100%")
+    sides = np.where(np.random.default_rng(6).random(2000) < 0.55, -1.0, 1.0)[:, None]
+    message = _rejects(np.hstack([points, normals * sides]), "point inwards", "look unoriented",
+                       "orient them, or leave them out for open3d's")
+    assert "flip" not in message
+
+
 def test_coordinates_inf_apart_are_one_line_without_a_warning():
     far = POINTS.copy()
     far[0, 1], far[1, 1] = 1e308, -1e308

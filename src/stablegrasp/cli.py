@@ -75,22 +75,44 @@ def _plot_target(plot: Path) -> Path:
     return target
 
 
-def _warn_of_strays(cloud: Path, points) -> None:
-    """Say on stderr how many of the points ``(n, 3)`` of ``cloud`` lie apart from the rest
-    (``stray_points``): they are taken as the object's, which a stray return is not. Called
-    once the answer is out, so that an error comes alone."""
-    from stablegrasp.loader import STRAY_FACTOR, stray_points
+def _cloud_warnings(points, normals=None) -> list[dict]:
+    """What a command says of a cloud besides its answer, each warning a dict with its ``kind``,
+    its figures and a one-line ``message``: points ``(n, 3)`` that lie apart from the rest
+    (``stray_points``: they are taken as the object's, which a stray return is not), and
+    normals ``(n, 3)`` that look unoriented (``opposed_normals``: S needs them outwards)."""
+    from stablegrasp.loader import OPPOSED_SHARE, STRAY_FACTOR, opposed_normals, stray_points
 
+    warnings = []
     strays = stray_points(points)
     count = len(strays.rows)
     if count:
         one = count == 1
-        typer.echo(f"stablegrasp: {cloud}: {count} of its {strays.distinct} "
-                   f"{'points' if strays.distinct == len(points) else 'distinct points'} "
-                   f"{'lies' if one else 'lie'} apart from the rest (over {strays.link * 1000:.1f}"
-                   f" mm from them, {STRAY_FACTOR:g} times their usual spacing); "
-                   f"{'it counts' if one else 'they count'} in the object's hull, mass and "
-                   f"grasps: remove {'it if it is' if one else 'them if they are'} noise", err=True)
+        warnings.append({
+            "kind": "points_apart", "points": count, "distinct": strays.distinct,
+            "link": strays.link,
+            "message": f"{count} of its {strays.distinct} "
+                       f"{'points' if strays.distinct == len(points) else 'distinct points'} "
+                       f"{'lies' if one else 'lie'} apart from the rest (over "
+                       f"{strays.link * 1000:.1f} mm from them, {STRAY_FACTOR:g} times their "
+                       f"usual spacing); {'it counts' if one else 'they count'} in the object's "
+                       f"hull, mass and grasps: remove {'it if it is' if one else 'them if they are'}"
+                       f" noise"})
+    share = None if normals is None else opposed_normals(points, normals)
+    if share is not None and share > OPPOSED_SHARE:  # NaN: no verdict
+        warnings.append({
+            "kind": "normals_opposed", "share": share,
+            "message": f"the normals look unoriented: at {share:.0%} of the pairs of "
+                       f"neighbours on one surface they point opposite ways, and S needs every "
+                       f"normal outwards; orient them, or leave them out for open3d's (a sheet "
+                       f"thinner than the points' spacing also does this)"})
+    return warnings
+
+
+def _say(cloud: Path, warnings: list[dict]) -> None:
+    """Print each of ``warnings`` (``_cloud_warnings``) on stderr, naming ``cloud``. Called once
+    the answer is out, so that an error comes alone."""
+    for warning in warnings:
+        typer.echo(f"stablegrasp: {cloud}: {warning['message']}", err=True)
 
 
 @app.command()
@@ -127,8 +149,9 @@ def label(
     if not all(pair["exact"] for pair in result["pairs"]):
         lines.append("~: S on a prefix of the direction set only (the traversal refines the "
                      "pairs that lead)")
-    _emit(result, as_json, "\n".join(lines))
-    _warn_of_strays(cloud, data.points)
+    warnings = _cloud_warnings(data.points, data.normals)
+    _emit({**result, "warnings": warnings}, as_json, "\n".join(lines))
+    _say(cloud, warnings)
 
 
 @app.command()
@@ -172,8 +195,10 @@ def predict(
     elif all(g.stability == 0 for g in grasps):  # checked (NaN: not) and none holds
         typer.echo(f"stablegrasp: none of the grasps found on {cloud} holds the object by S "
                    "(every S is 0)", err=True)
-    _emit({"grasps": [g.to_json() for g in grasps]}, as_json, "\n".join(lines))
-    _warn_of_strays(cloud, points)
+    warnings = _cloud_warnings(points)
+    _emit({"grasps": [g.to_json() for g in grasps], "warnings": warnings}, as_json,
+          "\n".join(lines))
+    _say(cloud, warnings)
 
 
 @app.command("critical-mass")

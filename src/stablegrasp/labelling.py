@@ -401,7 +401,7 @@ def label_user_cloud(points: np.ndarray, normals: np.ndarray | None, params: Map
     # an index, of the canonical order.
     chosen = select_keypoints(distinct, normals, count, kp["method"],
                               rng(params["base"]["seed"], "keypoints", "cli"),
-                              float(kp.get("normal_weight", 0.5)))
+                              float(kp["normal_weight"]))
     com, mass = hull_mass_properties(distinct, float(params["generate"]["density"]), source)
     kpts, knrm, kept = distinct[chosen], normals[chosen], rows[chosen]
     labels = object_labels(kpts, knrm, center=com, mass=mass, config=config)

@@ -8,7 +8,8 @@ at least :data:`MIN_POINTS` distinct points, look like metres (an extent between
 deviations are renormalised) that point outwards, away from the points' mean, at most points
 (unless the caller reads only the points: ``keep_normals=False``). Every failure is an
 :class:`~stablegrasp.errors.InputError`: one line naming the file and the problem. Points that
-lie apart from the rest (:func:`stray_points`) are not refused: the commands say so.
+lie apart from the rest (:func:`stray_points`), and normals that look unoriented
+(:func:`opposed_normals`), are not refused: the commands say so.
 """
 
 from __future__ import annotations
@@ -52,6 +53,21 @@ ODD_SHARE = 0.01
 STRAY_NEIGHBOURS = 8
 STRAY_FACTOR = 15.0
 _WIDTHS = (3, 6)
+#: Normals are taken to be unoriented (:func:`opposed_normals`) past ``OPPOSED_SHARE`` of the
+#: pairs of neighbours (each point and its ``OPPOSED_NEIGHBOURS`` nearest) that lie on one sheet
+#: (the offset within ``SHEET_SLOPE``, as |n . d| / |d|, of both tangent planes) and whose normals
+#: are over 154 degrees apart (a dot product below ``OPPOSED_COS``). Measured: at most 0.009 on the
+#: pipeline's 1 200 dense clouds, 0.051 on its 1 200 keypoint sets (0 on the median one); with
+#: open3d's plane fits never turned outwards, 0.13 to 0.25 on 24 of those dense clouds and on
+#: boxes of 300 and 2 000 points; with each normal's side drawn at random, 0.47 to 0.52 on the
+#: dense clouds. Sheets thinner than the spacing pass it too (a 1 mm plate of 300 points: 0.44),
+#: since there a point's neighbours include the other face's.
+OPPOSED_NEIGHBOURS = 8
+SHEET_SLOPE = 0.25
+OPPOSED_COS = -0.9
+OPPOSED_SHARE = 0.1
+#: Fewer pairs on one sheet than this give no verdict.
+OPPOSED_MIN_PAIRS = 20
 
 
 @dataclass(frozen=True)
@@ -187,6 +203,37 @@ def _single_linkage(points: np.ndarray, link: float) -> np.ndarray:
     return np.unique(group, return_inverse=True)[1].ravel()
 
 
+def opposed_normals(points: np.ndarray, normals: np.ndarray) -> float:
+    """The share of pairs of neighbouring points on one sheet whose normals ``(n, 3)`` (unit)
+    point opposite ways; NaN where fewer than ``OPPOSED_MIN_PAIRS`` pairs lie on one sheet.
+
+    On a surface whose normals all point outwards, neighbours on one sheet have nearly the same
+    normal, at sharp edges too (a neighbour across an edge lies off the sheet); where each
+    normal's side was left to chance (a plane fit never turned outwards), about half the pairs
+    are opposed. Computed on the distinct points (:func:`canonical_rows`; a repeated point keeps
+    its first row's normal) of ``points`` ``(n, 3)``, in blocks of points to bound the memory."""
+    from scipy.spatial import cKDTree
+
+    rows = canonical_rows(points)
+    points, normals = np.asarray(points, np.float64)[rows], np.asarray(normals, np.float64)[rows]
+    k = min(OPPOSED_NEIGHBOURS, len(points) - 1)
+    if k < 1:
+        return float("nan")
+    near = cKDTree(points).query(points, k=k + 1)[1][:, 1:]
+    on_sheet = opposed = 0
+    for start in range(0, len(points), 65536):
+        block = slice(start, start + 65536)
+        offset = points[near[block]] - points[block, None]  # (b, k, 3)
+        length = np.linalg.norm(offset, axis=2)
+        theirs = normals[near[block]]
+        sheet = ((np.abs(np.einsum("bkc,bc->bk", offset, normals[block])) < SHEET_SLOPE * length)
+                 & (np.abs(np.einsum("bkc,bkc->bk", offset, theirs)) < SHEET_SLOPE * length))
+        on_sheet += int(np.count_nonzero(sheet))
+        opposed += int(np.count_nonzero(
+            sheet & (np.einsum("bc,bkc->bk", normals[block], theirs) < OPPOSED_COS)))
+    return opposed / on_sheet if on_sheet >= OPPOSED_MIN_PAIRS else float("nan")
+
+
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
     """``array`` as ``(n, 3)`` or ``(n, 6)``, whichever way round it came."""
     if array.ndim != 2:
@@ -236,8 +283,14 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
         normals = normals / norms[:, None]
         inward = np.mean(np.einsum("ij,ij->i", normals, points - points.mean(axis=0)) < 0.0)
         if inward > 0.5:
+            opposed = opposed_normals(points, normals)
             raise InputError(source, f"the normals point inwards at {inward:.0%} of the points; "
-                                     "S needs outward normals (flip them)")
+                                     "S needs outward normals " + (
+                                         f"(they look unoriented: at {opposed:.0%} of the pairs "
+                                         "of neighbours on one surface they point opposite ways; "
+                                         "orient them, or leave them out for open3d's)"
+                                         if opposed > OPPOSED_SHARE else
+                                         "(flip them)"))
     return Cloud(points, normals, Path(source))
 
 
