@@ -36,3 +36,26 @@ def sphere_cloud(n: int = 400, radius: float = 0.03, seed: int = 0) -> tuple[np.
     normals = rng.standard_normal((n, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     return normals * radius + [0.0, 0.0, radius], normals
+
+
+def on_a_table(radius: float, count: int = 3000, seed: int = 0) -> tuple[np.ndarray, int]:
+    """Points of a 5 x 4 x 7 cm box standing on z = 0 (its bottom unseen) and of the table
+    around it out to ``radius`` (m), about 0.3 mm of noise; and how many are the table's."""
+    gen = np.random.default_rng(seed)
+    half = np.array([0.025, 0.02, 0.035])
+    areas = np.array([half[1] * half[2], half[1] * half[2], half[0] * half[2], half[0] * half[2],
+                      half[0] * half[1]]) * 4.0  # four sides and the top
+    table_area = np.pi * radius ** 2 - 4.0 * half[0] * half[1]
+    share = table_area / (table_area + areas.sum())
+    on_table = int(round(count * share))
+    face = gen.choice(5, size=count - on_table, p=areas / areas.sum())
+    box = gen.uniform(-half, half, (len(face), 3))
+    axis, sign = np.array([0, 0, 1, 1, 2])[face], np.array([1, -1, 1, -1, 1])[face]
+    box[np.arange(len(face)), axis] = sign * half[axis]
+    table = []
+    while len(table) < on_table:
+        xy = gen.uniform(-radius, radius, (on_table, 2))
+        keep = (np.hypot(*xy.T) <= radius) & ~np.all(np.abs(xy) <= half[:2], axis=1)
+        table.extend(xy[keep])
+    table = np.column_stack([np.array(table[:on_table]), np.zeros(on_table)])
+    return np.vstack([table, box + [0.0, 0.0, half[2]]]) + gen.normal(0, 3e-4, (count, 3)), on_table

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from helpers_data import on_a_table
 from helpers_inference import TEST_POINTS, box_cloud, saved_model  # noqa: F401
 from stablegrasp.errors import InputError
 from stablegrasp.inference import Predictor, metadata_path, validate_cloud
@@ -329,6 +330,19 @@ def test_one_core_limits_torch_and_blas_and_restores_them():
         assert all(pool["num_threads"] == 1 for pool in threadpool_info())
     assert torch.get_num_threads() == 2
     assert [pool["num_threads"] for pool in threadpool_info()] == before
+
+
+def test_cli_predict_names_a_table_beside_the_object(saved_model, tmp_path, capsys):
+    """The network takes a table the scan took in as the object's: the JSON and stderr say so,
+    after the answer."""
+    points, on_table = on_a_table(0.3)
+    cloud = tmp_path / "on_table.npy"
+    np.save(cloud, points)
+    code, out, err = _run(capsys, "predict", cloud, "--model", saved_model, "--json")
+    [warning] = json.loads(out)["warnings"]
+    assert code == 0 and warning["kind"] == "table_plane"
+    assert on_table <= warning["points"] < on_table + 60 and abs(warning["normal"][2]) > 0.999
+    assert err.splitlines()[-1] == f"stablegrasp: {cloud}: {warning['message']}"
 
 
 def test_cli_predict_reads_only_the_points_and_names_strays(saved_model, tmp_path, capsys):

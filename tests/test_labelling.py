@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers_data import on_a_table
 from helpers_mechanics import shape_cloud
 
 from stablegrasp import cli
@@ -173,25 +174,22 @@ def test_cli_label_says_a_stray_point_is_taken_as_the_objects(tmp_path, capsys):
     assert captured.err == f"stablegrasp: {cloud}: {warning['message']}\n"
 
 
-def test_cli_label_says_when_normals_look_unoriented(tmp_path, capsys):
-    """Normals whose sides were left to chance give an S that means nothing, yet most of them
-    point outwards: stderr and the JSON say they look unoriented. The same points with their
-    outward normals are answered without a word."""
-    rng = np.random.default_rng(4)
-    p, n, _, _ = shape_cloud("rectangular_prism", rng, 600)
-    outward, unoriented = tmp_path / "outward.npy", tmp_path / "unoriented.npy"
-    np.save(outward, np.hstack([p, n]))
-    flipped = np.arange(len(p)) % 3 == 0  # a third, so that most still point outwards
-    np.save(unoriented, np.hstack([p, np.where(flipped[:, None], -n, n)]))
-    assert cli.main(["label", str(outward), "--top", "1", "--json"]) == 0
+def test_cli_label_says_a_table_beside_the_object_is_taken_as_the_objects(tmp_path, capsys):
+    """A scan that took in the table gives the table's hull and mass: stderr and the JSON name
+    the plane, and the answer is the cloud's as given."""
+    points, on_table = on_a_table(0.3)
+    cloud = tmp_path / "on_table.npy"
+    np.save(cloud, points)
+    assert cli.main(["label", str(cloud), "--top", "1", "--json"]) == 0
     captured = capsys.readouterr()
-    assert json.loads(captured.out)["warnings"] == [] and captured.err == ""
-    assert cli.main(["label", str(unoriented), "--top", "1", "--json"]) == 0
-    captured = capsys.readouterr()
-    [warning] = json.loads(captured.out)["warnings"]
-    assert warning["kind"] == "normals_opposed" and warning["share"] > 0.3
-    assert captured.err == f"stablegrasp: {unoriented}: {warning['message']}\n"
-    assert warning["message"].startswith("the normals look unoriented: at ")
+    answer = json.loads(captured.out)
+    assert answer["mass"] > 10 * 700 * 0.05 * 0.04 * 0.07
+    [warning] = answer["warnings"]
+    assert warning["kind"] == "table_plane" and on_table <= warning["points"] < on_table + 60
+    assert abs(warning["normal"][2]) > 0.999 and warning["reach"] > 3.0
+    assert captured.err.endswith(f"stablegrasp: {cloud}: {warning['message']}\n")
+    assert warning["message"].startswith(f"{warning['points']} of its 3000 points lie in one "
+                                         "plane that reaches ")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

@@ -9,7 +9,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from helpers_data import sphere_cloud
+from helpers_data import on_a_table, sphere_cloud
 from stablegrasp import loader
 from stablegrasp.errors import InputError
 
@@ -196,56 +196,8 @@ def test_ply_fields_open3d_would_fill_with_garbage_are_refused(tmp_path, fields,
 
 def test_inward_normals_are_refused_and_outward_ones_taken():
     assert loader.load_cloud_array(np.hstack([POINTS, NORMALS])).normals is not None
-    _rejects(np.hstack([POINTS, -NORMALS]), "the normals point inwards at 100% of the points")
-
-
-def _box(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(count, 3)`` points of a turned 5 x 4 x 7 cm box's surface and their outward normals."""
-    from scipy.spatial.transform import Rotation
-
-    gen = np.random.default_rng(seed)
-    half = np.array([0.025, 0.02, 0.035])
-    areas = np.repeat([half[1] * half[2], half[0] * half[2], half[0] * half[1]], 2)
-    face = gen.choice(6, size=count, p=areas / areas.sum())
-    axis, sign = face // 2, np.where(face % 2 == 0, 1.0, -1.0)
-    points = gen.uniform(-half, half, (count, 3))
-    points[np.arange(count), axis] = sign * half[axis]
-    normals = np.zeros((count, 3))
-    normals[np.arange(count), axis] = sign
-    turn = Rotation.random(random_state=seed).as_matrix()
-    return points @ turn.T, normals @ turn.T
-
-
-def test_unoriented_normals_are_told_from_outward_ones():
-    """Outward normals agree with their neighbours' on one surface, across a box's edges too;
-    open3d's plane fits never turned outwards, or normals whose sides were drawn at random, do
-    not. The verdict is the distinct points', in any order; too few pairs give none."""
-    gen = np.random.default_rng(5)
-    for points, normals in (sphere_cloud(2000), _box(2000, 1), _box(300, 2), sphere_cloud(50)):
-        assert loader.opposed_normals(points, normals) < 0.02
-        sides = np.where(gen.random(len(points)) < 0.5, -1.0, 1.0)[:, None]
-        assert loader.opposed_normals(points, normals * sides) > 0.3
-        fitted = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-        fitted.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(20))
-        if len(points) >= 300:  # too sparse below for a plane fit to agree with the surface
-            assert loader.opposed_normals(points, np.asarray(fitted.normals)) > loader.OPPOSED_SHARE
-    points, normals = _box(300, 3)
-    sides = np.where(gen.random(300) < 0.5, -1.0, 1.0)[:, None]
-    share = loader.opposed_normals(points, normals * sides)
-    order = gen.permutation(330) % 300  # shuffled, 30 points listed twice
-    assert loader.opposed_normals(points[order], (normals * sides)[order]) == share
-    assert np.isnan(loader.opposed_normals(points[:3], normals[:3]))
-
-
-def test_mostly_inward_normals_name_their_cause():
-    """Normals turned inwards are flipped; unoriented ones must be oriented, which flipping all
-    of them would not do."""
-    points, normals = _box(2000, 4)
-    assert "(flip them)" in _rejects(np.hstack([points, -normals]), "inwards at 100%")
-    sides = np.where(np.random.default_rng(6).random(2000) < 0.55, -1.0, 1.0)[:, None]
-    message = _rejects(np.hstack([points, normals * sides]), "point inwards", "look unoriented",
-                       "orient them, or leave them out for open3d's")
-    assert "flip" not in message
+    _rejects(np.hstack([POINTS, -NORMALS]), "the normals point inwards at 100% of the points",
+             "(flip them, or orient them if their sides vary)")
 
 
 def test_coordinates_inf_apart_are_one_line_without_a_warning():
@@ -528,6 +480,39 @@ def test_points_apart_from_the_rest_are_found_once_each():
     chained = np.vstack([gen.normal([1.0 + 0.02 * i, 0.0, 0.0], 1e-3, (60, 3)) for i in range(5)])
     found = loader.stray_points(np.vstack([tight, chained]))
     assert sorted(found.rows) == list(range(100))
+
+
+def test_a_table_beside_the_object_is_found_and_no_face_is_one():
+    """A table the scan took in, in any frame, in any order, is the plane found, and only its
+    points; a closed object's faces, a thin plate's and a table cropped close are not."""
+    from scipy.spatial.transform import Rotation
+
+    for radius in (0.2, 0.6):  # about 6 and 19 times the box's half diagonal
+        points, on_table = on_a_table(radius)
+        found = loader.table_plane(points)
+        assert set(found.rows) >= set(range(on_table - 3)) and len(found.rows) < on_table + 60
+        assert abs(found.normal[2]) > 0.999 and abs(found.offset) < 1e-3
+        assert found.reach > 2 * loader.TABLE_REACH and found.distinct == len(points)
+        turn = Rotation.random(random_state=1).as_matrix()
+        order = np.random.default_rng(2).permutation(len(points))
+        moved = loader.table_plane(points[order] @ turn.T + [0.3, -1.0, 0.5])
+        assert sorted(order[moved.rows]) == sorted(found.rows)
+        assert moved.normal == pytest.approx(turn @ found.normal * np.sign(
+            moved.normal @ turn @ found.normal), abs=1e-6)
+    close, _ = on_a_table(0.045)  # the table out to 1.4 times the box's half diagonal
+    assert len(loader.table_plane(close).rows) == 0
+    box, _ = on_a_table(0.0321)  # the table no wider than the box's foot
+    assert len(loader.table_plane(box[np.abs(box[:, 2]) > 2e-3]).rows) == 0
+    gen = np.random.default_rng(3)
+    for size in ((0.05, 0.04, 0.07), (0.1, 0.08, 0.005), (0.2, 0.2, 0.01)):  # plates too
+        half = np.asarray(size) / 2.0
+        faces = gen.uniform(-half, half, (2000, 3))
+        axis = gen.choice(3, size=2000, p=[size[1] * size[2], size[0] * size[2],
+                                           size[0] * size[1]] / np.dot(size, np.roll(size, 1)))
+        faces[np.arange(2000), axis] = gen.choice([-1.0, 1.0], 2000) * half[axis]
+        assert len(loader.table_plane(faces).rows) == 0
+    assert len(loader.table_plane(POINTS).rows) == 0  # a sphere
+    assert len(loader.table_plane(POINTS[:8]).rows) == 0
 
 
 def test_single_linkage_is_scipys():

@@ -75,12 +75,17 @@ def _plot_target(plot: Path) -> Path:
     return target
 
 
-def _cloud_warnings(points, normals=None) -> list[dict]:
-    """What a command says of a cloud besides its answer, each warning a dict with its ``kind``,
-    its figures and a one-line ``message``: points ``(n, 3)`` that lie apart from the rest
-    (``stray_points``: they are taken as the object's, which a stray return is not), and
-    normals ``(n, 3)`` that look unoriented (``opposed_normals``: S needs them outwards)."""
-    from stablegrasp.loader import OPPOSED_SHARE, STRAY_FACTOR, opposed_normals, stray_points
+def _of_its(count: int, distinct: int, rows: int) -> str:
+    """"3 of its 300 points", or "distinct points" where the cloud's ``rows`` repeat some."""
+    return f"{count} of its {distinct} {'points' if distinct == rows else 'distinct points'}"
+
+
+def _cloud_warnings(points) -> list[dict]:
+    """What a command says of a cloud's points ``(n, 3)`` besides its answer, each warning a
+    dict with its ``kind``, its figures and a one-line ``message``: points that lie apart from
+    the rest (``stray_points``), and a plane that reaches far beyond the rest (``table_plane``:
+    a table or floor). Both are taken as the object's, which a stray return or a table is not."""
+    from stablegrasp.loader import STRAY_FACTOR, stray_points, table_plane
 
     warnings = []
     strays = stray_points(points)
@@ -90,21 +95,24 @@ def _cloud_warnings(points, normals=None) -> list[dict]:
         warnings.append({
             "kind": "points_apart", "points": count, "distinct": strays.distinct,
             "link": strays.link,
-            "message": f"{count} of its {strays.distinct} "
-                       f"{'points' if strays.distinct == len(points) else 'distinct points'} "
+            "message": f"{_of_its(count, strays.distinct, len(points))} "
                        f"{'lies' if one else 'lie'} apart from the rest (over "
                        f"{strays.link * 1000:.1f} mm from them, {STRAY_FACTOR:g} times their "
                        f"usual spacing); {'it counts' if one else 'they count'} in the object's "
                        f"hull, mass and grasps: remove {'it if it is' if one else 'them if they are'}"
                        f" noise"})
-    share = None if normals is None else opposed_normals(points, normals)
-    if share is not None and share > OPPOSED_SHARE:  # NaN: no verdict
+    table = table_plane(points)
+    if len(table.rows):
+        normal = ", ".join(f"{v:+.3f}" for v in table.normal)
         warnings.append({
-            "kind": "normals_opposed", "share": share,
-            "message": f"the normals look unoriented: at {share:.0%} of the pairs of "
-                       f"neighbours on one surface they point opposite ways, and S needs every "
-                       f"normal outwards; orient them, or leave them out for open3d's (a sheet "
-                       f"thinner than the points' spacing also does this)"})
+            "kind": "table_plane", "points": len(table.rows), "distinct": table.distinct,
+            "reach": table.reach, "normal": table.normal.tolist(), "offset": table.offset,
+            "tolerance": table.tolerance,
+            "message": f"{_of_its(len(table.rows), table.distinct, len(points))} lie in one "
+                       f"plane that reaches {table.reach:.1f} times as far as the rest (a table "
+                       f"or floor the scan took in?); they count in the object's hull, mass and "
+                       f"grasps: crop them if they are not the object's (the plane n . p = "
+                       f"{table.offset:+.4f} m, n = ({normal}))"})
     return warnings
 
 
@@ -149,7 +157,7 @@ def label(
     if not all(pair["exact"] for pair in result["pairs"]):
         lines.append("~: S on a prefix of the direction set only (the traversal refines the "
                      "pairs that lead)")
-    warnings = _cloud_warnings(data.points, data.normals)
+    warnings = _cloud_warnings(data.points)
     _emit({**result, "warnings": warnings}, as_json, "\n".join(lines))
     _say(cloud, warnings)
 

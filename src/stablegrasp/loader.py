@@ -8,8 +8,7 @@ at least :data:`MIN_POINTS` distinct points, look like metres (an extent between
 deviations are renormalised) that point outwards, away from the points' mean, at most points
 (unless the caller reads only the points: ``keep_normals=False``). Every failure is an
 :class:`~stablegrasp.errors.InputError`: one line naming the file and the problem. Points that
-lie apart from the rest (:func:`stray_points`), and normals that look unoriented
-(:func:`opposed_normals`), are not refused: the commands say so.
+lie apart from the rest (:func:`stray_points`) are not refused: the commands say so.
 """
 
 from __future__ import annotations
@@ -53,21 +52,22 @@ ODD_SHARE = 0.01
 STRAY_NEIGHBOURS = 8
 STRAY_FACTOR = 15.0
 _WIDTHS = (3, 6)
-#: Normals are taken to be unoriented (:func:`opposed_normals`) past ``OPPOSED_SHARE`` of the
-#: pairs of neighbours (each point and its ``OPPOSED_NEIGHBOURS`` nearest) that lie on one sheet
-#: (the offset within ``SHEET_SLOPE``, as |n . d| / |d|, of both tangent planes) and whose normals
-#: are over 154 degrees apart (a dot product below ``OPPOSED_COS``). Measured: at most 0.009 on the
-#: pipeline's 1 200 dense clouds, 0.051 on its 1 200 keypoint sets (0 on the median one); with
-#: open3d's plane fits never turned outwards, 0.13 to 0.25 on 24 of those dense clouds and on
-#: boxes of 300 and 2 000 points; with each normal's side drawn at random, 0.47 to 0.52 on the
-#: dense clouds. Sheets thinner than the spacing pass it too (a 1 mm plate of 300 points: 0.44),
-#: since there a point's neighbours include the other face's.
-OPPOSED_NEIGHBOURS = 8
-SHEET_SLOPE = 0.25
-OPPOSED_COS = -0.9
-OPPOSED_SHARE = 0.1
-#: Fewer pairs on one sheet than this give no verdict.
-OPPOSED_MIN_PAIRS = 20
+#: A plane of the cloud is taken for a table or floor (:func:`table_plane`) where it holds at least
+#: ``TABLE_SHARE`` of the points, reaches ``TABLE_REACH`` times as far, within it, as the points off
+#: it, and has at most ``TABLE_BETWEEN`` times its points in the band between. Measured on the
+#: pipeline's stitched clouds with their table kept, the reach is about the crop's radius over the
+#: object's: 3.6 to 4.6 at four times (12 of 12 clouds found), 3.0 to 3.5 at three (6 of 12),
+#: 8 to 20 uncropped (12 of 12, also with 1.5 mm of noise, 2 000 points or the frame turned); at
+#: most 1.24 on the pipeline's 1 200 dense clouds, and no plane qualifies on its keypoint sets.
+TABLE_SHARE = 0.1
+TABLE_REACH = 3.0
+TABLE_BETWEEN = 0.25
+#: Planes are tried through ``TABLE_CANDIDATES`` of ``TABLE_PROBES`` points spread over the cloud
+#: (of at most ``TABLE_SAMPLE`` points), each fitted first to its ``TABLE_NEIGHBOURS`` nearest.
+TABLE_CANDIDATES = 64
+TABLE_PROBES = 2000
+TABLE_SAMPLE = 100_000
+TABLE_NEIGHBOURS = 10
 
 
 @dataclass(frozen=True)
@@ -203,35 +203,92 @@ def _single_linkage(points: np.ndarray, link: float) -> np.ndarray:
     return np.unique(group, return_inverse=True)[1].ravel()
 
 
-def opposed_normals(points: np.ndarray, normals: np.ndarray) -> float:
-    """The share of pairs of neighbouring points on one sheet whose normals ``(n, 3)`` (unit)
-    point opposite ways; NaN where fewer than ``OPPOSED_MIN_PAIRS`` pairs lie on one sheet.
+@dataclass(frozen=True)
+class TablePlane:
+    """What :func:`table_plane` found: ``rows`` ``(k,)`` int64, a row (the first) of each distinct
+    point in the plane (none where no plane is a table's); ``distinct``, how many distinct points
+    the cloud has; ``reach``, how many times as far the plane's points reach as the rest; the
+    plane's unit ``normal`` ``(3,)``, ``offset`` (m: normal . p on the plane) and ``tolerance``
+    (m: its points lie within this of it)."""
 
-    On a surface whose normals all point outwards, neighbours on one sheet have nearly the same
-    normal, at sharp edges too (a neighbour across an edge lies off the sheet); where each
-    normal's side was left to chance (a plane fit never turned outwards), about half the pairs
-    are opposed. Computed on the distinct points (:func:`canonical_rows`; a repeated point keeps
-    its first row's normal) of ``points`` ``(n, 3)``, in blocks of points to bound the memory."""
+    rows: np.ndarray
+    distinct: int
+    reach: float
+    normal: np.ndarray
+    offset: float
+    tolerance: float
+
+
+def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray) -> float:
+    """How many times as far (the 1st to 99th percentile, along the wider of two axes in the
+    plane of ``normal``) the points ``on`` the plane reach as those ``off`` it (boolean masks of
+    ``points`` ``(n, 3)``)."""
+    side = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    flat = points @ np.stack([side, np.cross(normal, side)], axis=1)
+    reach = [float(np.max(np.subtract(*np.percentile(flat[mask], [99, 1], axis=0))))
+             for mask in (on, off)]
+    return reach[0] / reach[1] if reach[1] > 0.0 else np.inf
+
+
+def _spread(count: int, size: int) -> np.ndarray:
+    """``(min(count, size),)`` int64: indices evenly spread over ``range(size)``, first and last
+    included."""
+    return np.unique(np.linspace(0, size - 1, min(count, size)).round().astype(np.int64))
+
+
+def table_plane(points: np.ndarray) -> TablePlane:
+    """The points of ``points`` ``(n, 3)`` in one plane that holds at least ``TABLE_SHARE`` of
+    them and reaches ``TABLE_REACH`` times as far as the points off it (over twice its tolerance
+    away), with few between (at most ``TABLE_BETWEEN`` as many as it holds: the other face of a
+    plate thinner than the tolerance lies there): what a table or floor that a scan took in
+    beside the object looks like, and what no closed object's face does (its other faces reach
+    as far). An object that is itself a wide plate with something small on it (a lid and its
+    knob) looks the same.
+
+    Planes are tried through ``TABLE_CANDIDATES`` of ``TABLE_PROBES`` points evenly spread over
+    the canonical order (of at most ``TABLE_SAMPLE`` points, evenly strided), each fitted to the
+    point's ``TABLE_NEIGHBOURS`` nearest, then twice to the points within the tolerance: the
+    probes' median distance to their ``TABLE_NEIGHBOURS - 1``-th nearest, or three times their
+    median scatter about their neighbours' planes where that is larger (noise). The plane that
+    reaches furthest is kept."""
     from scipy.spatial import cKDTree
 
+    points = np.asarray(points, dtype=np.float64)
     rows = canonical_rows(points)
-    points, normals = np.asarray(points, np.float64)[rows], np.asarray(normals, np.float64)[rows]
-    k = min(OPPOSED_NEIGHBOURS, len(points) - 1)
-    if k < 1:
-        return float("nan")
-    near = cKDTree(points).query(points, k=k + 1)[1][:, 1:]
-    on_sheet = opposed = 0
-    for start in range(0, len(points), 65536):
-        block = slice(start, start + 65536)
-        offset = points[near[block]] - points[block, None]  # (b, k, 3)
-        length = np.linalg.norm(offset, axis=2)
-        theirs = normals[near[block]]
-        sheet = ((np.abs(np.einsum("bkc,bc->bk", offset, normals[block])) < SHEET_SLOPE * length)
-                 & (np.abs(np.einsum("bkc,bkc->bk", offset, theirs)) < SHEET_SLOPE * length))
-        on_sheet += int(np.count_nonzero(sheet))
-        opposed += int(np.count_nonzero(
-            sheet & (np.einsum("bc,bkc->bk", normals[block], theirs) < OPPOSED_COS)))
-    return opposed / on_sheet if on_sheet >= OPPOSED_MIN_PAIRS else float("nan")
+    distinct = points[rows]
+    sample = distinct[_spread(TABLE_SAMPLE, len(distinct))]
+    found = None
+    if len(sample) > TABLE_NEIGHBOURS:
+        probes = sample[_spread(TABLE_PROBES, len(sample))]
+        distance, near = cKDTree(sample).query(probes, k=TABLE_NEIGHBOURS)
+        patches = sample[near] - sample[near].mean(axis=1, keepdims=True)
+        spread, frames = np.linalg.eigh(np.einsum("pki,pkj->pij", patches, patches))
+        scatter = float(np.median(np.sqrt(np.maximum(spread[:, 0], 0.0) / TABLE_NEIGHBOURS)))
+        tolerance = max(float(np.median(distance[:, -1])), 3.0 * scatter)
+        best = TABLE_REACH
+        for probe in _spread(TABLE_CANDIDATES, len(probes)):
+            normal, origin = frames[probe, :, 0], probes[probe]
+            for _ in range(2):  # the patch's plane, refitted to the points it holds
+                on = np.abs((sample - origin) @ normal) < tolerance
+                if np.count_nonzero(on) < 3:
+                    break
+                origin = sample[on].mean(axis=0)
+                normal = np.linalg.eigh(np.cov((sample[on] - origin).T))[1][:, 0]
+            height = np.abs((sample - origin) @ normal)
+            on, off = height < tolerance, height > 2.0 * tolerance
+            held, beyond = np.count_nonzero(on), np.count_nonzero(off)
+            if (held < TABLE_SHARE * len(sample) or beyond < TABLE_NEIGHBOURS
+                    or len(sample) - held - beyond > TABLE_BETWEEN * held):
+                continue
+            reach = _plane_reach(sample, normal, on, off)
+            if reach >= best:
+                best, found = reach, (normal, float(origin @ normal), tolerance)
+    if found is None:
+        return TablePlane(np.zeros(0, dtype=np.int64), len(distinct), 0.0, np.zeros(3), 0.0, 0.0)
+    normal, offset, tolerance = found
+    held = np.abs(distinct @ normal - offset) < tolerance
+    return TablePlane(rows[held], len(distinct), best, normal, offset, tolerance)
 
 
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
@@ -283,14 +340,9 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
         normals = normals / norms[:, None]
         inward = np.mean(np.einsum("ij,ij->i", normals, points - points.mean(axis=0)) < 0.0)
         if inward > 0.5:
-            opposed = opposed_normals(points, normals)
             raise InputError(source, f"the normals point inwards at {inward:.0%} of the points; "
-                                     "S needs outward normals " + (
-                                         f"(they look unoriented: at {opposed:.0%} of the pairs "
-                                         "of neighbours on one surface they point opposite ways; "
-                                         "orient them, or leave them out for open3d's)"
-                                         if opposed > OPPOSED_SHARE else
-                                         "(flip them)"))
+                                     "S needs outward normals (flip them, or orient them if "
+                                     "their sides vary)")
     return Cloud(points, normals, Path(source))
 
 
