@@ -38,9 +38,11 @@ def sphere_cloud(n: int = 400, radius: float = 0.03, seed: int = 0) -> tuple[np.
     return normals * radius + [0.0, 0.0, radius], normals
 
 
-def on_a_table(radius: float, count: int = 3000, seed: int = 0) -> tuple[np.ndarray, int]:
-    """Points of a 5 x 4 x 7 cm box standing on z = 0 (its bottom unseen) and of the table
-    around it out to ``radius`` (m), about 0.3 mm of noise; and how many are the table's."""
+def on_a_table(radius: float, count: int = 3000, seed: int = 0, noise: float = 3e-4
+               ) -> tuple[np.ndarray, int]:
+    """Points ``(count, 3)`` of a 5 x 4 x 7 cm box standing on z = 0 (its bottom unseen) and of
+    the table around it out to ``radius`` (m), the table's first, with ``noise`` (m) of Gaussian
+    noise; and how many are the table's."""
     gen = np.random.default_rng(seed)
     half = np.array([0.025, 0.02, 0.035])
     areas = np.array([half[1] * half[2], half[1] * half[2], half[0] * half[2], half[0] * half[2],
@@ -58,4 +60,4 @@ def on_a_table(radius: float, count: int = 3000, seed: int = 0) -> tuple[np.ndar
         keep = (np.hypot(*xy.T) <= radius) & ~np.all(np.abs(xy) <= half[:2], axis=1)
         table.extend(xy[keep])
     table = np.column_stack([np.array(table[:on_table]), np.zeros(on_table)])
-    return np.vstack([table, box + [0.0, 0.0, half[2]]]) + gen.normal(0, 3e-4, (count, 3)), on_table
+    return np.vstack([table, box + [0.0, 0.0, half[2]]]) + gen.normal(0, noise, (count, 3)), on_table

@@ -483,8 +483,10 @@ def test_points_apart_from_the_rest_are_found_once_each():
 
 
 def test_a_table_beside_the_object_is_found_and_no_face_is_one():
-    """A table the scan took in, in any frame, in any order, is the plane found, and only its
-    points; a closed object's faces, a thin plate's and a table cropped close are not."""
+    """A table the scan took in, in any frame, in any order, noisy too, is the plane found, and
+    only its points; a closed object's faces, a plate's, a low pyramid's and a table cropped
+    close are not."""
+    import trimesh
     from scipy.spatial.transform import Rotation
 
     for radius in (0.2, 0.6):  # about 6 and 19 times the box's half diagonal
@@ -499,6 +501,8 @@ def test_a_table_beside_the_object_is_found_and_no_face_is_one():
         assert sorted(order[moved.rows]) == sorted(found.rows)
         assert moved.normal == pytest.approx(turn @ found.normal * np.sign(
             moved.normal @ turn @ found.normal), abs=1e-6)
+    noisy, on_table = on_a_table(0.3, noise=2e-3)  # a consumer depth camera's 2 mm
+    assert len(set(loader.table_plane(noisy).rows) & set(range(on_table))) > 0.97 * on_table
     close, _ = on_a_table(0.045)  # the table out to 1.4 times the box's half diagonal
     assert len(loader.table_plane(close).rows) == 0
     box, _ = on_a_table(0.0321)  # the table no wider than the box's foot
@@ -511,6 +515,13 @@ def test_a_table_beside_the_object_is_found_and_no_face_is_one():
                                            size[0] * size[1]] / np.dot(size, np.roll(size, 1)))
         faces[np.arange(2000), axis] = gen.choice([-1.0, 1.0], 2000) * half[axis]
         assert len(loader.table_plane(faces).rows) == 0
+    pyramid = trimesh.creation.cone(0.1, 0.01, sections=4)  # low: its slopes fill the band
+    assert len(loader.table_plane(trimesh.sample.sample_surface(pyramid, 2000, seed=1)[0]).rows) == 0
+    grid = np.stack(np.meshgrid(np.linspace(0, 0.2, 40), np.linspace(0, 0.2, 40)), -1).reshape(-1, 2)
+    pole = np.vstack([np.column_stack([grid, np.zeros(1600)]),
+                      [[0.1, 0.1, z] for z in np.linspace(0.01, 0.1, 20)]])
+    found = loader.table_plane(pole)  # all off it in one spot: a finite reach
+    assert len(found.rows) == 1600 and np.isfinite(found.reach)
     assert len(loader.table_plane(POINTS).rows) == 0  # a sphere
     assert len(loader.table_plane(POINTS[:8]).rows) == 0
 

@@ -54,20 +54,30 @@ STRAY_FACTOR = 15.0
 _WIDTHS = (3, 6)
 #: A plane of the cloud is taken for a table or floor (:func:`table_plane`) where it holds at least
 #: ``TABLE_SHARE`` of the points, reaches ``TABLE_REACH`` times as far, within it, as the points off
-#: it, and has at most ``TABLE_BETWEEN`` times its points in the band between. Measured on the
-#: pipeline's stitched clouds with their table kept, the reach is about the crop's radius over the
-#: object's: 3.6 to 4.6 at four times (12 of 12 clouds found), 3.0 to 3.5 at three (6 of 12),
-#: 8 to 20 uncropped (12 of 12, also with 1.5 mm of noise, 2 000 points or the frame turned); at
-#: most 1.24 on the pipeline's 1 200 dense clouds, and no plane qualifies on its keypoint sets.
+#: it (the ``TABLE_PERCENTILE``-th percentile of their distances from the latter's median), at
+#: least ``TABLE_FEWEST_OFF`` points are off it, and the band between holds at most
+#: ``TABLE_BETWEEN`` times the points on it or off it, whichever are fewer. Measured on the
+#: pipeline's stitched clouds with their table kept (``dataset.restitch``), the reach is about the
+#: crop's radius over the object's (12 scans of 300 to 2 000 points: all named at three and four
+#: times the object's radius, 34 of 36 uncropped, none at twice); at most 1.14 on the pipeline's
+#: 1 200 dense clouds, 1.04 on its keypoint sets.
 TABLE_SHARE = 0.1
 TABLE_REACH = 3.0
+TABLE_PERCENTILE = 95.0
+TABLE_FEWEST_OFF = 10
 TABLE_BETWEEN = 0.25
 #: Planes are tried through ``TABLE_CANDIDATES`` of ``TABLE_PROBES`` points spread over the cloud
-#: (of at most ``TABLE_SAMPLE`` points), each fitted first to its ``TABLE_NEIGHBOURS`` nearest.
+#: (of at most ``TABLE_SAMPLE`` points), each fitted to its ``TABLE_NEIGHBOURS`` nearest, then up
+#: to ``TABLE_REFITS`` times to the points within its tolerance: at least ``TABLE_SPACING`` of the
+#: probes' median distance to their ``TABLE_NEIGHBOURS - 1``-th nearest, three times the scatter
+#: about the plane, at most ``TABLE_WIDEST`` times the probes' own.
 TABLE_CANDIDATES = 64
 TABLE_PROBES = 2000
 TABLE_SAMPLE = 100_000
 TABLE_NEIGHBOURS = 10
+TABLE_SPACING = 0.25
+TABLE_REFITS = 10
+TABLE_WIDEST = 2.0
 
 
 @dataclass(frozen=True)
@@ -219,39 +229,61 @@ class TablePlane:
     tolerance: float
 
 
-def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray) -> float:
-    """How many times as far (the 1st to 99th percentile, along the wider of two axes in the
-    plane of ``normal``) the points ``on`` the plane reach as those ``off`` it (boolean masks of
-    ``points`` ``(n, 3)``)."""
-    side = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-    side /= np.linalg.norm(side)
-    flat = points @ np.stack([side, np.cross(normal, side)], axis=1)
-    reach = [float(np.max(np.subtract(*np.percentile(flat[mask], [99, 1], axis=0))))
+def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray,
+                 floor: float) -> float:
+    """How many times as far the points ``on`` a plane of ``normal`` reach as those ``off`` it
+    (boolean masks of ``points`` ``(n, 3)``): the ``TABLE_PERCENTILE``-th percentile of their
+    distances, within the plane, from the median of those off it, which no turn of the frame
+    changes; the latter at least ``floor`` (m), so that points off it in one spot reach that
+    far."""
+    flat = points - np.outer(points @ normal, normal)
+    centre = np.median(flat[off], axis=0)
+    reach = [float(np.percentile(np.linalg.norm(flat[mask] - centre, axis=1), TABLE_PERCENTILE))
              for mask in (on, off)]
-    return reach[0] / reach[1] if reach[1] > 0.0 else np.inf
+    return reach[0] / max(reach[1], floor)
 
 
 def _spread(count: int, size: int) -> np.ndarray:
-    """``(min(count, size),)`` int64: indices evenly spread over ``range(size)``, first and last
-    included."""
+    """``(min(count, size),)`` int64: indices evenly spread over ``range(size)``, the first and
+    (for two or more) the last included."""
     return np.unique(np.linspace(0, size - 1, min(count, size)).round().astype(np.int64))
 
 
-def table_plane(points: np.ndarray) -> TablePlane:
-    """The points of ``points`` ``(n, 3)`` in one plane that holds at least ``TABLE_SHARE`` of
-    them and reaches ``TABLE_REACH`` times as far as the points off it (over twice its tolerance
-    away), with few between (at most ``TABLE_BETWEEN`` as many as it holds: the other face of a
-    plate thinner than the tolerance lies there): what a table or floor that a scan took in
-    beside the object looks like, and what no closed object's face does (its other faces reach
-    as far). An object that is itself a wide plate with something small on it (a lid and its
-    knob) looks the same.
+def _fitted_plane(points: np.ndarray, normal: np.ndarray, origin: np.ndarray, tolerance: float
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The plane through ``origin`` ``(3,)`` of ``normal`` ``(3,)`` refitted (least squares) to
+    the points ``(n, 3)`` it holds until they are the same points (at most ``TABLE_REFITS``
+    times): its unit normal, a point on it, and the distance within which it holds them:
+    ``tolerance``, or three times the scatter of the points it holds about it where that is
+    larger (noisier than the neighbourhoods showed), up to ``TABLE_WIDEST`` times
+    ``tolerance``."""
+    held, within = None, tolerance
+    for _ in range(TABLE_REFITS):
+        on = np.abs((points - origin) @ normal) < within
+        if np.count_nonzero(on) < 3 or (held is not None and np.array_equal(on, held)):
+            break
+        held, origin = on, points[on].mean(axis=0)
+        normal = np.linalg.eigh(np.cov((points[on] - origin).T))[1][:, 0]
+        scatter = float(np.std((points[on] - origin) @ normal))
+        within = min(TABLE_WIDEST * tolerance, max(tolerance, 3.0 * scatter))
+    return normal, origin, within
 
-    Planes are tried through ``TABLE_CANDIDATES`` of ``TABLE_PROBES`` points evenly spread over
-    the canonical order (of at most ``TABLE_SAMPLE`` points, evenly strided), each fitted to the
-    point's ``TABLE_NEIGHBOURS`` nearest, then twice to the points within the tolerance: the
-    probes' median distance to their ``TABLE_NEIGHBOURS - 1``-th nearest, or three times their
-    median scatter about their neighbours' planes where that is larger (noise). The plane that
-    reaches furthest is kept."""
+
+def table_plane(points: np.ndarray) -> TablePlane:
+    """The points of ``points`` ``(n, 3)`` in one plane that holds a good share of them and
+    reaches several times as far as the points off it, with few between (the ``TABLE_*``
+    constants): what a table or floor that a scan took in beside the object looks like. A closed
+    object's face does not, as its other faces reach as far, nor does a plate, whose other face
+    lies on it or off it, or a low pyramid, whose slopes fill the band between; an object that
+    is a wide plate with something standing on it (an L-bracket, a T-section) may, at a few
+    thousand points or fewer.
+
+    Planes are tried through points evenly spread over the canonical order (of an evenly
+    strided sample of a large cloud), each fitted to the point's neighbours, then to the points
+    it holds (:func:`_fitted_plane`) within a tolerance: three times the points' scatter about
+    their neighbours' planes (noise), at least a share of their spacing. The plane that reaches
+    furthest is kept. The points' order does not change the answer; a turn of the frame changes
+    only which points the planes are tried through (the reach is measured the same in any)."""
     from scipy.spatial import cKDTree
 
     points = np.asarray(points, dtype=np.float64)
@@ -262,28 +294,24 @@ def table_plane(points: np.ndarray) -> TablePlane:
     if len(sample) > TABLE_NEIGHBOURS:
         probes = sample[_spread(TABLE_PROBES, len(sample))]
         distance, near = cKDTree(sample).query(probes, k=TABLE_NEIGHBOURS)
-        patches = sample[near] - sample[near].mean(axis=1, keepdims=True)
+        patches = sample[near]
+        patches -= patches.mean(axis=1, keepdims=True)
         spread, frames = np.linalg.eigh(np.einsum("pki,pkj->pij", patches, patches))
         scatter = float(np.median(np.sqrt(np.maximum(spread[:, 0], 0.0) / TABLE_NEIGHBOURS)))
-        tolerance = max(float(np.median(distance[:, -1])), 3.0 * scatter)
+        tolerance = max(3.0 * scatter, TABLE_SPACING * float(np.median(distance[:, -1])))
         best = TABLE_REACH
         for probe in _spread(TABLE_CANDIDATES, len(probes)):
-            normal, origin = frames[probe, :, 0], probes[probe]
-            for _ in range(2):  # the patch's plane, refitted to the points it holds
-                on = np.abs((sample - origin) @ normal) < tolerance
-                if np.count_nonzero(on) < 3:
-                    break
-                origin = sample[on].mean(axis=0)
-                normal = np.linalg.eigh(np.cov((sample[on] - origin).T))[1][:, 0]
+            normal, origin, within = _fitted_plane(sample, frames[probe, :, 0], probes[probe],
+                                                   tolerance)
             height = np.abs((sample - origin) @ normal)
-            on, off = height < tolerance, height > 2.0 * tolerance
+            on, off = height < within, height > 2.0 * within
             held, beyond = np.count_nonzero(on), np.count_nonzero(off)
-            if (held < TABLE_SHARE * len(sample) or beyond < TABLE_NEIGHBOURS
-                    or len(sample) - held - beyond > TABLE_BETWEEN * held):
+            if (held < TABLE_SHARE * len(sample) or beyond < TABLE_FEWEST_OFF
+                    or len(sample) - held - beyond > TABLE_BETWEEN * min(held, beyond)):
                 continue
-            reach = _plane_reach(sample, normal, on, off)
+            reach = _plane_reach(sample, normal, on, off, within)
             if reach >= best:
-                best, found = reach, (normal, float(origin @ normal), tolerance)
+                best, found = reach, (normal, float(origin @ normal), within)
     if found is None:
         return TablePlane(np.zeros(0, dtype=np.int64), len(distinct), 0.0, np.zeros(3), 0.0, 0.0)
     normal, offset, tolerance = found
