@@ -78,6 +78,8 @@ TABLE_NEIGHBOURS = 10
 TABLE_SPACING = 0.25
 TABLE_REFITS = 10
 TABLE_WIDEST = 2.0
+#: A candidate on a plane fitted already, its patch within 30 degrees of the plane's, is skipped.
+TABLE_SAME_PLANE = float(np.cos(np.radians(30.0)))
 
 
 @dataclass(frozen=True)
@@ -299,10 +301,15 @@ def table_plane(points: np.ndarray) -> TablePlane:
         spread, frames = np.linalg.eigh(np.einsum("pki,pkj->pij", patches, patches))
         scatter = float(np.median(np.sqrt(np.maximum(spread[:, 0], 0.0) / TABLE_NEIGHBOURS)))
         tolerance = max(3.0 * scatter, TABLE_SPACING * float(np.median(distance[:, -1])))
-        best = TABLE_REACH
+        best, fitted = TABLE_REACH, []
         for probe in _spread(TABLE_CANDIDATES, len(probes)):
+            if any(abs((probes[probe] - origin) @ normal) < within
+                   and abs(frames[probe, :, 0] @ normal) > TABLE_SAME_PLANE
+                   for normal, origin, within in fitted):
+                continue  # on a plane fitted already, and facing its way: the same plane
             normal, origin, within = _fitted_plane(sample, frames[probe, :, 0], probes[probe],
                                                    tolerance)
+            fitted.append((normal, origin, within))
             height = np.abs((sample - origin) @ normal)
             on, off = height < within, height > 2.0 * within
             held, beyond = np.count_nonzero(on), np.count_nonzero(off)
