@@ -59,7 +59,7 @@ _WIDTHS = (3, 6)
 #: ``TABLE_BETWEEN`` times the points on it or off it, whichever are fewer. Measured on the
 #: pipeline's stitched clouds with their table kept (``dataset.restitch``), the reach is about the
 #: crop's radius over the object's (12 scans of 300 to 2 000 points: all named at three and four
-#: times the object's radius, 34 of 36 uncropped, none at twice); at most 1.14 on the pipeline's
+#: times the object's radius, 34 of 36 uncropped, none at twice); at most 1.12 on the pipeline's
 #: 1 200 dense clouds, 1.04 on its keypoint sets.
 TABLE_SHARE = 0.1
 TABLE_REACH = 3.0
@@ -303,9 +303,9 @@ def table_plane(points: np.ndarray) -> TablePlane:
         tolerance = max(3.0 * scatter, TABLE_SPACING * float(np.median(distance[:, -1])))
         best, fitted = TABLE_REACH, []
         for probe in _spread(TABLE_CANDIDATES, len(probes)):
-            if any(abs((probes[probe] - origin) @ normal) < within
-                   and abs(frames[probe, :, 0] @ normal) > TABLE_SAME_PLANE
-                   for normal, origin, within in fitted):
+            if any(abs((probes[probe] - on_it) @ facing) < width
+                   and abs(frames[probe, :, 0] @ facing) > TABLE_SAME_PLANE
+                   for facing, on_it, width in fitted):
                 continue  # on a plane fitted already, and facing its way: the same plane
             normal, origin, within = _fitted_plane(sample, frames[probe, :, 0], probes[probe],
                                                    tolerance)
