@@ -9,7 +9,7 @@ from pathlib import Path
 import stablegrasp  # noqa: F401
 
 BENCHMARKS = ("bench_generate.py", "bench_stability.py", "bench_inference.py", "bench_sim.py",
-              "probe_torsion.py", "probe_fig10.py", "repeat_pretrain.py")
+              "bench_cloud_checks.py", "probe_torsion.py", "probe_fig10.py", "repeat_pretrain.py")
 
 if __name__ == "__main__":
     here = Path(__file__).resolve().parent
