@@ -14,34 +14,18 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
-
-import numpy as np
+from pathlib import Path
 
 from stablegrasp.loader import canonical_rows, stray_points, table_plane
 
-#: The box's half sides and the table's radius (m).
-HALF = np.array([0.025, 0.02, 0.035])
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from helpers_data import on_a_table  # noqa: E402  (the tests' scene, the same points)
+
+#: The table's radius (m) and the scan's noise (m) around the tests' 5 x 4 x 7 cm box.
 TABLE_RADIUS = 0.3
-
-
-def box_on_a_table(count: int, gen: np.random.Generator) -> np.ndarray:
-    """``(count, 3)`` points: the box's four sides and top, the table around it at z = 0 (each
-    share by its area), 0.5 mm of noise."""
-    sides = 4.0 * np.array([HALF[1] * HALF[2], HALF[1] * HALF[2], HALF[0] * HALF[2],
-                            HALF[0] * HALF[2], HALF[0] * HALF[1]])
-    table_area = np.pi * TABLE_RADIUS ** 2 - 4.0 * HALF[0] * HALF[1]
-    on_box = int(round(count * sides.sum() / (sides.sum() + table_area)))
-    face = gen.choice(5, size=on_box, p=sides / sides.sum())
-    box = gen.uniform(-HALF, HALF, (on_box, 3))
-    axis, sign = np.array([0, 0, 1, 1, 2])[face], np.array([1, -1, 1, -1, 1])[face]
-    box[np.arange(on_box), axis] = sign * HALF[axis]
-    radius = TABLE_RADIUS * np.sqrt(gen.uniform(0.0, 1.0, 2 * (count - on_box)))
-    angle = gen.uniform(0.0, 2.0 * np.pi, len(radius))
-    table = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros(len(radius))])
-    table = table[~np.all(np.abs(table[:, :2]) <= HALF[:2], axis=1)][:count - on_box]
-    points = np.vstack([table, box + [0.0, 0.0, HALF[2]]])
-    return points + gen.normal(0.0, 5e-4, points.shape)
+NOISE = 5e-4
 
 
 def median_seconds(run, repeats: int) -> float:
@@ -57,11 +41,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 100_000, 1_000_000])
     args = parser.parse_args()
-    gen = np.random.default_rng(0)
     print(f"{'points':>9} {'sort ms':>9} {'strays ms':>10} {'x sort':>7} {'table ms':>9} "
           f"{'x sort':>7}  table named")
     for size in args.sizes:
-        points = box_on_a_table(size, gen)
+        points, _ = on_a_table(TABLE_RADIUS, size, noise=NOISE)
         repeats = 5 if size <= 100_000 else 1
         table_plane(points[:2000])  # imports and first calls out of the timing
         sort = median_seconds(lambda: canonical_rows(points), repeats)
