@@ -18,7 +18,8 @@ from stablegrasp.params import rng
 SMALL_CONFIG: dict = {"feature_dim": 16, "candidates": 12, "neighbours": 4, "projection_neighbours": 3,
                       "sampler_hidden": [32], "local_widths": [8, 8, 8], "local_blocks": 1,
                       "local_k": 4, "local_rank": 4, "global_widths": [8, 8, 8, 16],
-                      "global_k": 6, "global_dim": 32}
+                      "global_k": 6, "global_dim": 32, "initial_temperature": 0.1,
+                      "graph": "static", "global_points": 0}
 #: The cloud size of the saved test model.
 TEST_POINTS = 256
 

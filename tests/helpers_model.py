@@ -83,9 +83,21 @@ def write_dataset(root: Path, per_kind: int = 2, points: int = 400, keypoints: i
     return paths
 
 
-#: A narrow network with every part present, for fast tests.
+#: A narrow network with every part present, for fast tests: its sizes, over a config's.
 TINY_MODEL = dict(candidates=12, neighbours=6, global_dim=64, global_widths=[16, 16, 32, 32],
                   local_widths=[8, 16, 24], local_rank=6, sampler_hidden=[64, 64], global_k=8)
+
+
+def whole_config(sizes: dict) -> dict:
+    """Every argument of ``L2G`` (as ``build_l2g`` requires them): ``sizes``, and L2G's own
+    defaults for the others, as JSON holds them (lists, not tuples)."""
+    import inspect
+
+    from stablegrasp.model import L2G
+
+    defaults = {name: list(p.default) if isinstance(p.default, tuple) else p.default
+                for name, p in inspect.signature(L2G).parameters.items()}
+    return {**defaults, **sizes}
 
 
 def tiny_params(root: Path) -> dict:

@@ -152,12 +152,21 @@ def _no_points(path):
     metadata_path(path).write_text(json.dumps({"config": meta["config"]}))
 
 
+def _partial_config(path):
+    """A config that leaves a size to L2G's default: the weights would still load."""
+    meta = json.loads(metadata_path(path).read_text())
+    del meta["config"]["global_k"]
+    metadata_path(path).write_text(json.dumps(meta))
+
+
 @pytest.mark.parametrize("spoil, needle", [
     (_corrupt, "state_dict"), (_pickle_object, "state_dict"), (_wrong_keys, "does not match"),
     (_nan_weights, "tensors hold NaN or infinite weights (first: "),
     (_pickled_module, "not a PyTorch state_dict: a pickle of something other than tensors"),
     (_no_metadata, "l2g.json"), (_bad_metadata, "config"),
     (_too_few_points, "config needs clouds of at least"), (_no_points, "'points' must be"),
+    (_partial_config, "l2g.json: config.global_k is missing (the network is built from config "
+                      "alone"),
 ])
 def test_bad_model_files_are_one_line_input_errors(saved_model, spoil, needle):
     spoil(saved_model)

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
 import pytest
 import torch
 
-from helpers_model import TINY_MODEL as TINY, box_cloud, write_dataset
+from helpers_model import TINY_MODEL, box_cloud, whole_config, write_dataset
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import grasp_rotation
 from stablegrasp.model import L2G, denormalise, normalise, resample, split_objects
@@ -18,6 +19,10 @@ from stablegrasp.model.losses import (hand_frames, prediction_loss, rotation_ang
 from stablegrasp.model.targets import approach_angle, grasp_targets
 from stablegrasp.model.weights import (build_l2g, load_l2g, load_pretrained_encoder, load_state,
                                       save_state)
+
+#: The tiny network's whole config (build_l2g takes no other).
+TINY = whole_config(TINY_MODEL)
+
 
 def unit_cloud(b: int, n: int, seed: int = 0) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
@@ -193,8 +198,12 @@ def test_split_that_does_not_add_up_is_a_params_error(fractions):
 
 
 @pytest.mark.parametrize("config, problem", [
-    ({"graph": "bogus"}, "train.model is not a valid network config: graph must be one of"),
-    ({"feature_dim": 128, "wings": 2}, "train.model is not a valid network config: "),
+    ({**TINY, "graph": "bogus"}, "train.model is not a valid network config: graph must be one of"),
+    ({**TINY, "wings": 2}, "train.model is not a valid network config: "),
+    # L2G's default (24) would have been taken without a word, a graph unlike the file's
+    ({k: v for k, v in TINY.items() if k != "global_k"},
+     "train.model.global_k is missing (the network is built from train.model alone, not from "
+     "L2G's defaults)"),
     ([128], "train.model must be a mapping of L2G's arguments, got [128]"),
 ])
 def test_a_network_config_it_cannot_build_is_one_line_naming_its_file(config, problem):
@@ -259,7 +268,7 @@ def test_normalise_resample_round_trip():
 def test_weights_round_trip(tmp_path):
     net = L2G(**TINY).eval()
     save_state(net.state_dict(), tmp_path / "l2g.pt")
-    (tmp_path / "l2g.json").write_text('{"config": %s, "points": 300}' % str(TINY).replace("'", '"'))
+    (tmp_path / "l2g.json").write_text(json.dumps({"config": TINY, "points": 300}))
     loaded, info = load_l2g(tmp_path / "l2g.pt", tmp_path / "l2g.json")
     points = unit_cloud(2, 300)
     with torch.no_grad():

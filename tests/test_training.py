@@ -153,7 +153,7 @@ def test_a_bad_network_config_is_refused_before_the_data_is_read(tmp_path):
     """The config is checked first: here the data folder does not exist, and the line is the
     config's (it used to come after about a minute of loading the real data)."""
     params = tiny_params(tmp_path)
-    params["train"]["model"] = {**TINY_MODEL, "local_widths": []}
+    params["train"]["model"]["local_widths"] = []
     tp = TrainPaths(data=tmp_path / "missing", models=tmp_path / "models",
                     metrics=tmp_path / "train.json", figures=tmp_path / "fig")
     with pytest.raises(InputError, match="^params.yaml: train.model is not a valid network "

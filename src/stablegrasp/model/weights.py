@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import inspect
 import io
 import pickle
 import warnings
@@ -52,11 +53,19 @@ def load_state(path: str | Path) -> dict[str, torch.Tensor]:
 
 
 def build_l2g(config: Any, source: str | Path, what: str, points: int | None = None) -> L2G:
-    """``L2G(**config)`` for clouds of ``points`` points; a config it cannot take, or that needs
-    more points, is an InputError naming ``source``: ``what`` (e.g. "train.model") and the
-    network's own complaint."""
+    """``L2G(**config)`` for clouds of ``points`` points; a config it cannot take, that lacks
+    one of its arguments, or that needs more points, is an InputError naming ``source``:
+    ``what`` (e.g. "train.model") and the network's own complaint.
+
+    Every argument must be there: the network is what the config says, never ``L2G``'s
+    defaults. A default taken in silence could build another network than the one meant (a
+    graph's ``global_k``, say), with weights of the same shapes, so no load would notice."""
     if not isinstance(config, dict):
         raise InputError(source, f"{what} must be a mapping of L2G's arguments, got {config!r}")
+    missing = [name for name in inspect.signature(L2G).parameters if name not in config]
+    if missing:
+        raise InputError(source, f"{what}.{missing[0]} is missing (the network is built from "
+                                 f"{what} alone, not from L2G's defaults)")
     try:
         net = L2G(**config)
     except (TypeError, ValueError, RuntimeError) as exc:
