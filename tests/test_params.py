@@ -7,9 +7,9 @@ import pytest
 import yaml
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import (OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, REQUIRED_GROUPS, RULES,
-                                STAGE_COUNTS, choice_rules, find_root, int_seed, load_params,
-                                required_keys, rng, values_at)
+from stablegrasp.params import (LOSSES, OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, REQUIRED_GROUPS,
+                                RULES, STAGE_COUNTS, choice_rules, find_root, int_seed,
+                                load_params, required_keys, rng, values_at)
 
 
 def test_streams_are_repeatable_and_independent():
@@ -168,8 +168,6 @@ def _without(key: str) -> dict:
 def test_a_key_the_stages_read_as_it_is_must_be_there(tmp_path):
     """Each was a traceback where a stage read it (generate.points a KeyError, an empty base
     group a TypeError), or a refusal only when its own stage started, after the others' work."""
-    from stablegrasp.model.module import LOSSES
-
     path = tmp_path / "params.yaml"
     required = required_keys()
     assert {"base.seed", "generate.points", "keypoints.normal_weight", "simulate.objects_per_shape",

@@ -223,11 +223,12 @@ STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zer
 #: ``SimConfig``; or the stage's own), but the ``simulate`` counts.
 OPTIONAL = ("generate.n_jobs", "label.*", "train.augment.*", "predict.*", "evaluate.*",
             "simulate.*")
+#: L2G's four losses, which ``model.module.L2GModule`` sums by ``train.loss_weights``.
+LOSSES = ("simplification", "projection", "prediction", "classification")
 #: Keys the stages read as they are that no plain key of ``RULES`` names: values their own
-#: code checks, and the weights of ``model.module.LOSSES``.
+#: code checks, and the weights of ``LOSSES``.
 REQUIRED = ("keypoints.method", "train.accelerator", "train.devices", "train.strategy",
-            *(f"train.loss_weights.{name}" for name in
-              ("simplification", "projection", "prediction", "classification")),
+            *(f"train.loss_weights.{name}" for name in LOSSES),
             *(f"simulate.{name}" for name in STAGE_COUNTS))
 #: Groups the stages read as they are, which must be mappings of keys (``RULES`` may name only
 #: keys inside them, or none).

@@ -17,8 +17,8 @@ import torch
 from stablegrasp.model.l2g import L2G
 from stablegrasp.model.losses import (classification_loss, prediction_loss,
                                       simplification_loss)
+from stablegrasp.params import LOSSES
 
-LOSSES = ("simplification", "projection", "prediction", "classification")
 #: Metres to millimetres.
 MM = 1000.0
 
