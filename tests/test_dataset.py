@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -149,9 +150,11 @@ def test_same_seed_gives_identical_bytes_whatever_the_workers(tmp_path):
 
 
 @pytest.mark.parametrize("kind, sizes, missing", [
-    ("cylinder", {"radius": [0.015, 0.038]}, "height missing"),
-    ("sphere", {}, "radius missing"),
-    ("rectangular_prism", None, "lx, ly, lz missing"),
+    ("cylinder", {"radius": [0.015, 0.038]}, "cylinder.height is missing (the pipeline reads it: "
+                                             "cylinder draws radius, height)"),
+    ("sphere", {}, "sphere.radius is missing"),
+    ("rectangular_prism", None, "rectangular_prism is missing (the pipeline reads it: "
+                                "rectangular_prism draws lx, ly, lz)"),
 ])
 def test_a_size_a_kind_needs_is_named_before_anything_is_written(tmp_path, kind, sizes, missing):
     gen = tiny_generate_params()
@@ -159,8 +162,7 @@ def test_a_size_a_kind_needs_is_named_before_anything_is_written(tmp_path, kind,
         del gen["sizes"][kind]
     else:
         gen["sizes"][kind] = sizes
-    with pytest.raises(InputError, match=f"^params.yaml: generate.sizes.{kind} must give a range "
-                                         f".*; {missing}$"):
+    with pytest.raises(InputError, match=f"^params.yaml: generate.sizes.{re.escape(missing)}"):
         dataset.generate_dataset(tmp_path / "objects", gen, 7, n_jobs=1)
     assert not (tmp_path / "objects").exists()
 

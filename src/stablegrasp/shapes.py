@@ -58,14 +58,16 @@ def narrowest_width(kind: str, sizes: Mapping[str, float]) -> float:
 
 def check_size_ranges(ranges: object) -> None:
     """An InputError naming params.yaml unless ``generate.sizes`` (``ranges``) gives a range to
-    every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'), and
-    the largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
+    every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'; a
+    missing one in the words of ``params.check_present``), and the largest object of each kind
+    fits the open hand (:data:`HAND_OPENING`)."""
     for kind, names in SIZE_NAMES.items():
         group = ranges.get(kind) if isinstance(ranges, Mapping) else None
         missing = [name for name in names if not isinstance(group, Mapping) or name not in group]
         if missing:
-            raise InputError(PARAMS_NAME, f"generate.sizes.{kind} must give a range [low, high] "
-                                          f"to {', '.join(names)}; {', '.join(missing)} missing")
+            key = f"generate.sizes.{kind}" + (f".{missing[0]}" if isinstance(group, Mapping) else "")
+            raise InputError(PARAMS_NAME, f"{key} is missing (the pipeline reads it: "
+                                          f"{kind} draws {', '.join(names)})")
         widest = narrowest_width(kind, {name: float(group[name][1]) for name in names})
         if widest > HAND_OPENING:
             raise InputError(PARAMS_NAME, f"generate.sizes.{kind} makes objects up to "
