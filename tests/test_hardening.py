@@ -162,7 +162,8 @@ def test_load_cloud_array_accepts_only_valid_clouds(array):
 @FUZZ
 @given(seed=st.integers(0, 2**32 - 1), count=st.integers(MIN_POINTS, 300),
        width=st.sampled_from([3, 6]), transposed=st.booleans(),
-       dtype=st.sampled_from([np.float32, np.float64]), size=st.floats(0.005, 1.0))
+       dtype=st.sampled_from([np.float32, np.float64]),
+       size=st.floats(2 * MIN_EXTENT_M, 1.0))
 def test_load_cloud_array_accepts_valid_clouds_either_way_round(seed, count, width, transposed,
                                                                 dtype, size):
     """The other half of the fuzz test above, whose random arrays are almost never clouds."""

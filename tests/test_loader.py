@@ -101,7 +101,9 @@ def test_ambiguous_orientation_is_refused(shape):
     (np.vstack([POINTS, [[np.nan, 0, 0]]]), ("non-finite",)),
     (POINTS * 1000, ("metres",)),
     (np.zeros((100, 3)), ("only 1 distinct point (100 in all)",)),
-    (POINTS * 1e-6, ("identical",)),
+    (POINTS * 1e-6, ("is under 5 mm, too small an object for two fingers",)),
+    # metres divided by 1000 twice: a 20 cm object was accepted as 0.2 mm with a mass of 0 kg
+    (POINTS * (2e-4 / np.ptp(POINTS, axis=0).max()), ("extent 0.0002 m", "metres")),
     (np.hstack([POINTS, np.zeros_like(POINTS)]), ("not unit",)),
     (np.hstack([POINTS, 2 * NORMALS]), ("not unit",)),
     (np.hstack([POINTS, np.full_like(POINTS, np.nan)]), ("normals", "finite")),

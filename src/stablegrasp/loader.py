@@ -32,8 +32,10 @@ from stablegrasp.storage import load_npy, regular_file
 MIN_POINTS = 50
 #: Largest extent (m) of a plausible object cloud; larger means millimetres or a whole scene.
 MAX_EXTENT_M = 3.0
-#: Smallest extent (m): below it the points are (nearly) all identical.
-MIN_EXTENT_M = 1e-4
+#: Smallest extent (m) of a plausible object cloud: a quarter of the Panda's finger pad (about
+#: 2 cm wide). Smaller means metres divided by 1000 once too often (a 20 cm box becomes 0.2 mm
+#: across and would be labelled with a mass of 0.000 kg) or points that are all (nearly) one.
+MIN_EXTENT_M = 5e-3
 #: Normals whose length is within this of 1 are renormalised; others are rejected.
 NORMAL_TOLERANCE = 0.05
 #: How much of a ``.ply``/``.pcd`` file is read to find its header's end (and check it).
@@ -362,7 +364,9 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
         raise InputError(source, f"extent {extent:.3g} exceeds {MAX_EXTENT_M} m; coordinates "
                                  "must be metres (millimetres? divide by 1000)")
     if extent < MIN_EXTENT_M:
-        raise InputError(source, f"the points are all (nearly) identical: extent {extent:.3g} m")
+        raise InputError(source, f"extent {extent:.3g} m is under {MIN_EXTENT_M * 1000:g} mm, "
+                                 "too small an object for two fingers; coordinates must be "
+                                 "metres (divided by 1000 once too often?)")
     if normals is not None:
         normals = np.array(normals, dtype=np.float64)
         if not np.all(np.isfinite(normals)):
