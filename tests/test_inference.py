@@ -216,8 +216,8 @@ def test_cli_predict_json(saved_model, tmp_path, capsys, fmt):
     code, out, err = _run(capsys, "predict", path, "--model", saved_model, "--top", 3, "--json")
     assert code == 0, err
     payload = json.loads(out)
-    assert set(payload) == {"grasps", "warnings"} and 1 <= len(payload["grasps"]) <= 3
-    assert payload["warnings"] == []
+    assert set(payload) == {"grasps", "warnings", "table_crop"} and 1 <= len(payload["grasps"]) <= 3
+    assert payload["warnings"] == [] and payload["table_crop"] is None
     for g in payload["grasps"]:
         assert set(g) == GRASP_KEYS
         assert len(g["c1"]) == len(g["c2"]) == len(g["position"]) == 3 and len(g["quaternion"]) == 4
@@ -352,6 +352,14 @@ def test_cli_predict_names_a_table_beside_the_object(saved_model, tmp_path, caps
     assert code == 0 and warning["kind"] == "table_plane"
     assert on_table <= warning["points"] < on_table + 60 and abs(warning["normal"][2]) > 0.999
     assert err.splitlines()[-1] == f"stablegrasp: {cloud}: {warning['message']}"
+    code, out, err = _run(capsys, "predict", cloud, "--model", saved_model, "--json",
+                          "--crop-table", "--plot", tmp_path / "cropped.png")
+    answer = json.loads(out)
+    assert code == 0 and answer["warnings"] == [] and answer["grasps"]
+    assert on_table <= answer["table_crop"]["points"] < on_table + 60
+    assert err.splitlines()[-1] == f"stablegrasp: {cloud}: {answer['table_crop']['message']}"
+    for grasp in answer["grasps"]:  # on the box, off the table
+        assert min(grasp["c1"][2], grasp["c2"][2]) > answer["table_crop"]["tolerance"] - 1e-3
 
 
 def test_cli_predict_reads_only_the_points_and_names_strays(saved_model, tmp_path, capsys):

@@ -190,6 +190,35 @@ def test_cli_label_says_a_table_beside_the_object_is_taken_as_the_objects(tmp_pa
     assert captured.err.endswith(f"stablegrasp: {cloud}: {warning['message']}\n")
     assert warning["message"].startswith(f"{warning['points']} of its 3000 points lie in one "
                                          "plane that reaches ")
+    assert answer["table_crop"] is None
+
+
+def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
+    """With --crop-table the table goes: the mass is the box's (5 x 4 x 7 cm of 700 kg/m^3,
+    less the few millimetres by the table), nothing is left to warn of, and stderr and the JSON
+    say what went; on a cloud with no table, nothing goes and stderr says so."""
+    points, on_table = on_a_table(0.3)
+    cloud = tmp_path / "on_table.npy"
+    np.save(cloud, points)
+    assert cli.main(["label", str(cloud), "--top", "1", "--json", "--crop-table"]) == 0
+    captured = capsys.readouterr()
+    answer = json.loads(captured.out)
+    crop = answer["table_crop"]
+    assert on_table <= crop["points"] < on_table + 60 and answer["points"] == 3000 - crop["points"]
+    assert crop["normal"][2] > 0.999 and answer["warnings"] == []
+    assert 0.85 * 0.098 < answer["mass"] < 0.098
+    assert captured.err.endswith(f"stablegrasp: {cloud}: {crop['message']}\n")
+    assert crop["message"].startswith(f"cropped at its table: {crop['points']} of its 3000 points "
+                                      "left out, those within ")
+    box = tmp_path / "box.npy"
+    np.save(box, points[on_table:])
+    assert cli.main(["label", str(box), "--top", "1", "--json", "--crop-table"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["table_crop"] == {
+        "points": 0, "normal": None, "offset": None, "tolerance": None,
+        "message": "--crop-table found no table or floor to crop; the cloud is taken whole"}
+    assert captured.err.endswith(f"stablegrasp: {box}: --crop-table found no table or floor to "
+                                 "crop; the cloud is taken whole\n")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

@@ -528,6 +528,32 @@ def test_a_table_beside_the_object_is_found_and_no_face_is_one():
     assert len(loader.table_plane(POINTS[:8]).rows) == 0
 
 
+def test_a_crop_at_the_table_keeps_the_object_on_its_side():
+    """The plane's normal points to the object, up or down, and the crop keeps only what lies
+    more than the plane's tolerance above it: the table's points go, the box's stay."""
+    points, on_table = on_a_table(0.3)
+    for flip in (1.0, -1.0):  # the same scene upside down
+        turned = points * [1.0, 1.0, flip]
+        normals = turned - turned.mean(axis=0)  # outwards, only to be carried along
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        cloud = loader.load_cloud_array(np.hstack([turned, normals]))
+        cropped, table = loader.cropped_at_table(cloud)
+        assert table.normal == pytest.approx([0.0, 0.0, flip], abs=1e-3)
+        kept = table.kept(cloud.points)
+        assert not kept[:on_table].any()
+        height = points[on_table:, 2]  # the box's, above the table
+        assert kept[on_table:][height > 2.0 * table.tolerance].all()
+        assert not kept[on_table:][height < 0.5 * table.tolerance].any()
+        assert np.array_equal(cropped.points, cloud.points[kept])
+        np.testing.assert_allclose(cropped.normals, cloud.normals[kept], rtol=0, atol=1e-15)
+    sphere = loader.load_cloud_array(POINTS)
+    same, none = loader.cropped_at_table(sphere)  # no table: nothing to crop
+    assert same is sphere and len(none.rows) == 0 and none.kept(POINTS).all()
+    with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table \(28\d\d points "
+                                         r"gone\): only \d\d points; at least 50 are needed$"):
+        loader.cropped_at_table(loader.load_cloud_array(points[:on_table + 30], "cloud.npy"))
+
+
 def test_single_linkage_is_scipys():
     """The grid's groups are exactly scipy's single-linkage clusters cut below the link, on
     clouds of every kind: blobs, clusters, a plane, a line of growing gaps."""

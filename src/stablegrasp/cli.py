@@ -116,11 +116,40 @@ def _cloud_warnings(points) -> list[dict]:
     return warnings
 
 
-def _say(cloud: Path, warnings: list[dict]) -> None:
-    """Print each of ``warnings`` (``_cloud_warnings``) on stderr, naming ``cloud``. Called once
-    the answer is out, so that an error comes alone."""
-    for warning in warnings:
-        typer.echo(f"stablegrasp: {cloud}: {warning['message']}", err=True)
+#: ``--crop-table``'s help, the same for both commands that take a cloud.
+CROP_HELP = ("Leave out a table or floor the scan took in (the plane the table warning names) "
+             "and what lies beyond it, before the answer.")
+
+
+def _crop(data, crop_table: bool):
+    """``(cloud, crop)``: ``data`` (a ``loader.Cloud``) as the command takes it, cropped at its
+    table with ``--crop-table`` (``loader.cropped_at_table``), and what the JSON says of that
+    (``table_crop``): None without the option; the count of points left out and the plane, or
+    0 and nulls where no table was found."""
+    if not crop_table:
+        return data, None
+    from stablegrasp.loader import cropped_at_table
+
+    cropped, table = cropped_at_table(data)
+    found = bool(len(table.rows))
+    gone = len(data) - len(cropped)
+    return cropped, {
+        "points": gone, "normal": table.normal.tolist() if found else None,
+        "offset": table.offset if found else None,
+        "tolerance": table.tolerance if found else None,
+        "message": (f"cropped at its table: {gone} of its {len(data)} points left out, those "
+                    f"within {table.tolerance * 1000:.1f} mm of the plane n . p = "
+                    f"{table.offset:+.4f} m, n = ({', '.join(f'{v:+.3f}' for v in table.normal)})"
+                    f", or beyond it" if found else
+                    "--crop-table found no table or floor to crop; the cloud is taken whole")}
+
+
+def _say(cloud: Path, warnings: list[dict], crop: dict | None = None) -> None:
+    """Print what ``--crop-table`` did (``crop``, :func:`_crop`), then each of ``warnings``
+    (``_cloud_warnings``) on stderr, naming ``cloud``. Called once the answer is out, so that an
+    error comes alone."""
+    for said in ([] if crop is None else [crop]) + warnings:
+        typer.echo(f"stablegrasp: {cloud}: {said['message']}", err=True)
 
 
 @app.command()
@@ -128,6 +157,7 @@ def label(
     cloud: Path = typer.Argument(..., help="A cloud: .npy (3xn, nx3, 6xn, nx6), .ply or .pcd."),
     top: int = typer.Option(5, "--top", min=1, help="How many pairs to print."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+    crop_table: bool = typer.Option(False, "--crop-table", help=CROP_HELP),
 ) -> None:
     """Analytic stability S of every keypoint pair of CLOUD; print the best TOP pairs."""
     from stablegrasp.labelling import label_user_cloud
@@ -135,7 +165,7 @@ def label(
     from stablegrasp.params import load_params
 
     params = load_params()
-    data = load_cloud(cloud)
+    data, crop = _crop(load_cloud(cloud), crop_table)
     if data.normals is None:
         slow = (f": {len(data.points)} points may take minutes; pass normals to skip it"
                 if len(data.points) > SLOW_NORMALS else "")
@@ -158,8 +188,8 @@ def label(
         lines.append("~: S on a prefix of the direction set only (the traversal refines the "
                      "pairs that lead)")
     warnings = _cloud_warnings(data.points)
-    _emit({**result, "warnings": warnings}, as_json, "\n".join(lines))
-    _say(cloud, warnings)
+    _emit({**result, "warnings": warnings, "table_crop": crop}, as_json, "\n".join(lines))
+    _say(cloud, warnings, crop)
 
 
 @app.command()
@@ -172,6 +202,7 @@ def predict(
     refine: Optional[bool] = typer.Option(None, "--refine/--no-refine",
                                           help="Check the network's candidates by analytic S "
                                                "(default: params.yaml's predict.refine)."),
+    crop_table: bool = typer.Option(False, "--crop-table", help=CROP_HELP),
 ) -> None:
     """Grasps predicted by the trained L2G network for CLOUD (metres), best first."""
     import numpy as np
@@ -180,7 +211,8 @@ def predict(
     from stablegrasp.loader import load_cloud
 
     target = None if plot is None else _plot_target(plot)
-    points = load_cloud(cloud, keep_normals=False).points  # the network reads only the points
+    data, crop = _crop(load_cloud(cloud, keep_normals=False), crop_table)
+    points = data.points  # the network reads only the points
     predictor = Predictor.load(model)
     with about(cloud):
         grasps = predictor.predict(points, top=top, refine=refine)
@@ -204,9 +236,9 @@ def predict(
         typer.echo(f"stablegrasp: none of the grasps found on {cloud} holds the object by S "
                    "(every S is 0)", err=True)
     warnings = _cloud_warnings(points)
-    _emit({"grasps": [g.to_json() for g in grasps], "warnings": warnings}, as_json,
-          "\n".join(lines))
-    _say(cloud, warnings)
+    _emit({"grasps": [g.to_json() for g in grasps], "warnings": warnings, "table_crop": crop},
+          as_json, "\n".join(lines))
+    _say(cloud, warnings, crop)
 
 
 @app.command("critical-mass")

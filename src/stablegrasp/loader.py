@@ -222,8 +222,8 @@ class TablePlane:
     """What :func:`table_plane` found: ``rows`` ``(k,)`` int64, a row (the first) of each distinct
     point in the plane (none where no plane is a table's); ``distinct``, how many distinct points
     the cloud has; ``reach``, how many times as far the plane's points reach as the rest; the
-    plane's unit ``normal`` ``(3,)``, ``offset`` (m: normal . p on the plane) and ``tolerance``
-    (m: its points lie within this of it)."""
+    plane's unit ``normal`` ``(3,)``, towards the points off it (the object's side), ``offset``
+    (m: normal . p on the plane) and ``tolerance`` (m: its points lie within this of it)."""
 
     rows: np.ndarray
     distinct: int
@@ -231,6 +231,16 @@ class TablePlane:
     normal: np.ndarray
     offset: float
     tolerance: float
+
+    def kept(self, points: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps,
+        those more than ``tolerance`` from it on the object's side (all, where there is no
+        plane). The table's points and anything beyond it go, and with them any of the
+        object's within ``tolerance`` of the table."""
+        points = np.asarray(points, dtype=np.float64)
+        if not len(self.rows):
+            return np.ones(len(points), dtype=bool)
+        return points @ self.normal - self.offset > self.tolerance
 
 
 def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray,
@@ -324,8 +334,28 @@ def table_plane(points: np.ndarray) -> TablePlane:
     if found is None:
         return TablePlane(np.zeros(0, dtype=np.int64), len(distinct), 0.0, np.zeros(3), 0.0, 0.0)
     normal, offset, tolerance = found
-    held = np.abs(distinct @ normal - offset) < tolerance
-    return TablePlane(rows[held], len(distinct), best, normal, offset, tolerance)
+    height = distinct @ normal - offset
+    if np.median(height[np.abs(height) > 2.0 * tolerance]) < 0.0:  # the object's side, up
+        normal, offset, height = -normal, -offset, -height
+    held = np.abs(height) < tolerance
+    return TablePlane(rows[held], len(distinct), best, normal + 0.0, offset + 0.0, tolerance)
+
+
+def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane]:
+    """``cloud`` without the table or floor that :func:`table_plane` finds in it and without
+    what lies beyond it (:meth:`TablePlane.kept`), its normals to match, checked again as a
+    cloud (an InputError naming its file where too little is left); and the plane (no rows and
+    the cloud as it was, where none is found)."""
+    table = table_plane(cloud.points)
+    if not len(table.rows):
+        return cloud, table
+    keep = table.kept(cloud.points)
+    normals = None if cloud.normals is None else cloud.normals[keep]
+    try:
+        return _validated(cloud.points[keep], normals, cloud.source), table
+    except InputError as err:
+        raise InputError(err.source, f"cropped at its table ({len(cloud) - np.count_nonzero(keep)} "
+                                     f"points gone): {err.problem}") from None
 
 
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
