@@ -219,6 +219,17 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
         "message": "--crop-table found no table or floor to crop; the cloud is taken whole"}
     assert captured.err.endswith(f"stablegrasp: {box}: --crop-table found no table or floor to "
                                  "crop; the cloud is taken whole\n")
+    floor = np.column_stack([np.random.default_rng(1).uniform(-1.0, 1.0, (3000, 2)),
+                             np.full(3000, -0.7)])  # a floor below the table: cropped first
+    two = tmp_path / "two.npy"
+    np.save(two, np.vstack([points, floor]))
+    assert cli.main(["label", str(two), "--top", "1", "--json", "--crop-table"]) == 0
+    answer = json.loads(capsys.readouterr().out)
+    [warning] = answer["warnings"]
+    assert answer["table_crop"]["points"] == 3000 and answer["table_crop"]["offset"] == (
+        pytest.approx(-0.7, abs=1e-3))
+    assert "(a second table or floor the scan took in?)" in warning["message"]
+    assert warning["message"].endswith("; --crop-table crops one, the plane that reaches furthest)")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

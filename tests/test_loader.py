@@ -529,8 +529,8 @@ def test_a_table_beside_the_object_is_found_and_no_face_is_one():
 
 
 def test_a_crop_at_the_table_keeps_the_object_on_its_side():
-    """The plane's normal points to the object, up or down, and the crop keeps only what lies
-    more than the plane's tolerance above it: the table's points go, the box's stay."""
+    """The plane's normal points to the object, up or down, and the crop keeps what lies off
+    the plane above it and the box's foot beside that: the table's points go, the box's stay."""
     points, on_table = on_a_table(0.3)
     for flip in (1.0, -1.0):  # the same scene upside down
         turned = points * [1.0, 1.0, flip]
@@ -552,6 +552,44 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
     with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table \(28\d\d points "
                                          r"gone\): only \d\d points; at least 50 are needed$"):
         loader.cropped_at_table(loader.load_cloud_array(points[:on_table + 30], "cloud.npy"))
+
+
+@pytest.mark.parametrize("noise", [1e-3, 2e-3])
+def test_a_crop_leaves_none_of_a_noisy_tables_points_apart_from_the_object(noise):
+    """The tail of the table's noise passes its tolerance (at 20 000 points with 1 mm of noise,
+    30 to 40 of its points, out to its edge, made a hull of kilograms): none is kept but at the
+    box's foot, and the box above twice the tolerance is kept whole."""
+    points, on_table = on_a_table(0.3, count=20_000, noise=noise)
+    table = loader.table_plane(points)
+    kept = table.kept(points)
+    height = points @ table.normal - table.offset
+    assert np.count_nonzero(height[:on_table] > table.tolerance) > 10  # the tail the crop must take
+    foot = np.abs(points[:, :2]).max(axis=1)  # 0.025 and 0.02 m: the box's half sides
+    strays = kept[:on_table] & (foot[:on_table] > 0.025 + 2 * table.spacing)
+    assert not strays.any() and np.count_nonzero(kept[:on_table]) <= 3
+    assert kept[on_table:][height[on_table:] > 2.0 * table.tolerance].all()
+    cropped, _ = loader.cropped_at_table(loader.load_cloud_array(points))
+    assert np.all(np.ptp(cropped.points, axis=0) <= np.ptp(points[on_table:], axis=0))  # the box's
+
+
+def test_a_crop_with_as_much_beyond_the_plane_as_before_it_is_refused():
+    """A pedestal seen below the table, as many points as the box above it: which side is the
+    object's is a guess (the majority had been the pedestal's, and the box was cropped away)."""
+    points, on_table = on_a_table(0.3)
+    box = len(points) - on_table
+    angle = np.random.default_rng(5).uniform(-np.pi / 2, np.pi / 2, box + 20)
+    depth = np.random.default_rng(6).uniform(0.02, 0.4, box + 20)
+    pedestal = np.column_stack([0.03 * np.cos(angle), 0.03 * np.sin(angle), -depth])
+    scene = np.vstack([points, pedestal])
+    assert loader.table_plane(scene).far > loader.TABLE_FAR_SHARE * loader.table_plane(scene).off
+    with pytest.raises(InputError, match=r"^scene.npy: cannot crop at its table: 1[0-9]{2} of the "
+                                         r"[23][0-9]{2} points off the plane lie on its other side, so "
+                                         r"which side is the object's is not clear; crop it at the "
+                                         r"plane n \. p = [+-]0\.0000 m, n = \([^)]*\) yourself$"):
+        loader.cropped_at_table(loader.load_cloud_array(scene, "scene.npy"))
+    few = np.vstack([points, pedestal[:10]])  # a few points below: a stray return, cropped
+    cropped, table = loader.cropped_at_table(loader.load_cloud_array(few))
+    assert table.normal[2] > 0.999 and cropped.points[:, 2].min() > 0.0
 
 
 def test_single_linkage_is_scipys():

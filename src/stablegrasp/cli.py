@@ -80,12 +80,13 @@ def _of_its(count: int, distinct: int, rows: int) -> str:
     return f"{count} of its {distinct} {'points' if distinct == rows else 'distinct points'}"
 
 
-def _cloud_warnings(points) -> list[dict]:
+def _cloud_warnings(points, cropped: bool = False) -> list[dict]:
     """What a command says of a cloud's points ``(n, 3)`` besides its answer, each warning a
     dict with its ``kind``, its figures and a one-line ``message``: points that lie apart from
     the rest (``stray_points``), and a plane that reaches far beyond the rest (``table_plane``:
-    a table or floor). Both are taken as the object's, which a stray return or a table is not."""
-    from stablegrasp.loader import STRAY_FACTOR, stray_points, table_plane
+    a table or floor; ``cropped``: a second one, the cloud already cropped at one by
+    ``--crop-table``). Both are taken as the object's, which a stray return or a table is not."""
+    from stablegrasp.loader import STRAY_FACTOR, plane_words, stray_points, table_plane
 
     warnings = []
     strays = stray_points(points)
@@ -103,16 +104,17 @@ def _cloud_warnings(points) -> list[dict]:
                        f" noise"})
     table = table_plane(points)
     if len(table.rows):
-        normal = ", ".join(f"{v:+.3f}" for v in table.normal)
+        second, once = (("second ", "; --crop-table crops one, the plane that reaches furthest")
+                        if cropped else ("", ""))
         warnings.append({
             "kind": "table_plane", "points": len(table.rows), "distinct": table.distinct,
             "reach": table.reach, "normal": table.normal.tolist(), "offset": table.offset,
             "tolerance": table.tolerance,
             "message": f"{_of_its(len(table.rows), table.distinct, len(points))} lie in one "
-                       f"plane that reaches {table.reach:.1f} times as far as the rest (a table "
-                       f"or floor the scan took in?); they count in the object's hull, mass and "
-                       f"grasps: crop them if they are not the object's (the plane n . p = "
-                       f"{table.offset:+.4f} m, n = ({normal}))"})
+                       f"plane that reaches {table.reach:.1f} times as far as the rest (a "
+                       f"{second}table or floor the scan took in?); they count in the object's "
+                       f"hull, mass and grasps: crop them if they are not the object's "
+                       f"({plane_words(table)}{once})"})
     return warnings
 
 
@@ -128,7 +130,7 @@ def _crop(data, crop_table: bool):
     0 and nulls where no table was found."""
     if not crop_table:
         return data, None
-    from stablegrasp.loader import cropped_at_table
+    from stablegrasp.loader import cropped_at_table, plane_words
 
     cropped, table = cropped_at_table(data)
     found = bool(len(table.rows))
@@ -138,9 +140,9 @@ def _crop(data, crop_table: bool):
         "offset": table.offset if found else None,
         "tolerance": table.tolerance if found else None,
         "message": (f"cropped at its table: {gone} of its {len(data)} points left out, those "
-                    f"within {table.tolerance * 1000:.1f} mm of the plane n . p = "
-                    f"{table.offset:+.4f} m, n = ({', '.join(f'{v:+.3f}' for v in table.normal)})"
-                    f", or beyond it" if found else
+                    f"within {table.tolerance * 1000:.1f} mm of {plane_words(table)}, or beyond "
+                    f"it, and those within {2 * table.tolerance * 1000:.1f} mm of it that are "
+                    "apart from the object" if found else
                     "--crop-table found no table or floor to crop; the cloud is taken whole")}
 
 
@@ -187,7 +189,7 @@ def label(
     if not all(pair["exact"] for pair in result["pairs"]):
         lines.append("~: S on a prefix of the direction set only (the traversal refines the "
                      "pairs that lead)")
-    warnings = _cloud_warnings(data.points)
+    warnings = _cloud_warnings(data.points, crop is not None and crop["points"] > 0)
     _emit({**result, "warnings": warnings, "table_crop": crop}, as_json, "\n".join(lines))
     _say(cloud, warnings, crop)
 
@@ -235,7 +237,7 @@ def predict(
     elif all(g.stability == 0 for g in grasps):  # checked (NaN: not) and none holds
         typer.echo(f"stablegrasp: none of the grasps found on {cloud} holds the object by S "
                    "(every S is 0)", err=True)
-    warnings = _cloud_warnings(points)
+    warnings = _cloud_warnings(points, crop is not None and crop["points"] > 0)
     _emit({"grasps": [g.to_json() for g in grasps], "warnings": warnings, "table_crop": crop},
           as_json, "\n".join(lines))
     _say(cloud, warnings, crop)

@@ -82,6 +82,10 @@ TABLE_REFITS = 10
 TABLE_WIDEST = 2.0
 #: A candidate on a plane fitted already, its patch within 30 degrees of the plane's, is skipped.
 TABLE_SAME_PLANE = float(np.cos(np.radians(30.0)))
+#: A crop at the plane (:func:`cropped_at_table`) takes the object's side to be the one that holds
+#: most of the points off it, and refuses to guess where the other side holds more than
+#: ``TABLE_FAR_SHARE`` of them (a pedestal or a table's leg seen below it, as many as the object).
+TABLE_FAR_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -222,8 +226,11 @@ class TablePlane:
     """What :func:`table_plane` found: ``rows`` ``(k,)`` int64, a row (the first) of each distinct
     point in the plane (none where no plane is a table's); ``distinct``, how many distinct points
     the cloud has; ``reach``, how many times as far the plane's points reach as the rest; the
-    plane's unit ``normal`` ``(3,)``, towards the points off it (the object's side), ``offset``
-    (m: normal . p on the plane) and ``tolerance`` (m: its points lie within this of it)."""
+    plane's unit ``normal`` ``(3,)``, towards the side that holds most of the points off it
+    (more than twice ``tolerance`` from it: the object's side), ``offset`` (m: normal . p on the
+    plane) and ``tolerance`` (m: its points lie within this of it); ``off`` and ``far``, how many
+    distinct points lie off it, and of those on its other side; ``spacing`` (m), the points'
+    usual distance to their ``TABLE_NEIGHBOURS - 1``-th nearest."""
 
     rows: np.ndarray
     distinct: int
@@ -231,16 +238,30 @@ class TablePlane:
     normal: np.ndarray
     offset: float
     tolerance: float
+    off: int = 0
+    far: int = 0
+    spacing: float = 0.0
 
     def kept(self, points: np.ndarray) -> np.ndarray:
-        """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps,
-        those more than ``tolerance`` from it on the object's side (all, where there is no
-        plane). The table's points and anything beyond it go, and with them any of the
-        object's within ``tolerance`` of the table."""
+        """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps
+        (all, where there is no plane): on the object's side, those off it (more than twice
+        ``tolerance`` from it), and of those in the band between, the ones within ``spacing`` of
+        a point off it (the object's foot, not the table's noise, whose tail passes the
+        tolerance: at 20 000 points with 1 mm of noise, 20 to 40 of a table's points do, out to
+        its edge). The table goes, and with it any of the object that lies within
+        ``tolerance`` of the table, or within the band and apart from the rest of it."""
+        from scipy.spatial import cKDTree
+
         points = np.asarray(points, dtype=np.float64)
         if not len(self.rows):
             return np.ones(len(points), dtype=bool)
-        return points @ self.normal - self.offset > self.tolerance
+        height = points @ self.normal - self.offset
+        keep = height > 2.0 * self.tolerance
+        band = np.flatnonzero((height > self.tolerance) & ~keep)
+        if len(band) and keep.any():
+            reach = cKDTree(points[keep]).query(points[band], distance_upper_bound=self.spacing)[0]
+            keep[band[reach <= self.spacing]] = True
+        return keep
 
 
 def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray,
@@ -312,7 +333,8 @@ def table_plane(points: np.ndarray) -> TablePlane:
         patches -= patches.mean(axis=1, keepdims=True)
         spread, frames = np.linalg.eigh(np.einsum("pki,pkj->pij", patches, patches))
         scatter = float(np.median(np.sqrt(np.maximum(spread[:, 0], 0.0) / TABLE_NEIGHBOURS)))
-        tolerance = max(3.0 * scatter, TABLE_SPACING * float(np.median(distance[:, -1])))
+        spacing = float(np.median(distance[:, -1]))
+        tolerance = max(3.0 * scatter, TABLE_SPACING * spacing)
         best, fitted = TABLE_REACH, []
         for probe in _spread(TABLE_CANDIDATES, len(probes)):
             if any(abs((probes[probe] - on_it) @ facing) < width
@@ -335,27 +357,45 @@ def table_plane(points: np.ndarray) -> TablePlane:
         return TablePlane(np.zeros(0, dtype=np.int64), len(distinct), 0.0, np.zeros(3), 0.0, 0.0)
     normal, offset, tolerance = found
     height = distinct @ normal - offset
-    if np.median(height[np.abs(height) > 2.0 * tolerance]) < 0.0:  # the object's side, up
+    above, below = (np.count_nonzero(side * height > 2.0 * tolerance) for side in (1.0, -1.0))
+    if below > above:  # the normal towards the object's side
         normal, offset, height = -normal, -offset, -height
     held = np.abs(height) < tolerance
-    return TablePlane(rows[held], len(distinct), best, normal + 0.0, offset + 0.0, tolerance)
+    return TablePlane(rows[held], len(distinct), best, normal + 0.0, offset + 0.0, tolerance,
+                      above + below, min(above, below), spacing)
 
 
 def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane]:
     """``cloud`` without the table or floor that :func:`table_plane` finds in it and without
     what lies beyond it (:meth:`TablePlane.kept`), its normals to match, checked again as a
-    cloud (an InputError naming its file where too little is left); and the plane (no rows and
-    the cloud as it was, where none is found)."""
+    cloud; and the plane (no rows and the cloud as it was, where none is found). An InputError
+    naming the cloud's file where too little is left, or where the plane's other side holds more
+    than ``TABLE_FAR_SHARE`` of the points off it (which side is the object's is then a guess)."""
     table = table_plane(cloud.points)
     if not len(table.rows):
         return cloud, table
+    if table.far > TABLE_FAR_SHARE * table.off:
+        raise InputError(cloud.source, f"cannot crop at its table: {table.far} of the {table.off} "
+                                       "points off the plane lie on its other side, so which "
+                                       "side is the object's is not clear; crop it at "
+                                       f"{plane_words(table)} yourself")
     keep = table.kept(cloud.points)
     normals = None if cloud.normals is None else cloud.normals[keep]
     try:
-        return _validated(cloud.points[keep], normals, cloud.source), table
+        return _validated(cloud.points[keep], normals, cloud.source, units=False), table
     except InputError as err:
         raise InputError(err.source, f"cropped at its table ({len(cloud) - np.count_nonzero(keep)} "
                                      f"points gone): {err.problem}") from None
+
+
+def plane_words(table: TablePlane) -> str:
+    """The plane of ``table`` in words, e.g. "the plane n . p = +0.0000 m, n = (+0.000, +0.000,
+    +1.000)" (rounded first, so that no "-0.000" is printed)."""
+    def signed(value: float, digits: int) -> str:
+        return f"{round(float(value), digits) + 0.0:+.{digits}f}"
+
+    return (f"the plane n . p = {signed(table.offset, 4)} m, n = "
+            f"({', '.join(signed(v, 3) for v in table.normal)})")
 
 
 def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
@@ -375,7 +415,12 @@ def _orient(array: np.ndarray, source: str | Path) -> np.ndarray:
                              f"shape {array.shape}")
 
 
-def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Path) -> Cloud:
+def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Path,
+               units: bool = True) -> Cloud:
+    """The :class:`Cloud` of ``points`` ``(n, 3)`` and ``normals`` ``(n, 3)`` or None, checked
+    (the module's rules; an InputError naming ``source``). ``units``: whether a cloud too small
+    may be metres divided once too often, and the message says so (not for a cloud cropped
+    here, which was checked whole)."""
     points = np.array(points, dtype=np.float64)
     if not np.all(np.isfinite(points)):
         raise InputError(source, f"{np.count_nonzero(~np.isfinite(points).all(axis=1))} points "
@@ -395,8 +440,9 @@ def _validated(points: np.ndarray, normals: np.ndarray | None, source: str | Pat
                                  "must be metres (millimetres? divide by 1000)")
     if extent < MIN_EXTENT_M:
         raise InputError(source, f"extent {extent:.3g} m is under {MIN_EXTENT_M * 1000:g} mm, "
-                                 "too small an object for two fingers; coordinates must be "
-                                 "metres (divided by 1000 once too often?)")
+                                 "too small an object for two fingers" + (
+                                     "; coordinates must be metres (divided by 1000 once too "
+                                     "often?)" if units else ""))
     if normals is not None:
         normals = np.array(normals, dtype=np.float64)
         if not np.all(np.isfinite(normals)):
