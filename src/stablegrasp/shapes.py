@@ -59,13 +59,18 @@ def narrowest_width(kind: str, sizes: Mapping[str, float]) -> float:
 def check_size_ranges(ranges: object) -> None:
     """An InputError naming params.yaml unless ``generate.sizes`` (``ranges``) gives a range to
     every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'; a
-    missing one in the words of ``params.check_present``), and the largest object of each kind
-    fits the open hand (:data:`HAND_OPENING`)."""
+    missing one, or a kind that is no group, in the words of ``params.check_present``), and the
+    largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
     for kind, names in SIZE_NAMES.items():
-        group = ranges.get(kind) if isinstance(ranges, Mapping) else None
-        missing = [name for name in names if not isinstance(group, Mapping) or name not in group]
+        present = isinstance(ranges, Mapping) and kind in ranges
+        group = ranges[kind] if present else {}
+        if not isinstance(group, Mapping):
+            raise InputError(PARAMS_NAME, f"generate.sizes.{kind} must be a group of keys (such "
+                                          f"as {names[0]}), got "
+                                          f"{'null' if group is None else repr(group)}")
+        missing = [name for name in names if name not in group]
         if missing:
-            key = f"generate.sizes.{kind}" + (f".{missing[0]}" if isinstance(group, Mapping) else "")
+            key = f"generate.sizes.{kind}" + (f".{missing[0]}" if present else "")
             raise InputError(PARAMS_NAME, f"{key} is missing (the pipeline reads it: "
                                           f"{kind} draws {', '.join(names)})")
         widest = narrowest_width(kind, {name: float(group[name][1]) for name in names})
