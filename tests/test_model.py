@@ -204,6 +204,9 @@ def test_split_that_does_not_add_up_is_a_params_error(fractions):
     ({k: v for k, v in TINY.items() if k != "global_k"},
      "train.model.global_k is missing (the network is built from train.model alone, not from "
      "L2G's defaults)"),
+    ({k: v for k, v in TINY.items() if k not in ("graph", "global_points")},
+     "train.model.graph, train.model.global_points are missing (the network is built from "
+     "train.model alone"),
     ([128], "train.model must be a mapping of L2G's arguments, got [128]"),
 ])
 def test_a_network_config_it_cannot_build_is_one_line_naming_its_file(config, problem):

@@ -64,8 +64,9 @@ def build_l2g(config: Any, source: str | Path, what: str, points: int | None = N
         raise InputError(source, f"{what} must be a mapping of L2G's arguments, got {config!r}")
     missing = [name for name in inspect.signature(L2G).parameters if name not in config]
     if missing:
-        raise InputError(source, f"{what}.{missing[0]} is missing (the network is built from "
-                                 f"{what} alone, not from L2G's defaults)")
+        raise InputError(source, f"{', '.join(f'{what}.{name}' for name in missing)} "
+                                 f"{'is' if len(missing) == 1 else 'are'} missing (the network is "
+                                 f"built from {what} alone, not from L2G's defaults)")
     try:
         net = L2G(**config)
     except (TypeError, ValueError, RuntimeError) as exc:
