@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import (LOSSES, OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, REQUIRED_GROUPS,
+from stablegrasp.params import (OPTIONAL, ORDERS, PARAMS_FILE, REQUIRED, REQUIRED_GROUPS,
                                 RULES, STAGE_COUNTS, choice_rules, find_root, int_seed,
                                 load_params, required_keys, rng, values_at)
 
@@ -171,8 +171,7 @@ def test_a_key_the_stages_read_as_it_is_must_be_there(tmp_path):
     path = tmp_path / "params.yaml"
     required = required_keys()
     assert {"base.seed", "generate.points", "keypoints.normal_weight", "simulate.objects_per_shape",
-            "speed.source"} <= set(required)
-    assert {f"train.loss_weights.{name}" for name in LOSSES} <= set(required)
+            "speed.source", "train.loss_weights.projection"} <= set(required)
     for key in (*REQUIRED_GROUPS, *required):
         path.write_text(yaml.safe_dump(_without(key)))
         with pytest.raises(InputError) as err:
