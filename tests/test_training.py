@@ -150,16 +150,21 @@ def test_a_tracking_store_mlflow_refuses_is_one_params_line(tmp_path, monkeypatc
 
 
 def test_a_bad_network_config_is_refused_before_the_data_is_read(tmp_path):
-    """The config is checked first: here the data folder does not exist, and the line is the
-    config's (it used to come after about a minute of loading the real data)."""
+    """The config is checked first, by train and by pretrain: here the data folder does not
+    exist, and the line is the config's (in train it used to come after about a minute of
+    loading the real data, in pretrain after its clouds)."""
     params = tiny_params(tmp_path)
     params["train"]["model"]["local_widths"] = []
     tp = TrainPaths(data=tmp_path / "missing", models=tmp_path / "models",
                     metrics=tmp_path / "train.json", figures=tmp_path / "fig")
-    with pytest.raises(InputError, match="^params.yaml: train.model is not a valid network "
-                                         "config: local_widths must be a non-empty list"):
+    refusal = ("^params.yaml: train.model is not a valid network config: local_widths must be "
+               "a non-empty list")
+    with pytest.raises(InputError, match=refusal):
         train(params, tp)
     assert not (tmp_path / "models").exists()
+    with pytest.raises(InputError, match=refusal):
+        pretrain(params, tmp_path / "missing", tmp_path / "deco.pt")
+    assert not (tmp_path / "deco.pt").exists()
 
 
 def _free_port() -> int:

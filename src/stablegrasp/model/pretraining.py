@@ -26,7 +26,7 @@ from stablegrasp.layout import read_index
 from stablegrasp.model.clouds import normalise
 from stablegrasp.model.deco import ContrastHead, DenoiseHead, DeCoEncoder
 from stablegrasp.model.split import split_objects
-from stablegrasp.model.weights import build_l2g, encoder_branches, save_state
+from stablegrasp.model.weights import build_l2g, check_l2g_config, encoder_branches, save_state
 from stablegrasp.params import PARAMS_NAME, REPO_ROOT, int_seed
 from stablegrasp.storage import load_npy
 
@@ -106,6 +106,7 @@ def pretrain(params: dict[str, Any], objects_dir: Path = REPO_ROOT / "data" / "o
     # depended on which thread computed which chunk, and two runs differed in the last bits.
     torch.set_flush_denormal(False)
     torch.manual_seed(int_seed(params["base"]["seed"], "pretrain"))
+    check_l2g_config(tp["model"], PARAMS_NAME, "train.model")
     clouds = load_training_clouds(params, objects_dir)
     if len(clouds) < 2:
         raise InputError(PARAMS_NAME, f"pretraining contrasts clouds in batches of two or more, "

@@ -33,7 +33,8 @@ from stablegrasp.model.l2g import L2G
 from stablegrasp.model.module import L2GModule, top_grasp_quality
 from stablegrasp.params import PARAMS_NAME, REPO_ROOT, int_seed
 from stablegrasp.plots.training import plot_training_curves
-from stablegrasp.model.weights import build_l2g, load_pretrained_encoder, save_state
+from stablegrasp.model.weights import (build_l2g, check_l2g_config, load_pretrained_encoder,
+                                        save_state)
 from stablegrasp.storage import save_json
 
 log = logging.getLogger(__name__)
@@ -188,9 +189,7 @@ def train(params: dict[str, Any], paths: TrainPaths = TrainPaths(),
     L.seed_everything(int_seed(params["base"]["seed"], "train"), workers=True, verbose=False)
     started = time.perf_counter()
     config = tp["model"]
-    # A bad config fails before the data loads (about a minute), and leaves the seeded stream as is.
-    with torch.random.fork_rng(devices=[]):
-        build_l2g(config, PARAMS_NAME, "train.model")
+    check_l2g_config(config, PARAMS_NAME, "train.model")
     require_server(tp["mlflow_uri"])  # before the data, not after MLflow's minutes of retries
     data = GraspDataModule(params, paths.data)
     data.setup()

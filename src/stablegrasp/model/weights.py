@@ -78,6 +78,14 @@ def build_l2g(config: Any, source: str | Path, what: str, points: int | None = N
     return net
 
 
+def check_l2g_config(config: Any, source: str | Path, what: str) -> None:
+    """:func:`build_l2g`'s checks of ``config`` alone, before a stage reads its data (a minute
+    in ``train``), leaving torch's random stream as it was (building the network draws from
+    it)."""
+    with torch.random.fork_rng(devices=[]):
+        build_l2g(config, source, what)
+
+
 def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]]:
     """The trained network in eval mode and its ``l2g.json`` (``config``, ``points``, ``params``);
     a missing, corrupt or mismatched file is an :class:`InputError` naming it."""
