@@ -208,8 +208,8 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
     assert crop["normal"][2] > 0.999 and answer["warnings"] == []
     assert 0.85 * 0.098 < answer["mass"] < 0.098
     assert captured.err.endswith(f"stablegrasp: {cloud}: {crop['message']}\n")
-    assert crop["message"].startswith(f"cropped at its table: {crop['points']} of its 3000 points "
-                                      "left out, those within ")
+    assert crop["message"].startswith(f"cropped at its table or floor: {crop['points']} of its "
+                                      "3000 points left out, those within ")
     box = tmp_path / "box.npy"
     np.save(box, points[on_table:])
     assert cli.main(["label", str(box), "--top", "1", "--json", "--crop-table"]) == 0
@@ -229,7 +229,8 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
     assert answer["table_crop"]["points"] == 3000 and answer["table_crop"]["offset"] == (
         pytest.approx(-0.7, abs=1e-3))
     assert "(a second table or floor the scan took in?)" in warning["message"]
-    assert warning["message"].endswith("; --crop-table crops one, the plane that reaches furthest)")
+    assert warning["message"].endswith("; --crop-table crops one, the plane that reaches furthest: "
+                                       "crop this one yourself)")
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

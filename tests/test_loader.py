@@ -542,32 +542,38 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
         kept = table.kept(cloud.points)
         assert not kept[:on_table].any()
         height = points[on_table:, 2]  # the box's, above the table
-        assert kept[on_table:][height > 2.0 * table.tolerance].all()
+        assert kept[on_table:][height > 4.0 * table.tolerance].all()  # its foot may lose a rim
+        assert kept[on_table:][height > 2.0 * table.tolerance].mean() > 0.97
         assert not kept[on_table:][height < 0.5 * table.tolerance].any()
         assert np.array_equal(cropped.points, cloud.points[kept])
         np.testing.assert_allclose(cropped.normals, cloud.normals[kept], rtol=0, atol=1e-15)
     sphere = loader.load_cloud_array(POINTS)
     same, none = loader.cropped_at_table(sphere)  # no table: nothing to crop
     assert same is sphere and len(none.rows) == 0 and none.kept(POINTS).all()
-    with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table \(28\d\d points "
+    with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table or floor \(28\d\d points "
                                          r"gone\): only \d\d points; at least 50 are needed$"):
         loader.cropped_at_table(loader.load_cloud_array(points[:on_table + 30], "cloud.npy"))
 
 
-@pytest.mark.parametrize("noise", [1e-3, 2e-3])
-def test_a_crop_leaves_none_of_a_noisy_tables_points_apart_from_the_object(noise):
+@pytest.mark.parametrize("noise, heavy", [(1e-3, False), (2e-3, False), (3e-4, True)])
+def test_a_crop_leaves_none_of_a_noisy_tables_points_apart_from_the_object(noise, heavy):
     """The tail of the table's noise passes its tolerance (at 20 000 points with 1 mm of noise,
-    30 to 40 of its points, out to its edge, made a hull of kilograms): none is kept but at the
-    box's foot, and the box above twice the tolerance is kept whole."""
-    points, on_table = on_a_table(0.3, count=20_000, noise=noise)
+    30 to 40 of its points, out to its edge, made a hull of kilograms), and a heavy tail
+    (Student's t of 3 degrees) twice the tolerance too: none is kept but at the box's foot, and
+    the box above twice the tolerance is kept whole."""
+    points, on_table = on_a_table(0.3, count=20_000, noise=0.0 if heavy else noise)
+    if heavy:
+        points += np.random.default_rng(3).standard_t(3, points.shape) * noise
     table = loader.table_plane(points)
     kept = table.kept(points)
     height = points @ table.normal - table.offset
     assert np.count_nonzero(height[:on_table] > table.tolerance) > 10  # the tail the crop must take
+    assert not heavy or np.count_nonzero(height[:on_table] > 2 * table.tolerance) > 3
     foot = np.abs(points[:, :2]).max(axis=1)  # 0.025 and 0.02 m: the box's half sides
     strays = kept[:on_table] & (foot[:on_table] > 0.025 + 2 * table.spacing)
     assert not strays.any() and np.count_nonzero(kept[:on_table]) <= 3
-    assert kept[on_table:][height[on_table:] > 2.0 * table.tolerance].all()
+    box = height[on_table:] > 2.0 * table.tolerance
+    assert np.count_nonzero(kept[on_table:][box]) >= 0.97 * np.count_nonzero(box)
     cropped, _ = loader.cropped_at_table(loader.load_cloud_array(points))
     assert np.all(np.ptp(cropped.points, axis=0) <= np.ptp(points[on_table:], axis=0))  # the box's
 
@@ -582,10 +588,12 @@ def test_a_crop_with_as_much_beyond_the_plane_as_before_it_is_refused():
     pedestal = np.column_stack([0.03 * np.cos(angle), 0.03 * np.sin(angle), -depth])
     scene = np.vstack([points, pedestal])
     assert loader.table_plane(scene).far > loader.TABLE_FAR_SHARE * loader.table_plane(scene).off
-    with pytest.raises(InputError, match=r"^scene.npy: cannot crop at its table: 1[0-9]{2} of the "
-                                         r"[23][0-9]{2} points off the plane lie on its other side, so "
-                                         r"which side is the object's is not clear; crop it at the "
-                                         r"plane n \. p = [+-]0\.0000 m, n = \([^)]*\) yourself$"):
+    with pytest.raises(InputError, match=r"^scene.npy: cannot crop at its table or floor: 1[0-9]{2} "
+                                         r"of the [23][0-9]{2} points off the plane lie on its other "
+                                         r"side, so which side is the object's is not clear; crop it "
+                                         r"yourself at the plane n \. p = [+-]0\.0000 m, n = "
+                                         r"\([^)]*\) \(n points to the side with more of them\), "
+                                         r"keeping the object's side$"):
         loader.cropped_at_table(loader.load_cloud_array(scene, "scene.npy"))
     few = np.vstack([points, pedestal[:10]])  # a few points below: a stray return, cropped
     cropped, table = loader.cropped_at_table(loader.load_cloud_array(few))

@@ -104,8 +104,8 @@ def _cloud_warnings(points, cropped: bool = False) -> list[dict]:
                        f" noise"})
     table = table_plane(points)
     if len(table.rows):
-        second, once = (("second ", "; --crop-table crops one, the plane that reaches furthest")
-                        if cropped else ("", ""))
+        second, once = (("second ", "; --crop-table crops one, the plane that reaches "
+                                    "furthest: crop this one yourself") if cropped else ("", ""))
         warnings.append({
             "kind": "table_plane", "points": len(table.rows), "distinct": table.distinct,
             "reach": table.reach, "normal": table.normal.tolist(), "offset": table.offset,
@@ -139,7 +139,8 @@ def _crop(data, crop_table: bool):
         "points": gone, "normal": table.normal.tolist() if found else None,
         "offset": table.offset if found else None,
         "tolerance": table.tolerance if found else None,
-        "message": (f"cropped at its table: {gone} of its {len(data)} points left out, those "
+        "message": (f"cropped at its table or floor: {gone} of its {len(data)} points left "
+                    f"out, those "
                     f"within {table.tolerance * 1000:.1f} mm of {plane_words(table)}, or beyond "
                     f"it, and those within {2 * table.tolerance * 1000:.1f} mm of it that are "
                     "apart from the object" if found else

@@ -230,7 +230,8 @@ class TablePlane:
     (more than twice ``tolerance`` from it: the object's side), ``offset`` (m: normal . p on the
     plane) and ``tolerance`` (m: its points lie within this of it); ``off`` and ``far``, how many
     distinct points lie off it, and of those on its other side; ``spacing`` (m), the points'
-    usual distance to their ``TABLE_NEIGHBOURS - 1``-th nearest."""
+    usual distance to their ``TABLE_NEIGHBOURS - 1``-th nearest (of a sample of
+    ``TABLE_SAMPLE`` points, where the cloud has more: then a little longer)."""
 
     rows: np.ndarray
     distinct: int
@@ -245,10 +246,12 @@ class TablePlane:
     def kept(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps
         (all, where there is no plane): on the object's side, those off it (more than twice
-        ``tolerance`` from it), and of those in the band between, the ones within ``spacing`` of
-        a point off it (the object's foot, not the table's noise, whose tail passes the
-        tolerance: at 20 000 points with 1 mm of noise, 20 to 40 of a table's points do, out to
-        its edge). The table goes, and with it any of the object that lies within
+        ``tolerance`` from it) most of whose ``TABLE_NEIGHBOURS - 1`` nearest points are off it
+        too, and of those in the band between, the ones within ``spacing`` of such a point (the
+        object's foot). Not the table's noise, whose tail passes the tolerance (at 20 000 points
+        with 1 mm of Gaussian noise, 20 to 40 of a table's points do, out to its edge) and, where
+        the noise's tail is heavy, twice the tolerance too, a speck at a time among the table's
+        own points. The table goes, and with it any of the object that lies within
         ``tolerance`` of the table, or within the band and apart from the rest of it."""
         from scipy.spatial import cKDTree
 
@@ -256,8 +259,14 @@ class TablePlane:
         if not len(self.rows):
             return np.ones(len(points), dtype=bool)
         height = points @ self.normal - self.offset
-        keep = height > 2.0 * self.tolerance
-        band = np.flatnonzero((height > self.tolerance) & ~keep)
+        off = np.flatnonzero(height > 2.0 * self.tolerance)
+        keep = np.zeros(len(points), dtype=bool)
+        if not len(off):
+            return keep
+        tree = cKDTree(points)
+        near = tree.query(points[off], k=min(TABLE_NEIGHBOURS, len(points)))[1][:, 1:]
+        keep[off] = 2 * np.count_nonzero(height[near] > self.tolerance, axis=1) > near.shape[1]
+        band = np.flatnonzero((height > self.tolerance) & (height <= 2.0 * self.tolerance))
         if len(band) and keep.any():
             reach = cKDTree(points[keep]).query(points[band], distance_upper_bound=self.spacing)[0]
             keep[band[reach <= self.spacing]] = True
@@ -375,17 +384,19 @@ def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane]:
     if not len(table.rows):
         return cloud, table
     if table.far > TABLE_FAR_SHARE * table.off:
-        raise InputError(cloud.source, f"cannot crop at its table: {table.far} of the {table.off} "
-                                       "points off the plane lie on its other side, so which "
-                                       "side is the object's is not clear; crop it at "
-                                       f"{plane_words(table)} yourself")
+        raise InputError(cloud.source, f"cannot crop at its table or floor: {table.far} of the "
+                                       f"{table.off} points off the plane lie on its other side, "
+                                       "so which side is the object's is not clear; crop it "
+                                       f"yourself at {plane_words(table)} (n points to the side "
+                                       "with more of them), keeping the object's side")
     keep = table.kept(cloud.points)
     normals = None if cloud.normals is None else cloud.normals[keep]
     try:
         return _validated(cloud.points[keep], normals, cloud.source, units=False), table
     except InputError as err:
-        raise InputError(err.source, f"cropped at its table ({len(cloud) - np.count_nonzero(keep)} "
-                                     f"points gone): {err.problem}") from None
+        raise InputError(err.source, f"cropped at its table or floor "
+                                     f"({len(cloud) - np.count_nonzero(keep)} points gone): "
+                                     f"{err.problem}") from None
 
 
 def plane_words(table: TablePlane) -> str:
