@@ -80,6 +80,11 @@ def _of_its(count: int, distinct: int, rows: int) -> str:
     return f"{count} of its {distinct} {'points' if distinct == rows else 'distinct points'}"
 
 
+def _plane(table) -> dict:
+    """A found ``loader.TablePlane``'s plane as the JSON gives it, to crop by."""
+    return {"normal": table.normal.tolist(), "offset": table.offset, "tolerance": table.tolerance}
+
+
 def _cloud_warnings(points, cropped: bool = False) -> list[dict]:
     """What a command says of a cloud's points ``(n, 3)`` besides its answer, each warning a
     dict with its ``kind``, its figures and a one-line ``message``: points that lie apart from
@@ -108,8 +113,7 @@ def _cloud_warnings(points, cropped: bool = False) -> list[dict]:
                                     "furthest: crop this one yourself") if cropped else ("", ""))
         warnings.append({
             "kind": "table_plane", "points": len(table.rows), "distinct": table.distinct,
-            "reach": table.reach, "normal": table.normal.tolist(), "offset": table.offset,
-            "tolerance": table.tolerance,
+            "reach": table.reach, **_plane(table),
             "message": f"{_of_its(len(table.rows), table.distinct, len(points))} lie in one "
                        f"plane that reaches {table.reach:.1f} times as far as the rest (a "
                        f"{second}table or floor the scan took in?); they count in the object's "
@@ -133,18 +137,17 @@ def _crop(data, crop_table: bool):
     from stablegrasp.loader import cropped_at_table, plane_words
 
     cropped, table = cropped_at_table(data)
-    found = bool(len(table.rows))
+    if not len(table.rows):
+        return cropped, {"points": 0, "normal": None, "offset": None, "tolerance": None,
+                         "message": "--crop-table found no table or floor to crop; the cloud "
+                                    "is taken whole"}
     gone = len(data) - len(cropped)
     return cropped, {
-        "points": gone, "normal": table.normal.tolist() if found else None,
-        "offset": table.offset if found else None,
-        "tolerance": table.tolerance if found else None,
-        "message": (f"cropped at its table or floor: {gone} of its {len(data)} points left "
-                    f"out, those "
-                    f"within {table.tolerance * 1000:.1f} mm of {plane_words(table)}, or beyond "
-                    f"it, and those within {2 * table.tolerance * 1000:.1f} mm of it that are "
-                    "apart from the object" if found else
-                    "--crop-table found no table or floor to crop; the cloud is taken whole")}
+        "points": gone, **_plane(table),
+        "message": f"cropped at its table or floor: {gone} of its {len(data)} points left out, "
+                   f"those within {table.tolerance * 1000:.1f} mm of {plane_words(table)}, or "
+                   f"beyond it, and those within {2 * table.tolerance * 1000:.1f} mm of it that "
+                   "are apart from the object"}
 
 
 def _say(cloud: Path, warnings: list[dict], crop: dict | None = None) -> None:
