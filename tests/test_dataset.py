@@ -155,10 +155,11 @@ def test_same_seed_gives_identical_bytes_whatever_the_workers(tmp_path):
     ("sphere", {}, "sphere.radius is missing"),
     ("rectangular_prism", None, "rectangular_prism is missing (the pipeline reads it: "
                                 "rectangular_prism draws lx, ly, lz)"),
-    ("sphere", 5, "sphere must be a group of keys (such as radius), got 5"),
-    ("two_hemispheres", "null", "two_hemispheres must be a group of keys (such as radius_large), "
-                                "got null"),
-    ("cylinder", [0.01, 0.02], "cylinder must be a group of keys (such as radius), got [0.01, 0.02]"),
+    ("sphere", 5, "sphere must be a group of keys (such as generate.sizes.sphere.radius), got 5"),
+    ("two_hemispheres", "null", "two_hemispheres must be a group of keys (such as "
+                                "generate.sizes.two_hemispheres.radius_large), got null"),
+    ("cylinder", [0.01, 0.02], "cylinder must be a group of keys (such as "
+                               "generate.sizes.cylinder.radius), got [0.01, 0.02]"),
 ])
 def test_a_size_a_kind_needs_is_named_before_anything_is_written(tmp_path, kind, sizes, missing):
     gen = tiny_generate_params()

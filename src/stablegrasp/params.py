@@ -376,22 +376,34 @@ def required_keys() -> list[str]:
     return [*plain, *(key for key in REQUIRED if key not in plain)]
 
 
+def missing_words(key: str, reads: str = "") -> str:
+    """The words for a key of params.yaml that is missing, e.g. "label.mu is missing (the
+    pipeline reads it)"; ``reads`` adds what the pipeline reads it for (": ...")."""
+    return f"{key} is missing (the pipeline reads it{reads})"
+
+
+def not_group_words(key: str, value: object, example: str = "") -> str:
+    """The words for a key of params.yaml whose ``value`` should be a group of keys, e.g.
+    "train must be a group of keys (such as train.lr), got 5" (``base:`` with nothing under it
+    is null)."""
+    shown = "null" if value is None else repr(value)
+    return f"{key} must be a group of keys{f' (such as {example})' if example else ''}, got {shown}"
+
+
 def check_present(params: dict[str, Any], path: str | Path) -> None:
     """An InputError naming ``path`` for the first of ``REQUIRED_GROUPS`` and
     :func:`required_keys` that ``params`` lacks, or that lies in (or is) a group that is no
-    mapping of keys (``base:`` with nothing under it is null)."""
+    mapping of keys (:func:`missing_words`, :func:`not_group_words`)."""
     for key in (*REQUIRED_GROUPS, *required_keys()):
         group, parts = params, key.split(".")
         for depth, part in enumerate(parts):
+            here = ".".join(parts[:depth + 1])
             if part not in group:
-                raise InputError(path, f"{'.'.join(parts[:depth + 1])} is missing (the pipeline "
-                                       "reads it)")
+                raise InputError(path, missing_words(here))
             group = group[part]
-            if not isinstance(group, dict) and (depth + 1 < len(parts) or key in REQUIRED_GROUPS):
-                shown = "null" if group is None else repr(group)
-                raise InputError(path, f"{'.'.join(parts[:depth + 1])} must be a group of keys"
-                                       f"{f' (such as {key})' if depth + 1 < len(parts) else ''}"
-                                       f", got {shown}")
+            inner = depth + 1 < len(parts)
+            if not isinstance(group, dict) and (inner or key in REQUIRED_GROUPS):
+                raise InputError(path, not_group_words(here, group, key if inner else ""))
 
 
 def check_values(params: dict[str, Any], path: str | Path) -> None:

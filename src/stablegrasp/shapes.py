@@ -20,7 +20,7 @@ import numpy as np
 import trimesh
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import PARAMS_NAME
+from stablegrasp.params import PARAMS_NAME, missing_words, not_group_words
 
 KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagonal_prism",
          "two_hemispheres")
@@ -59,20 +59,17 @@ def narrowest_width(kind: str, sizes: Mapping[str, float]) -> float:
 def check_size_ranges(ranges: object) -> None:
     """An InputError naming params.yaml unless ``generate.sizes`` (``ranges``) gives a range to
     every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'; a
-    missing one, or a kind that is no group, in the words of ``params.check_present``), and the
+    missing one, or a kind that is no group, in ``params``' words for them), and the
     largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
     for kind, names in SIZE_NAMES.items():
-        present = isinstance(ranges, Mapping) and kind in ranges
+        key, present = f"generate.sizes.{kind}", isinstance(ranges, Mapping) and kind in ranges
         group = ranges[kind] if present else {}
         if not isinstance(group, Mapping):
-            raise InputError(PARAMS_NAME, f"generate.sizes.{kind} must be a group of keys (such "
-                                          f"as {names[0]}), got "
-                                          f"{'null' if group is None else repr(group)}")
+            raise InputError(PARAMS_NAME, not_group_words(key, group, f"{key}.{names[0]}"))
         missing = [name for name in names if name not in group]
         if missing:
-            key = f"generate.sizes.{kind}" + (f".{missing[0]}" if present else "")
-            raise InputError(PARAMS_NAME, f"{key} is missing (the pipeline reads it: "
-                                          f"{kind} draws {', '.join(names)})")
+            raise InputError(PARAMS_NAME, missing_words(key + (f".{missing[0]}" if present else ""),
+                                                        f": {kind} draws {', '.join(names)}"))
         widest = narrowest_width(kind, {name: float(group[name][1]) for name in names})
         if widest > HAND_OPENING:
             raise InputError(PARAMS_NAME, f"generate.sizes.{kind} makes objects up to "
