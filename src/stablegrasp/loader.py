@@ -287,7 +287,7 @@ def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np
     return reach[0] / max(reach[1], floor)
 
 
-def _spread(count: int, size: int) -> np.ndarray:
+def spread_indices(count: int, size: int) -> np.ndarray:
     """``(min(count, size),)`` int64: indices evenly spread over ``range(size)``, the first and
     (for two or more) the last included."""
     return np.unique(np.linspace(0, size - 1, min(count, size)).round().astype(np.int64))
@@ -333,10 +333,10 @@ def table_plane(points: np.ndarray) -> TablePlane:
     points = np.asarray(points, dtype=np.float64)
     rows = canonical_rows(points)
     distinct = points[rows]
-    sample = distinct[_spread(TABLE_SAMPLE, len(distinct))]
+    sample = distinct[spread_indices(TABLE_SAMPLE, len(distinct))]
     found = None
     if len(sample) > TABLE_NEIGHBOURS:
-        probes = sample[_spread(TABLE_PROBES, len(sample))]
+        probes = sample[spread_indices(TABLE_PROBES, len(sample))]
         distance, near = cKDTree(sample).query(probes, k=TABLE_NEIGHBOURS)
         patches = sample[near]
         patches -= patches.mean(axis=1, keepdims=True)
@@ -345,7 +345,7 @@ def table_plane(points: np.ndarray) -> TablePlane:
         spacing = float(np.median(distance[:, -1]))
         tolerance = max(3.0 * scatter, TABLE_SPACING * spacing)
         best, fitted = TABLE_REACH, []
-        for probe in _spread(TABLE_CANDIDATES, len(probes)):
+        for probe in spread_indices(TABLE_CANDIDATES, len(probes)):
             if any(abs((probes[probe] - on_it) @ facing) < width
                    and abs(frames[probe, :, 0] @ facing) > TABLE_SAME_PLANE
                    for facing, on_it, width in fitted):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from stablegrasp.loader import spread_indices
 from stablegrasp.surface import snap_pair
 from stablegrasp.sim.robot import MAX_WIDTH
 
@@ -103,7 +104,7 @@ def validity_candidates(S: np.ndarray, points: np.ndarray, count: int, tries: in
     if n == 0:
         return []
     order = np.argsort(S[i, j], kind="stable")
-    ranks = np.unique(np.round(np.linspace(0, n - 1, min(count, n))).astype(int))
+    ranks = spread_indices(count, n)
     bounds = np.concatenate([[-1], (ranks[:-1] + ranks[1:]) // 2, [n - 1]])
     out = []
     for k, r in enumerate(ranks):
