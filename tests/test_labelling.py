@@ -195,7 +195,7 @@ def test_cli_label_says_a_table_beside_the_object_is_taken_as_the_objects(tmp_pa
 
 def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
     """With --crop-table the table goes: the mass is the box's (5 x 4 x 7 cm of 700 kg/m^3,
-    less the few millimetres by the table), nothing is left to warn of, and stderr and the JSON
+    less what its 147 points' hull misses), nothing is left to warn of, and stderr and the JSON
     say what went; on a cloud with no table, nothing goes and stderr says so."""
     points, on_table = on_a_table(0.3)
     cloud = tmp_path / "on_table.npy"
@@ -206,7 +206,7 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
     crop = answer["table_crop"]
     assert on_table <= crop["points"] < on_table + 60 and answer["points"] == 3000 - crop["points"]
     assert crop["normal"][2] > 0.999 and answer["warnings"] == []
-    assert 0.85 * 0.098 < answer["mass"] < 0.098
+    assert 0.93 * 0.098 < answer["mass"] < 0.098  # a band of the tolerance's 4.2 mm: 0.090 kg
     assert captured.err.endswith(f"stablegrasp: {cloud}: {crop['message']}\n")
     assert crop["message"].startswith(f"cropped at its table or floor: {crop['points']} of its "
                                       "3000 points left out, those within ")
@@ -215,7 +215,7 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
     assert cli.main(["label", str(box), "--top", "1", "--json", "--crop-table"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["table_crop"] == {
-        "points": 0, "normal": None, "offset": None, "tolerance": None,
+        "points": 0, "normal": None, "offset": None, "tolerance": None, "band": None,
         "message": "--crop-table found no table or floor to crop; the cloud is taken whole"}
     assert captured.err.endswith(f"stablegrasp: {box}: --crop-table found no table or floor to "
                                  "crop; the cloud is taken whole\n")

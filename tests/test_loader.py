@@ -542,9 +542,9 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
         kept = table.kept(cloud.points)
         assert not kept[:on_table].any()
         height = points[on_table:, 2]  # the box's, above the table
-        assert kept[on_table:][height > 4.0 * table.tolerance].all()  # its foot may lose a rim
-        assert kept[on_table:][height > 2.0 * table.tolerance].mean() > 0.97
-        assert not kept[on_table:][height < 0.5 * table.tolerance].any()
+        assert kept[on_table:][height > 4.0 * table.band].all()  # its foot may lose a rim
+        assert kept[on_table:][height > 2.0 * table.band].mean() > 0.97
+        assert not kept[on_table:][height < 0.5 * table.band].any()
         assert np.array_equal(cropped.points, cloud.points[kept])
         np.testing.assert_allclose(cropped.normals, cloud.normals[kept], rtol=0, atol=1e-15)
     sphere = loader.load_cloud_array(POINTS)
@@ -557,22 +557,22 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
 
 @pytest.mark.parametrize("noise, heavy", [(1e-3, False), (2e-3, False), (3e-4, True)])
 def test_a_crop_leaves_none_of_a_noisy_tables_points_apart_from_the_object(noise, heavy):
-    """The tail of the table's noise passes its tolerance (at 20 000 points with 1 mm of noise,
-    30 to 40 of its points, out to its edge, made a hull of kilograms), and a heavy tail
-    (Student's t of 3 degrees) twice the tolerance too: none is kept but at the box's foot, and
-    the box above twice the tolerance is kept whole."""
+    """The tail of the table's noise passes the crop's band (with the plane's tolerance for a
+    band, at 20 000 points with 1 mm of noise, 30 to 40 of its points, out to its edge, made a
+    hull of kilograms), and a heavy tail (Student's t of 3 degrees) twice the band too: none is
+    kept but at the box's foot, and the box above twice the band is kept whole."""
     points, on_table = on_a_table(0.3, count=20_000, noise=0.0 if heavy else noise)
     if heavy:
         points += np.random.default_rng(3).standard_t(3, points.shape) * noise
     table = loader.table_plane(points)
     kept = table.kept(points)
     height = points @ table.normal - table.offset
-    assert np.count_nonzero(height[:on_table] > table.tolerance) > 10  # the tail the crop must take
-    assert not heavy or np.count_nonzero(height[:on_table] > 2 * table.tolerance) > 3
+    assert np.count_nonzero(height[:on_table] > table.band) > 10  # the tail the crop must take
+    assert not heavy or np.count_nonzero(height[:on_table] > 2 * table.band) > 3
     foot = np.abs(points[:, :2]).max(axis=1)  # 0.025 and 0.02 m: the box's half sides
     strays = kept[:on_table] & (foot[:on_table] > 0.025 + 2 * table.spacing)
     assert not strays.any() and np.count_nonzero(kept[:on_table]) <= 3
-    box = height[on_table:] > 2.0 * table.tolerance
+    box = height[on_table:] > 2.0 * table.band
     assert np.count_nonzero(kept[on_table:][box]) >= 0.97 * np.count_nonzero(box)
     cropped, _ = loader.cropped_at_table(loader.load_cloud_array(points))
     assert np.all(np.ptp(cropped.points, axis=0) <= np.ptp(points[on_table:], axis=0))  # the box's
@@ -642,3 +642,34 @@ def test_normals_not_kept_are_not_checked_but_their_fields_are(tmp_path):
     assert o3d.io.write_point_cloud(str(binary), pc)
     _rejects(binary, "point inwards")
     assert loader.load_cloud(binary, keep_normals=False).normals is None
+
+
+@pytest.mark.parametrize("noise", [0.0, 3e-4, 1e-3])
+def test_the_crops_band_follows_the_tables_noise_not_the_points_spacing(noise):
+    """At 2 000 points on a 30 cm table the points lie about 2 cm apart, and a band of the
+    plane's tolerance (5 mm) took 8 % of the box with it; the crop's band is three standard
+    deviations of the table's noise (a floor of the spacing's 2 % where there is none), so the
+    box keeps its foot and the table still goes."""
+    points, on_table = on_a_table(0.3, count=2000, noise=noise)
+    table = loader.table_plane(points)
+    assert table.tolerance > 4e-3 and table.spacing > 0.015
+    if noise:
+        assert 2.7 * noise < table.band < 3.3 * noise
+    else:
+        assert table.band == pytest.approx(loader.TABLE_CROP_FLOOR * table.spacing)
+    kept = table.kept(points)
+    assert not kept[:on_table].any() and kept[on_table:].mean() >= 0.96
+
+
+def test_the_crops_band_reaches_as_far_as_a_heavy_tail_below_the_table():
+    """Under noise with a heavy tail (Student's t of 3 degrees), three robust standard deviations
+    fall short of the tail; the band is the depth the table's points reach below the plane (the
+    99th percentile of those within its tolerance), where no object's point lies."""
+    points, on_table = on_a_table(0.3, count=20_000, noise=0.0)
+    points += np.random.default_rng(3).standard_t(3, points.shape) * 3e-4
+    table = loader.table_plane(points)
+    height = points[:on_table] @ table.normal - table.offset
+    sigma = 1.4826 * np.median(np.abs(height - np.median(height)))
+    held_below = -height[(height < 0.0) & (height > -table.tolerance)]
+    assert table.band > 1.2 * 3.0 * sigma
+    assert table.band == pytest.approx(np.percentile(held_below, 99.0), rel=0.05)

@@ -130,8 +130,8 @@ CROP_HELP = ("Leave out a table or floor the scan took in (the plane the table w
 def _crop(data, crop_table: bool):
     """``(cloud, crop)``: ``data`` (a ``loader.Cloud``) as the command takes it, cropped at its
     table with ``--crop-table`` (``loader.cropped_at_table``), and what the JSON says of that
-    (``table_crop``): None without the option; the count of points left out and the plane, or
-    0 and nulls where no table was found."""
+    (``table_crop``): None without the option; the count of points left out, the plane and the
+    crop's band (``TablePlane.band``), or 0 and nulls where no table was found."""
     if not crop_table:
         return data, None
     from stablegrasp.loader import cropped_at_table, plane_words
@@ -139,15 +139,14 @@ def _crop(data, crop_table: bool):
     cropped, table = cropped_at_table(data)
     if not len(table.rows):
         return cropped, {"points": 0, "normal": None, "offset": None, "tolerance": None,
-                         "message": "--crop-table found no table or floor to crop; the cloud "
+                         "band": None, "message": "--crop-table found no table or floor to crop; the cloud "
                                     "is taken whole"}
     gone = len(data) - len(cropped)
     return cropped, {
-        "points": gone, **_plane(table),
+        "points": gone, **_plane(table), "band": table.band,
         "message": f"cropped at its table or floor: {gone} of its {len(data)} points left out, "
-                   f"those within {table.tolerance * 1000:.1f} mm of {plane_words(table)}, or "
-                   f"beyond it, and those within {2 * table.tolerance * 1000:.1f} mm of it that "
-                   "are apart from the object"}
+                   f"those within {table.band * 1000:.1f} mm of {plane_words(table)}, or "
+                   "beyond it, and those off it that are apart from the object"}
 
 
 def _say(cloud: Path, warnings: list[dict], crop: dict | None = None) -> None:

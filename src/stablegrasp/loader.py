@@ -86,6 +86,16 @@ TABLE_SAME_PLANE = float(np.cos(np.radians(30.0)))
 #: most of the points off it, and refuses to guess where the other side holds more than
 #: ``TABLE_FAR_SHARE`` of them (a pedestal or a table's leg seen below it, as many as the object).
 TABLE_FAR_SHARE = 0.1
+#: The crop's band (:meth:`TablePlane.kept`) is what the table's own points' scatter about the
+#: plane reaches: ``TABLE_CROP_SIGMAS`` times their median absolute deviation from their median
+#: height (as a Gaussian's standard deviation), or the ``TABLE_CROP_TAIL``-th percentile of the
+#: distances of those on the side away from the object (where the object has no points; a heavy
+#: tail's reach), whichever is larger; at least ``TABLE_CROP_FLOOR`` of the points' spacing and
+#: at most the plane's tolerance, which follows the spacing as well as the noise (5 mm at 2 000
+#: points on a 30 cm table, 13 mm at 300) and as the band had taken 7 to 30 % of a low object.
+TABLE_CROP_SIGMAS = 3.0
+TABLE_CROP_TAIL = 99.0
+TABLE_CROP_FLOOR = 0.02
 
 
 @dataclass(frozen=True)
@@ -231,7 +241,8 @@ class TablePlane:
     plane) and ``tolerance`` (m: its points lie within this of it); ``off`` and ``far``, how many
     distinct points lie off it, and of those on its other side; ``spacing`` (m), the points'
     usual distance to their ``TABLE_NEIGHBOURS - 1``-th nearest (of a sample of
-    ``TABLE_SAMPLE`` points, where the cloud has more: then a little longer)."""
+    ``TABLE_SAMPLE`` points, where the cloud has more: then a little longer); ``band`` (m), how
+    far the table's own points scatter about the plane, the crop's (``TABLE_CROP_*``)."""
 
     rows: np.ndarray
     distinct: int
@@ -242,34 +253,35 @@ class TablePlane:
     off: int = 0
     far: int = 0
     spacing: float = 0.0
+    band: float = 0.0
 
     def kept(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps
         (all, where there is no plane): on the object's side, those off it (more than twice
-        ``tolerance`` from it) most of whose ``TABLE_NEIGHBOURS - 1`` nearest points are off it
-        too, and of those in the band between, the ones within ``spacing`` of such a point (the
-        object's foot). Not the table's noise, whose tail passes the tolerance (at 20 000 points
-        with 1 mm of Gaussian noise, 20 to 40 of a table's points do, out to its edge) and, where
-        the noise's tail is heavy, twice the tolerance too, a speck at a time among the table's
-        own points. The table goes, and with it any of the object that lies within
-        ``tolerance`` of the table, or within the band and apart from the rest of it."""
+        ``band`` from it) most of whose ``TABLE_NEIGHBOURS - 1`` nearest points lie beyond
+        the band too, and of the other points beyond the band, the ones within ``spacing`` of
+        such a point (the object's foot). Not the table's noise, whose tail passes the band (at
+        20 000 points with 1 mm of Gaussian noise, 0.3 % of a table's points lie beyond three
+        standard deviations, out to its edge) and, where the noise's tail is heavy, twice the
+        band too, a speck at a time among the table's own points. The table goes, and with it
+        any of the object that lies within the band of the table, or beyond it but apart from
+        the rest of it."""
         from scipy.spatial import cKDTree
 
         points = np.asarray(points, dtype=np.float64)
         if not len(self.rows):
             return np.ones(len(points), dtype=bool)
         height = points @ self.normal - self.offset
-        off = np.flatnonzero(height > 2.0 * self.tolerance)
+        off = np.flatnonzero(height > 2.0 * self.band)
         keep = np.zeros(len(points), dtype=bool)
         if not len(off):
             return keep
-        tree = cKDTree(points)
-        near = tree.query(points[off], k=min(TABLE_NEIGHBOURS, len(points)))[1][:, 1:]
-        keep[off] = 2 * np.count_nonzero(height[near] > self.tolerance, axis=1) > near.shape[1]
-        band = np.flatnonzero((height > self.tolerance) & (height <= 2.0 * self.tolerance))
-        if len(band) and keep.any():
-            reach = cKDTree(points[keep]).query(points[band], distance_upper_bound=self.spacing)[0]
-            keep[band[reach <= self.spacing]] = True
+        near = cKDTree(points).query(points[off], k=min(TABLE_NEIGHBOURS, len(points)))[1][:, 1:]
+        keep[off] = 2 * np.count_nonzero(height[near] > self.band, axis=1) > near.shape[1]
+        foot = np.flatnonzero((height > self.band) & ~keep)
+        if len(foot) and keep.any():
+            reach = cKDTree(points[keep]).query(points[foot], distance_upper_bound=self.spacing)[0]
+            keep[foot[reach <= self.spacing]] = True
         return keep
 
 
@@ -371,7 +383,19 @@ def table_plane(points: np.ndarray) -> TablePlane:
         normal, offset, height = -normal, -offset, -height
     held = np.abs(height) < tolerance
     return TablePlane(rows[held], len(distinct), best, normal + 0.0, offset + 0.0, tolerance,
-                      above + below, min(above, below), spacing)
+                      above + below, min(above, below), spacing,
+                      _crop_band(height[held], tolerance, spacing))
+
+
+def _crop_band(height: np.ndarray, tolerance: float, spacing: float) -> float:
+    """How far (m) a table's points scatter about their plane, from their heights ``(k,)`` above
+    it (the object's side positive): the larger of ``TABLE_CROP_SIGMAS`` robust standard
+    deviations and the ``TABLE_CROP_TAIL``-th percentile of the depths below it, within
+    ``TABLE_CROP_FLOOR`` times ``spacing`` and ``tolerance`` (m)."""
+    sigma = 1.4826 * float(np.median(np.abs(height - np.median(height))))
+    below = -height[height < 0.0]
+    tail = float(np.percentile(below, TABLE_CROP_TAIL)) if len(below) else 0.0
+    return min(tolerance, max(TABLE_CROP_SIGMAS * sigma, tail, TABLE_CROP_FLOOR * spacing))
 
 
 def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane]:
