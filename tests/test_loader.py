@@ -548,6 +548,7 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
         assert np.array_equal(cropped.points, cloud.points[kept])
         np.testing.assert_allclose(cropped.normals, cloud.normals[kept], rtol=0, atol=1e-15)
     sphere = loader.load_cloud_array(POINTS)
+    assert table.kept(points[-1:]).tolist() == [False]  # one point off the table is no object
     same, none = loader.cropped_at_table(sphere)  # no table: nothing to crop
     assert same is sphere and len(none.rows) == 0 and none.kept(POINTS).all()
     with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table or floor \(28\d\d points "

@@ -250,10 +250,10 @@ class TablePlane:
     normal: np.ndarray
     offset: float
     tolerance: float
-    off: int = 0
-    far: int = 0
-    spacing: float = 0.0
-    band: float = 0.0
+    off: int
+    far: int
+    spacing: float
+    band: float
 
     def kept(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps
@@ -276,7 +276,8 @@ class TablePlane:
         keep = np.zeros(len(points), dtype=bool)
         if not len(off):
             return keep
-        near = cKDTree(points).query(points[off], k=min(TABLE_NEIGHBOURS, len(points)))[1][:, 1:]
+        near = cKDTree(points).query(points[off], k=min(TABLE_NEIGHBOURS, len(points)))[1]
+        near = near.reshape(len(off), -1)[:, 1:]  # (a query of one neighbour answers 1-D)
         keep[off] = 2 * np.count_nonzero(height[near] > self.band, axis=1) > near.shape[1]
         foot = np.flatnonzero((height > self.band) & ~keep)
         if len(foot) and keep.any():
@@ -375,7 +376,8 @@ def table_plane(points: np.ndarray) -> TablePlane:
             if reach >= best:
                 best, found = reach, (normal, float(origin @ normal), within)
     if found is None:
-        return TablePlane(np.zeros(0, dtype=np.int64), len(distinct), 0.0, np.zeros(3), 0.0, 0.0)
+        return TablePlane(np.zeros(0, dtype=np.int64), len(distinct), 0.0, np.zeros(3), 0.0, 0.0,
+                          0, 0, 0.0, 0.0)
     normal, offset, tolerance = found
     height = distinct @ normal - offset
     above, below = (np.count_nonzero(side * height > 2.0 * tolerance) for side in (1.0, -1.0))
