@@ -537,8 +537,8 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
         normals = turned - turned.mean(axis=0)  # outwards, only to be carried along
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         cloud = loader.load_cloud_array(np.hstack([turned, normals]))
-        cropped, table = loader.cropped_at_table(cloud)
-        assert table.normal == pytest.approx([0.0, 0.0, flip], abs=1e-3)
+        cropped, table, beside = loader.cropped_at_table(cloud)
+        assert table.normal == pytest.approx([0.0, 0.0, flip], abs=1e-3) and beside == 0
         kept = table.kept(cloud.points)
         assert not kept[:on_table].any()
         height = points[on_table:, 2]  # the box's, above the table
@@ -549,10 +549,10 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
         np.testing.assert_allclose(cropped.normals, cloud.normals[kept], rtol=0, atol=1e-15)
     sphere = loader.load_cloud_array(POINTS)
     assert table.kept(points[-1:]).tolist() == [False]  # one point off the table is no object
-    same, none = loader.cropped_at_table(sphere)  # no table: nothing to crop
+    same, none, _ = loader.cropped_at_table(sphere)  # no table: nothing to crop
     assert same is sphere and len(none.rows) == 0 and none.kept(POINTS).all()
     with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table or floor \(28\d\d points "
-                                         r"gone\): only \d\d points; at least 50 are needed$"):
+                                         r"gone\): only \d\d? points; at least 50 are needed$"):
         loader.cropped_at_table(loader.load_cloud_array(points[:on_table + 30], "cloud.npy"))
 
 
@@ -575,7 +575,7 @@ def test_a_crop_leaves_none_of_a_noisy_tables_points_apart_from_the_object(noise
     assert not strays.any() and np.count_nonzero(kept[:on_table]) <= 3
     box = height[on_table:] > 2.0 * table.band
     assert np.count_nonzero(kept[on_table:][box]) >= 0.97 * np.count_nonzero(box)
-    cropped, _ = loader.cropped_at_table(loader.load_cloud_array(points))
+    cropped, _, _ = loader.cropped_at_table(loader.load_cloud_array(points))
     assert np.all(np.ptp(cropped.points, axis=0) <= np.ptp(points[on_table:], axis=0))  # the box's
 
 
@@ -597,7 +597,7 @@ def test_a_crop_with_as_much_beyond_the_plane_as_before_it_is_refused():
                                          r"keeping the object's side$"):
         loader.cropped_at_table(loader.load_cloud_array(scene, "scene.npy"))
     few = np.vstack([points, pedestal[:10]])  # a few points below: a stray return, cropped
-    cropped, table = loader.cropped_at_table(loader.load_cloud_array(few))
+    cropped, table, _ = loader.cropped_at_table(loader.load_cloud_array(few))
     assert table.normal[2] > 0.999 and cropped.points[:, 2].min() > 0.0
 
 
@@ -674,3 +674,23 @@ def test_the_crops_band_reaches_as_far_as_a_heavy_tail_below_the_table():
     held_below = -height[(height < 0.0) & (height > -table.tolerance)]
     assert table.band > 1.2 * 3.0 * sigma
     assert table.band == pytest.approx(np.percentile(held_below, 99.0), rel=0.05)
+
+
+@pytest.mark.parametrize("count, radius, centre", [(2000, 0.05, 0.15), (2000, 0.04, 0.2),
+                                                   (3000, 0.08, 0.18)])
+def test_a_mat_on_the_table_beside_the_object_is_left_out(count, radius, centre):
+    """A mat 3 mm thick on the table beside the box stands more than twice the band above it,
+    as the box does: it is left out as lying beside the object (lower than half the box), and
+    the box is kept much as it is without the mat (before, the mat was kept with it)."""
+    points, on_table = on_a_table(0.3, count=count)
+    alone = loader.table_plane(points).kept(points)
+    mat = np.hypot(points[:on_table, 0] - centre, points[:on_table, 1]) < radius
+    points[:on_table][mat, 2] += 3e-3
+    table = loader.table_plane(points)
+    assert 2.0 * table.band < 3e-3 < table.tolerance
+    kept, beside = table.split(points)
+    assert not kept[:on_table].any() and np.count_nonzero(beside) >= 0.9 * np.count_nonzero(mat)
+    assert not beside[on_table:].any()
+    assert np.count_nonzero(kept[on_table:] != alone[on_table:]) <= 3  # the band moves a little
+    cropped, _, left = loader.cropped_at_table(loader.load_cloud_array(points))
+    assert left == np.count_nonzero(beside) and len(cropped) == np.count_nonzero(kept)
