@@ -694,3 +694,17 @@ def test_a_mat_on_the_table_beside_the_object_is_left_out(count, radius, centre)
     assert np.count_nonzero(kept[on_table:] != alone[on_table:]) <= 3  # the band moves a little
     cropped, _, left = loader.cropped_at_table(loader.load_cloud_array(points))
     assert left == np.count_nonzero(beside) and len(cropped) == np.count_nonzero(kept)
+
+
+def test_the_objects_foot_seen_apart_from_the_rest_is_kept():
+    """A box whose sides are unseen between 1.5 and 5 cm up (a view from above, an occlusion):
+    its foot is a group apart and lower than half of it, but it stands under the box, not
+    beside it, and is kept."""
+    points, on_table = on_a_table(0.3, count=20_000)
+    height = points[:, 2]
+    seen = (np.arange(len(points)) < on_table) | (height < 0.015) | (height > 0.05)
+    points = points[seen]
+    table = loader.table_plane(points)
+    kept, beside = table.split(points)
+    foot = (np.arange(len(points)) >= on_table) & (points[:, 2] < 0.015) & (points[:, 2] > 0.004)
+    assert np.count_nonzero(foot) >= 10 and not beside.any() and kept[foot].all()

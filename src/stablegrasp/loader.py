@@ -99,9 +99,9 @@ TABLE_CROP_FLOOR = 0.02
 #: Of the points a crop keeps, joined into groups where they lie within the points' spacing, a
 #: group that reaches less than ``TABLE_TALL_SHARE`` as far from the plane as the furthest does
 #: lies on the table beside the object (a mat, a sheet of card, a smaller second object) and is
-#: left out where it holds ``TABLE_FEWEST_OFF`` points or more, or lies ``TABLE_BESIDE`` times
-#: the spacing or further from the taller groups (smaller and nearer, it may be the object's
-#: foot, seen apart from the rest).
+#: left out where, along the table, it stands more than ``TABLE_BESIDE`` times the spacing from
+#: the taller groups, or more than the spacing and holds ``TABLE_FEWEST_OFF`` points or more
+#: (nearer, or under them, it may be the object's foot or a wall seen in pieces).
 TABLE_TALL_SHARE = 0.5
 TABLE_BESIDE = 3.0
 
@@ -283,9 +283,10 @@ class TablePlane:
 
         Beside, and so not kept: of those, joined into groups where they lie within ``spacing``
         of each other, the groups that reach less than ``TABLE_TALL_SHARE`` as far from the
-        plane as the furthest group does, of at least ``TABLE_FEWEST_OFF`` points or at least
-        ``TABLE_BESIDE`` times ``spacing`` from the taller ones: what lies on the table beside
-        the object, lower than it (a mat, a sheet of card, a second, smaller object)."""
+        plane as the furthest group does and stand apart from the taller ones along the plane:
+        further than ``TABLE_BESIDE`` times ``spacing``, or than ``spacing`` where they hold at
+        least ``TABLE_FEWEST_OFF`` points. What lies on the table beside the object, lower than
+        it (a mat, a sheet of card, a second, smaller object)."""
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
@@ -314,13 +315,14 @@ class TablePlane:
         top = np.full(group.max() + 1, -np.inf)
         np.maximum.at(top, group, height[rows])
         tall = (top >= TABLE_TALL_SHARE * top.max())[group]
-        reach = TABLE_BESIDE * self.spacing
-        near_tall = cKDTree(points[rows[tall]]).query(points[rows[~tall]],
-                                                      distance_upper_bound=reach)[0] <= reach
-        apart = np.ones(len(top), dtype=bool)
-        np.logical_and.at(apart, group[~tall], ~near_tall)
+        flat = points[rows] - np.outer(height[rows], self.normal)  # where they stand on it
+        gap = cKDTree(flat[tall]).query(flat[~tall], distance_upper_bound=TABLE_BESIDE *
+                                        self.spacing)[0]
+        nearest = np.full(len(top), np.inf)
+        np.minimum.at(nearest, group[~tall], gap)
         large = np.bincount(group) >= TABLE_FEWEST_OFF
-        beside[rows[~tall & (apart | large)[group]]] = True
+        apart = (nearest > TABLE_BESIDE * self.spacing) | (large & (nearest > self.spacing))
+        beside[rows[~tall & apart[group]]] = True
         return keep & ~beside, beside
 
 
