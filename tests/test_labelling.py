@@ -215,7 +215,7 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
     assert cli.main(["label", str(box), "--top", "1", "--json", "--crop-table"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["table_crop"] == {
-        "points": 0, "beside": 0, "normal": None, "offset": None, "tolerance": None, "band": None,
+        "points": 0, "apart": 0, "normal": None, "offset": None, "tolerance": None, "band": None,
         "message": "--crop-table found no table or floor to crop; the cloud is taken whole"}
     assert captured.err.endswith(f"stablegrasp: {box}: --crop-table found no table or floor to "
                                  "crop; the cloud is taken whole\n")
@@ -233,8 +233,9 @@ def test_cli_label_crop_table_labels_the_object_alone(tmp_path, capsys):
                                        "crop this one yourself)")
 
 
-def test_cli_label_crop_table_says_what_it_left_out_beside_the_object(tmp_path, capsys):
-    """A mat on the table beside the box is left out, and stderr and the JSON say how much."""
+def test_cli_label_crop_table_names_a_mat_apart_from_the_object(tmp_path, capsys):
+    """A mat on the table beside the box is kept with it (it stands above the crop's band), and
+    stderr and the JSON say how many of the points kept lie apart from the rest."""
     points, on_table = on_a_table(0.3, count=2000)
     mat = np.hypot(points[:on_table, 0] - 0.15, points[:on_table, 1]) < 0.05
     points[:on_table][mat, 2] += 3e-3
@@ -243,11 +244,11 @@ def test_cli_label_crop_table_says_what_it_left_out_beside_the_object(tmp_path, 
     assert cli.main(["label", str(cloud), "--top", "1", "--json", "--crop-table"]) == 0
     captured = capsys.readouterr()
     crop = json.loads(captured.out)["table_crop"]
-    assert 0.9 * np.count_nonzero(mat) <= crop["beside"] <= np.count_nonzero(mat)
-    assert crop["message"].endswith(f"; {crop['beside']} of them in what lies on the table beside "
-                                    "the object, lower than half its height (a mat, a second "
-                                    "object?)")
-    assert captured.err.endswith(f"stablegrasp: {cloud}: {crop['message']}\n")
+    assert 0.9 * np.count_nonzero(mat) <= crop["apart"] <= np.count_nonzero(mat)
+    assert crop["message"].endswith(f"; {crop['apart']} of the points kept lie apart from the "
+                                    "largest group of them along the table (a mat or a second "
+                                    "object on it, taken as the object's? crop it yourself)")
+    assert f"stablegrasp: {cloud}: {crop['message']}\n" in captured.err
 
 
 def test_cli_label_bad_file_is_one_line(tmp_path, capsys):

@@ -537,8 +537,8 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
         normals = turned - turned.mean(axis=0)  # outwards, only to be carried along
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         cloud = loader.load_cloud_array(np.hstack([turned, normals]))
-        cropped, table, beside = loader.cropped_at_table(cloud)
-        assert table.normal == pytest.approx([0.0, 0.0, flip], abs=1e-3) and beside == 0
+        cropped, table, apart = loader.cropped_at_table(cloud)
+        assert table.normal == pytest.approx([0.0, 0.0, flip], abs=1e-3) and apart == 0
         kept = table.kept(cloud.points)
         assert not kept[:on_table].any()
         height = points[on_table:, 2]  # the box's, above the table
@@ -678,33 +678,42 @@ def test_the_crops_band_reaches_as_far_as_a_heavy_tail_below_the_table():
 
 @pytest.mark.parametrize("count, radius, centre", [(2000, 0.05, 0.15), (2000, 0.04, 0.2),
                                                    (3000, 0.08, 0.18)])
-def test_a_mat_on_the_table_beside_the_object_is_left_out(count, radius, centre):
+def test_a_mat_on_the_table_apart_from_the_object_is_named(count, radius, centre):
     """A mat 3 mm thick on the table beside the box stands more than twice the band above it,
-    as the box does: it is left out as lying beside the object (lower than half the box), and
-    the box is kept much as it is without the mat (before, the mat was kept with it)."""
+    as the box does, and is kept; the points kept lie in two groups apart along the table, and
+    those outside the larger are named: the mat's, or the box's where the mat has more points."""
     points, on_table = on_a_table(0.3, count=count)
-    alone = loader.table_plane(points).kept(points)
     mat = np.hypot(points[:on_table, 0] - centre, points[:on_table, 1]) < radius
     points[:on_table][mat, 2] += 3e-3
     table = loader.table_plane(points)
     assert 2.0 * table.band < 3e-3 < table.tolerance
-    kept, beside = table.split(points)
-    assert not kept[:on_table].any() and np.count_nonzero(beside) >= 0.9 * np.count_nonzero(mat)
-    assert not beside[on_table:].any()
-    assert np.count_nonzero(kept[on_table:] != alone[on_table:]) <= 3  # the band moves a little
-    cropped, _, left = loader.cropped_at_table(loader.load_cloud_array(points))
-    assert left == np.count_nonzero(beside) and len(cropped) == np.count_nonzero(kept)
+    kept = table.kept(points)
+    apart = table.apart(points, kept)
+    box = kept[on_table:].mean()
+    assert box > 0.95 and not (apart & ~kept).any()
+    if np.count_nonzero(mat) < np.count_nonzero(kept[on_table:]):
+        assert np.count_nonzero(apart[:on_table]) >= 0.9 * np.count_nonzero(mat)
+        assert not apart[on_table:].any()
+    else:
+        assert np.array_equal(apart[on_table:], kept[on_table:]) and not apart[:on_table].any()
+    cropped, _, named = loader.cropped_at_table(loader.load_cloud_array(points))
+    assert named == np.count_nonzero(apart) and len(cropped) == np.count_nonzero(kept)
 
 
-def test_the_objects_foot_seen_apart_from_the_rest_is_kept():
+def test_nothing_is_named_apart_for_the_objects_foot_seen_apart_or_a_stray_above_it():
     """A box whose sides are unseen between 1.5 and 5 cm up (a view from above, an occlusion):
-    its foot is a group apart and lower than half of it, but it stands under the box, not
-    beside it, and is kept."""
+    its foot is a group apart, under the box along the table, kept and not named; a point 17 cm
+    above the box (a stray return) is kept with it (the strays' warning's part), and the box is
+    neither cropped away nor named apart."""
     points, on_table = on_a_table(0.3, count=20_000)
     height = points[:, 2]
     seen = (np.arange(len(points)) < on_table) | (height < 0.015) | (height > 0.05)
     points = points[seen]
     table = loader.table_plane(points)
-    kept, beside = table.split(points)
+    kept = table.kept(points)
     foot = (np.arange(len(points)) >= on_table) & (points[:, 2] < 0.015) & (points[:, 2] > 0.004)
-    assert np.count_nonzero(foot) >= 10 and not beside.any() and kept[foot].all()
+    assert np.count_nonzero(foot) >= 10 and kept[foot].all()
+    assert not table.apart(points, kept).any()
+    stray = np.vstack([points, [[0.0, 0.0, 0.24]]])
+    kept = table.kept(stray)
+    assert kept[-1] and kept[on_table:-1].mean() > 0.95 and not table.apart(stray, kept).any()

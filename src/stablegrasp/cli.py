@@ -130,27 +130,28 @@ CROP_HELP = ("Leave out a table or floor the scan took in (the plane the table w
 def _crop(data, crop_table: bool):
     """``(cloud, crop)``: ``data`` (a ``loader.Cloud``) as the command takes it, cropped at its
     table with ``--crop-table`` (``loader.cropped_at_table``), and what the JSON says of that
-    (``table_crop``): None without the option; the count of points left out, of those the ones
-    left out as lying beside the object, the plane and the crop's band (``TablePlane.band``), or
-    0 and nulls where no table was found."""
+    (``table_crop``): None without the option; the count of points left out, the count of
+    those kept that lie apart from the largest group of them (``TablePlane.apart``), the plane
+    and the crop's band (``TablePlane.band``), or 0 and nulls where no table was found."""
     if not crop_table:
         return data, None
     from stablegrasp.loader import cropped_at_table, plane_words
 
-    cropped, table, beside = cropped_at_table(data)
+    cropped, table, apart = cropped_at_table(data)
     if not len(table.rows):
-        return cropped, {"points": 0, "beside": 0, "normal": None, "offset": None,
+        return cropped, {"points": 0, "apart": 0, "normal": None, "offset": None,
                          "tolerance": None, "band": None,
                          "message": "--crop-table found no table or floor to crop; the cloud "
                                     "is taken whole"}
     gone = len(data) - len(cropped)
-    lying = (f"; {beside} of them in what lies on the table beside the object, lower than half "
-             "its height (a mat, a second object?)" if beside else "")
+    pieces = (f"; {apart} of the points kept lie apart from the largest group of them along the "
+              "table (a mat or a second object on it, taken as the object's? crop it yourself)"
+              if apart else "")
     return cropped, {
-        "points": gone, "beside": beside, **_plane(table), "band": table.band,
+        "points": gone, "apart": apart, **_plane(table), "band": table.band,
         "message": f"cropped at its table or floor: {gone} of its {len(data)} points left out, "
                    f"those within {table.band * 1000:.1f} mm of {plane_words(table)}, or "
-                   f"beyond it, and those off it that are apart from the object{lying}"}
+                   f"beyond it, and those off it that are apart from the object{pieces}"}
 
 
 def _say(cloud: Path, warnings: list[dict], crop: dict | None = None) -> None:

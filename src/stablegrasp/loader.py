@@ -86,24 +86,22 @@ TABLE_SAME_PLANE = float(np.cos(np.radians(30.0)))
 #: most of the points off it, and refuses to guess where the other side holds more than
 #: ``TABLE_FAR_SHARE`` of them (a pedestal or a table's leg seen below it, as many as the object).
 TABLE_FAR_SHARE = 0.1
-#: The crop's band (:meth:`TablePlane.split`) is what the table's own points' scatter about the
+#: The crop's band (:meth:`TablePlane.kept`) is what the table's own points' scatter about the
 #: plane reaches: ``TABLE_CROP_SIGMAS`` times their median absolute deviation from their median
 #: height (as a Gaussian's standard deviation), or the ``TABLE_CROP_TAIL``-th percentile of the
-#: depths of those on the side away from the object (a heavy tail's reach; the object's side
-#: holds its foot), whichever is larger; at least ``TABLE_CROP_FLOOR`` of the points' spacing and
+#: distances of those on the side away from the object (where the object has no points; a heavy
+#: tail's reach), whichever is larger; at least ``TABLE_CROP_FLOOR`` of the points' spacing and
 #: at most the plane's tolerance, which follows the spacing as well as the noise (5 mm at 2 000
 #: points on a 30 cm table, 13 mm at 300) and as the band had taken 7 to 30 % of a low object.
 TABLE_CROP_SIGMAS = 3.0
 TABLE_CROP_TAIL = 99.0
 TABLE_CROP_FLOOR = 0.02
-#: Of the points a crop keeps, joined into groups where they lie within the points' spacing, a
-#: group that reaches less than ``TABLE_TALL_SHARE`` as far from the plane as the furthest does
-#: lies on the table beside the object (a mat, a sheet of card, a smaller second object) and is
-#: left out where, along the table, it stands more than ``TABLE_BESIDE`` times the spacing from
-#: the taller groups, or more than the spacing and holds ``TABLE_FEWEST_OFF`` points or more
-#: (nearer, or under them, it may be the object's foot or a wall seen in pieces).
-TABLE_TALL_SHARE = 0.5
-TABLE_BESIDE = 3.0
+#: The points a crop keeps, joined into groups where they lie within the points' spacing: those
+#: in groups of ``TABLE_FEWEST_OFF`` points or more that stand, along the table, more than the
+#: spacing from the largest group lie apart from it (:meth:`TablePlane.apart`): a mat or a
+#: second object on the table, kept as the object's, or the object in pieces. They are named,
+#: not cropped: a rule that cropped the lower groups took a stray point high above the object
+#: for the object, and the head of a tool whose neck lies within the band for a mat.
 
 
 @dataclass(frozen=True)
@@ -265,40 +263,25 @@ class TablePlane:
 
     def kept(self, points: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: the points of ``points`` ``(n, 3)`` that a crop at the plane keeps
-        (all, where there is no plane): the first of :meth:`split`."""
-        return self.split(points)[0]
-
-    def split(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Two ``(n,)`` bool masks of ``points`` ``(n, 3)``: what a crop at the plane keeps
-        (all, where there is no plane), and what it leaves out beside the object.
-
-        Kept: on the object's side, the points off the plane (more than twice ``band`` from it)
-        most of whose ``TABLE_NEIGHBOURS - 1`` nearest points lie beyond the band too, and of
-        the other points beyond the band, the ones within ``spacing`` of such a point (the
-        object's foot). Not the table's noise, whose tail passes the band (at 20 000 points with
-        1 mm of Gaussian noise, 0.3 % of a table's points lie beyond three standard deviations,
-        out to its edge) and, where the noise's tail is heavy, twice the band too, a speck at a
-        time among the table's own points. The table goes, and with it any of the object that
-        lies within the band of the table, or beyond it but apart from the rest of it.
-
-        Beside, and so not kept: of those, joined into groups where they lie within ``spacing``
-        of each other, the groups that reach less than ``TABLE_TALL_SHARE`` as far from the
-        plane as the furthest group does and stand apart from the taller ones along the plane:
-        further than ``TABLE_BESIDE`` times ``spacing``, or than ``spacing`` where they hold at
-        least ``TABLE_FEWEST_OFF`` points. What lies on the table beside the object, lower than
-        it (a mat, a sheet of card, a second, smaller object)."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
+        (all, where there is no plane): on the object's side, those off it (more than twice
+        ``band`` from it) most of whose ``TABLE_NEIGHBOURS - 1`` nearest points lie beyond
+        the band too, and of the other points beyond the band, the ones within ``spacing`` of
+        such a point (the object's foot). Not the table's noise, whose tail passes the band (at
+        20 000 points with 1 mm of Gaussian noise, 0.3 % of a table's points lie beyond three
+        standard deviations, out to its edge) and, where the noise's tail is heavy, twice the
+        band too, a speck at a time among the table's own points. The table goes, and with it
+        any of the object that lies within the band of the table, or beyond it but apart from
+        the rest of it."""
         from scipy.spatial import cKDTree
 
         points = np.asarray(points, dtype=np.float64)
-        keep, beside = np.zeros(len(points), dtype=bool), np.zeros(len(points), dtype=bool)
         if not len(self.rows):
-            return ~keep, beside
+            return np.ones(len(points), dtype=bool)
         height = points @ self.normal - self.offset
         off = np.flatnonzero(height > 2.0 * self.band)
+        keep = np.zeros(len(points), dtype=bool)
         if not len(off):
-            return keep, beside
+            return keep
         near = cKDTree(points).query(points[off], k=min(TABLE_NEIGHBOURS, len(points)))[1]
         near = near.reshape(len(off), -1)[:, 1:]  # (a query of one neighbour answers 1-D)
         keep[off] = 2 * np.count_nonzero(height[near] > self.band, axis=1) > near.shape[1]
@@ -306,24 +289,35 @@ class TablePlane:
         if len(foot) and keep.any():
             reach = cKDTree(points[keep]).query(points[foot], distance_upper_bound=self.spacing)[0]
             keep[foot[reach <= self.spacing]] = True
+        return keep
+
+
+    def apart(self, points: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: of the points of ``points`` ``(n, 3)`` that ``keep`` ``(n,)`` keeps
+        (:meth:`kept`), joined into groups where they lie within ``spacing`` of each other,
+        those in groups of at least ``TABLE_FEWEST_OFF`` points that stand, along the plane,
+        more than ``spacing`` from the largest group."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        points = np.asarray(points, dtype=np.float64)
+        apart = np.zeros(len(points), dtype=bool)
         rows = np.flatnonzero(keep)
-        if not len(rows):
-            return keep, beside
+        if not len(self.rows) or not len(rows):
+            return apart
         pairs = cKDTree(points[rows]).query_pairs(self.spacing, output_type="ndarray")
         group = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
                                                 shape=(len(rows),) * 2), directed=False)[1]
-        top = np.full(group.max() + 1, -np.inf)
-        np.maximum.at(top, group, height[rows])
-        tall = (top >= TABLE_TALL_SHARE * top.max())[group]
-        flat = points[rows] - np.outer(height[rows], self.normal)  # where they stand on it
-        gap = cKDTree(flat[tall]).query(flat[~tall], distance_upper_bound=TABLE_BESIDE *
-                                        self.spacing)[0]
-        nearest = np.full(len(top), np.inf)
-        np.minimum.at(nearest, group[~tall], gap)
-        large = np.bincount(group) >= TABLE_FEWEST_OFF
-        apart = (nearest > TABLE_BESIDE * self.spacing) | (large & (nearest > self.spacing))
-        beside[rows[~tall & apart[group]]] = True
-        return keep & ~beside, beside
+        sizes = np.bincount(group)
+        main = group == np.argmax(sizes)
+        flat = points[rows] - np.outer(points[rows] @ self.normal, self.normal)
+        gap = cKDTree(flat[main]).query(flat[~main], distance_upper_bound=self.spacing)[0]
+        nearest = np.full(len(sizes), np.inf)
+        np.minimum.at(nearest, group[~main], gap)
+        far = (sizes >= TABLE_FEWEST_OFF) & (nearest > self.spacing)
+        apart[rows[~main & far[group]]] = True
+        return apart
 
 
 def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray,
@@ -442,11 +436,12 @@ def _crop_band(height: np.ndarray, tolerance: float, spacing: float) -> float:
 
 def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane, int]:
     """``cloud`` without the table or floor that :func:`table_plane` finds in it and without
-    what lies beyond it or beside the object (:meth:`TablePlane.split`), its normals to match,
-    checked again as a cloud; the plane (no rows and the cloud as it was, where none is found);
-    and how many points were left out as lying beside the object. An InputError naming the
-    cloud's file where too little is left, or where the plane's other side holds more than
-    ``TABLE_FAR_SHARE`` of the points off it (which side is the object's is then a guess)."""
+    what lies beyond it (:meth:`TablePlane.kept`), its normals to match, checked again as a
+    cloud; the plane (no rows and the cloud as it was, where none is found); and how many of
+    the points kept lie apart from the largest group of them along the table
+    (:meth:`TablePlane.apart`). An InputError naming the cloud's file where too little is left,
+    or where the plane's other side holds more than ``TABLE_FAR_SHARE`` of the points off it
+    (which side is the object's is then a guess)."""
     table = table_plane(cloud.points)
     if not len(table.rows):
         return cloud, table, 0
@@ -456,7 +451,7 @@ def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane, int]:
                                        "so which side is the object's is not clear; crop it "
                                        f"yourself at {plane_words(table)} (n points to the side "
                                        "with more of them), keeping the object's side")
-    keep, beside = table.split(cloud.points)
+    keep = table.kept(cloud.points)
     normals = None if cloud.normals is None else cloud.normals[keep]
     try:
         cropped = _validated(cloud.points[keep], normals, cloud.source, units=False)
@@ -464,7 +459,7 @@ def cropped_at_table(cloud: Cloud) -> tuple[Cloud, TablePlane, int]:
         raise InputError(err.source, f"cropped at its table or floor "
                                      f"({len(cloud) - np.count_nonzero(keep)} points gone): "
                                      f"{err.problem}") from None
-    return cropped, table, int(np.count_nonzero(beside))
+    return cropped, table, int(np.count_nonzero(table.apart(cloud.points, keep)))
 
 
 def plane_words(table: TablePlane) -> str:
