@@ -1,11 +1,12 @@
 """Benchmark of the checks `label` and `predict` run on a user's cloud besides their answer.
 
-Times ``stablegrasp.loader.stray_points`` (points apart from the rest) and
-``stablegrasp.loader.table_plane`` (a table or floor the scan took in) on clouds of a 5 x 4 x 7
-cm box standing on a table out to 30 cm, with 0.5 mm of noise, from 2 000 to a million points,
-and prints each one's median wall time and its ratio to ``canonical_rows`` (the sort of the
-cloud that both commands make anyway), measured in the same run. It fails unless the table is
-named and no point is taken for a stray (there are none).
+Times ``stablegrasp.loader.stray_points`` (points apart from the rest),
+``stablegrasp.loader.table_plane`` (a table or floor the scan took in) and the crop at that
+plane (``TablePlane.split``, ``--crop-table``'s) on clouds of a 5 x 4 x 7 cm box standing on a
+table out to 30 cm, with 0.5 mm of noise, from 2 000 to a million points, and prints each one's
+median wall time and its ratio to ``canonical_rows`` (the sort of the cloud that both commands
+make anyway), measured in the same run, and how many of the table's points the crop keeps. It
+fails unless the table is named and no point is taken for a stray (there are none).
 
     .venv/bin/python benchmarks/bench_cloud_checks.py [--sizes 2000 100000 1000000]
 """
@@ -42,20 +43,22 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[2000, 100_000, 1_000_000])
     args = parser.parse_args()
     print(f"{'points':>9} {'sort ms':>9} {'strays ms':>10} {'x sort':>7} {'table ms':>9} "
-          f"{'x sort':>7}  table named")
+          f"{'x sort':>7} {'crop ms':>8} {'x sort':>7}  table named; of its points kept")
     for size in args.sizes:
-        points, _ = on_a_table(TABLE_RADIUS, size, noise=NOISE)
+        points, on_table = on_a_table(TABLE_RADIUS, size, noise=NOISE)
         repeats = 5 if size <= 100_000 else 1
         table_plane(points[:2000])  # imports and first calls out of the timing
         sort = median_seconds(lambda: canonical_rows(points), repeats)
         strays = median_seconds(lambda: stray_points(points), repeats)
         table = median_seconds(lambda: table_plane(points), repeats)
         found = table_plane(points)
-        named = f"{len(found.rows)} points, reach {found.reach:.1f}" if len(found.rows) else "no"
-        print(f"{size:>9} {sort * 1e3:>9.1f} {strays * 1e3:>10.1f} {strays / sort:>7.1f} "
-              f"{table * 1e3:>9.1f} {table / sort:>7.1f}  {named}")
         if not len(found.rows) or len(stray_points(points).rows):
             raise SystemExit(f"the table of the {size}-point cloud was not named, or strays were")
+        crop = median_seconds(lambda: found.split(points), repeats)
+        kept = int(found.kept(points)[:on_table].sum())
+        print(f"{size:>9} {sort * 1e3:>9.1f} {strays * 1e3:>10.1f} {strays / sort:>7.1f} "
+              f"{table * 1e3:>9.1f} {table / sort:>7.1f} {crop * 1e3:>8.1f} {crop / sort:>7.1f}  "
+              f"{len(found.rows)} points, reach {found.reach:.1f}; {kept}")
 
 
 if __name__ == "__main__":

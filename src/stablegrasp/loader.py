@@ -291,7 +291,6 @@ class TablePlane:
             keep[foot[reach <= self.spacing]] = True
         return keep
 
-
     def apart(self, points: np.ndarray, keep: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: of the points of ``points`` ``(n, 3)`` that ``keep`` ``(n,)`` keeps
         (:meth:`kept`), joined into groups where they lie within ``spacing`` of each other,
