@@ -2,11 +2,12 @@
 
 Times ``stablegrasp.loader.stray_points`` (points apart from the rest),
 ``stablegrasp.loader.table_plane`` (a table or floor the scan took in) and the crop at that
-plane (``TablePlane.split``, ``--crop-table``'s) on clouds of a 5 x 4 x 7 cm box standing on a
-table out to 30 cm, with 0.5 mm of noise, from 2 000 to a million points, and prints each one's
-median wall time and its ratio to ``canonical_rows`` (the sort of the cloud that both commands
-make anyway), measured in the same run, and how many of the table's points the crop keeps. It
-fails unless the table is named and no point is taken for a stray (there are none).
+plane (``TablePlane.kept`` and ``apart``, ``--crop-table``'s) on clouds of a 5 x 4 x 7 cm box
+standing on a table out to 30 cm, with 0.5 mm of noise, from 2 000 to a million points, and
+prints each one's median wall time and its ratio to ``canonical_rows`` (the sort of the cloud
+that both commands make anyway), measured in the same run, and how many of the table's points
+the crop keeps. It fails unless the table is named and no point is taken for a stray (there
+are none).
 
     .venv/bin/python benchmarks/bench_cloud_checks.py [--sizes 2000 100000 1000000]
 """
@@ -54,7 +55,7 @@ def main() -> None:
         found = table_plane(points)
         if not len(found.rows) or len(stray_points(points).rows):
             raise SystemExit(f"the table of the {size}-point cloud was not named, or strays were")
-        crop = median_seconds(lambda: found.split(points), repeats)
+        crop = median_seconds(lambda: found.apart(points, found.kept(points)), repeats)
         kept = int(found.kept(points)[:on_table].sum())
         print(f"{size:>9} {sort * 1e3:>9.1f} {strays * 1e3:>10.1f} {strays / sort:>7.1f} "
               f"{table * 1e3:>9.1f} {table / sort:>7.1f} {crop * 1e3:>8.1f} {crop / sort:>7.1f}  "
