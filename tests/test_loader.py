@@ -552,7 +552,7 @@ def test_a_crop_at_the_table_keeps_the_object_on_its_side():
     same, none, _ = loader.cropped_at_table(sphere)  # no table: nothing to crop
     assert same is sphere and len(none.rows) == 0 and none.kept(POINTS).all()
     with pytest.raises(InputError, match=r"^cloud.npy: cropped at its table or floor \(28\d\d points "
-                                         r"gone\): only \d\d? points; at least 50 are needed$"):
+                                         r"gone\): only \d\d points; at least 50 are needed$"):
         loader.cropped_at_table(loader.load_cloud_array(points[:on_table + 30], "cloud.npy"))
 
 
@@ -665,7 +665,8 @@ def test_the_crops_band_follows_the_tables_noise_not_the_points_spacing(noise):
 def test_the_crops_band_reaches_as_far_as_a_heavy_tail_below_the_table():
     """Under noise with a heavy tail (Student's t of 3 degrees), three robust standard deviations
     fall short of the tail; the band is the depth the table's points reach below the plane (the
-    99th percentile of those within its tolerance), where no object's point lies."""
+    99th percentile of those within its tolerance), a side that holds none of the object but
+    its foot."""
     points, on_table = on_a_table(0.3, count=20_000, noise=0.0)
     points += np.random.default_rng(3).standard_t(3, points.shape) * 3e-4
     table = loader.table_plane(points)
