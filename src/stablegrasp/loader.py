@@ -89,8 +89,8 @@ TABLE_FAR_SHARE = 0.1
 #: The crop's band (:meth:`TablePlane.kept`) is what the table's own points' scatter about the
 #: plane reaches: ``TABLE_CROP_SIGMAS`` times their median absolute deviation from their median
 #: height (as a Gaussian's standard deviation), or the ``TABLE_CROP_TAIL``-th percentile of the
-#: distances of those on the side away from the object (where the object has no points; a heavy
-#: tail's reach), whichever is larger; at least ``TABLE_CROP_FLOOR`` of the points' spacing and
+#: depths of those on the side away from the object (a heavy tail's reach; the object's side
+#: holds its foot), whichever is larger; at least ``TABLE_CROP_FLOOR`` of the points' spacing and
 #: at most the plane's tolerance, which follows the spacing as well as the noise (5 mm at 2 000
 #: points on a 30 cm table, 13 mm at 300) and as the band had taken 7 to 30 % of a low object.
 TABLE_CROP_SIGMAS = 3.0
