@@ -183,8 +183,6 @@ def _single_linkage(points: np.ndarray, link: float) -> np.ndarray:
     boxes' furthest corners are closer than ``link``, after a look at their points where only
     the boxes' nearest sides are, and not at all otherwise. (The side is at least
     ``_FINEST_CELL`` of the extent: below that, the points of one cell count as joined.)"""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     origin = points.min(axis=0)
@@ -215,8 +213,7 @@ def _single_linkage(points: np.ndarray, link: float) -> np.ndarray:
         near.append(np.stack([a, b])[:, close & (span < link)])
         far.append(np.stack([a, b])[:, close & (span >= link)])
     near, far = np.hstack(near), np.hstack(far)
-    root = connected_components(coo_matrix((np.ones(near.shape[1]), (near[0], near[1])),
-                                           shape=(len(cells),) * 2), directed=False)[1]
+    root = _components(near, len(cells))
     parent = np.arange(root.max() + 1)
 
     def find(node: int) -> int:
@@ -296,8 +293,6 @@ class TablePlane:
         (:meth:`kept`), joined into groups where they lie within ``spacing`` of each other,
         those in groups of at least ``TABLE_FEWEST_OFF`` points that stand, along the plane,
         more than ``spacing`` from the largest group."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
         points = np.asarray(points, dtype=np.float64)
@@ -306,17 +301,32 @@ class TablePlane:
         if not len(self.rows) or not len(rows):
             return apart
         pairs = cKDTree(points[rows]).query_pairs(self.spacing, output_type="ndarray")
-        group = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
-                                                shape=(len(rows),) * 2), directed=False)[1]
+        group = _components(pairs.T, len(rows))
         sizes = np.bincount(group)
         main = group == np.argmax(sizes)
-        flat = points[rows] - np.outer(points[rows] @ self.normal, self.normal)
+        flat = _along(points[rows], self.normal)
         gap = cKDTree(flat[main]).query(flat[~main], distance_upper_bound=self.spacing)[0]
         nearest = np.full(len(sizes), np.inf)
         np.minimum.at(nearest, group[~main], gap)
         far = (sizes >= TABLE_FEWEST_OFF) & (nearest > self.spacing)
         apart[rows[~main & far[group]]] = True
         return apart
+
+
+def _components(pairs: np.ndarray, count: int) -> np.ndarray:
+    """``(count,)`` int: the connected group of each of ``count`` nodes that ``pairs``
+    ``(2, k)`` (node indices) join."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    return connected_components(coo_matrix((np.ones(pairs.shape[1]), (pairs[0], pairs[1])),
+                                           shape=(count, count)), directed=False)[1]
+
+
+def _along(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """``(n, 3)``: ``points`` ``(n, 3)`` moved along the unit ``normal`` ``(3,)`` onto the plane
+    through the origin: where each stands along a plane of that normal."""
+    return points - np.outer(points @ normal, normal)
 
 
 def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np.ndarray,
@@ -326,7 +336,7 @@ def _plane_reach(points: np.ndarray, normal: np.ndarray, on: np.ndarray, off: np
     distances, within the plane, from the median of those off it, which no turn of the frame
     changes; the latter at least ``floor`` (m), so that points off it in one spot reach that
     far."""
-    flat = points - np.outer(points @ normal, normal)
+    flat = _along(points, normal)
     centre = np.median(flat[off], axis=0)
     reach = [float(np.percentile(np.linalg.norm(flat[mask] - centre, axis=1), TABLE_PERCENTILE))
              for mask in (on, off)]
