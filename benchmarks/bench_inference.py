@@ -20,6 +20,7 @@ import statistics
 import time
 from pathlib import Path
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 import torch
 

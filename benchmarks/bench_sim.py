@@ -16,6 +16,7 @@ import json
 import statistics
 import time
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 
 from stablegrasp.grasp import Grasp

@@ -34,6 +34,7 @@ import json
 import subprocess
 from pathlib import Path
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 
 from stablegrasp.errors import InputError, run_stage

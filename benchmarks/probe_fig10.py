@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 from joblib import delayed
 

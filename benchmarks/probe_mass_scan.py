@@ -26,6 +26,7 @@ import argparse
 import json
 from collections import defaultdict
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 from joblib import delayed
 

@@ -20,6 +20,7 @@ import copy
 import itertools
 import json
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 import trimesh
 

@@ -4,10 +4,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-# Imported before anything loads NumPy: it caps the CPU kernels in the environment that every
-# benchmark inherits, as in the stages (stablegrasp.kernels); the scripts import NumPy first.
-import stablegrasp  # noqa: F401
-
 BENCHMARKS = ("bench_generate.py", "bench_stability.py", "bench_inference.py", "bench_sim.py",
               "bench_cloud_checks.py", "probe_torsion.py", "probe_fig10.py", "repeat_pretrain.py")
 

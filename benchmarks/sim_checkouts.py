@@ -21,6 +21,7 @@ import statistics
 import time
 from typing import Any
 
+import stablegrasp  # noqa: F401  (before NumPy: the stages' CPU kernels, stablegrasp.kernels)
 import numpy as np
 
 from stablegrasp.grasp import approach_angles

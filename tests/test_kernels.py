@@ -3,12 +3,18 @@ first (as every stage and the command line import it), and keeps a value the cal
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import subprocess
 import sys
+from pathlib import Path
+
+import pytest
 
 from stablegrasp.kernels import AVX2_KERNELS
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 PROBE = """
 import json, os
@@ -45,3 +51,26 @@ def test_a_value_the_caller_set_is_kept():
     assert seen["env"]["ATEN_CPU_CAPABILITY"] == "default" and seen["torch"] == "DEFAULT"
     assert seen["env"]["OPENBLAS_CORETYPE"] == "Prescott"
     assert seen["env"]["NPY_DISABLE_CPU_FEATURES"] == AVX2_KERNELS["NPY_DISABLE_CPU_FEATURES"]
+
+
+NUMERIC = {"numpy", "torch", "scipy", "trimesh", "open3d", "pybullet", "joblib", "numba"}
+
+
+def first_imports(path: Path) -> list[str]:
+    """The top-level packages ``path`` imports at module level, in order."""
+    roots = []
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Import):
+            roots += [a.name.split(".")[0] for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            roots.append(node.module.split(".")[0])
+    return roots
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in BENCHMARKS.glob("*.py")))
+def test_every_benchmark_imports_the_package_before_numerics(script):
+    """A benchmark run by itself runs under the stages' kernels, as under `make bench`."""
+    roots = first_imports(BENCHMARKS / script)
+    numeric = [k for k, r in enumerate(roots) if r in NUMERIC]
+    assert not numeric or "stablegrasp" in roots[:numeric[0]], \
+        f"benchmarks/{script} imports {roots[numeric[0]]} before stablegrasp"
