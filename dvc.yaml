@@ -272,7 +272,15 @@ stages:
       - data/keypoints
     params:
       - base.seed
-      - label
+      - label.mu
+      - label.torsion_k
+      - label.torsion_alpha
+      - label.n_max
+      - label.f_ref
+      - label.torque_length
+      - label.gravity
+      - label.g
+      - label.n_directions
       - speed
     outs:
       - reports/metrics/speed.json:

@@ -76,3 +76,16 @@ def test_a_stage_depends_on_no_code_it_does_not_run(stage):
 def test_the_import_closure_finds_lazy_imports():
     """simulate imports the mechanics inside a function; the closure must see it."""
     assert "src/stablegrasp/mechanics/stability.py" in code_of(ROOT / "stages/simulate.py")
+
+
+#: ``label`` keys that say how the labels are computed, not what they are.
+LABEL_EXECUTION = ("n_jobs", "backend", "scheduler")
+
+
+@pytest.mark.parametrize("stage", sorted(set(STAGES) - {"label"}))
+def test_no_other_stage_reruns_for_how_the_labels_are_computed(stage):
+    """Moving `label` onto a dask cluster must not rerun e.g. `speed`'s literal method."""
+    params = [p for p in STAGES[stage].get("params", []) if isinstance(p, str)]
+    spurious = [p for p in params
+                if p == "label" or p in {f"label.{k}" for k in LABEL_EXECUTION}]
+    assert spurious == [], f"dvc.yaml: stage {stage} depends on {spurious}"
