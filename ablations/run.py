@@ -82,7 +82,7 @@ def command(name: str, queue: bool = True) -> list[str]:
     """The ``dvc exp run`` of ablation ``name`` on the reduced profile: queued, or run now in a
     temporary copy (``--temp``, leaving the workspace's params.yaml alone)."""
     overrides = {**PROFILE, **ABLATIONS[name]}
-    argv = ["dvc", "exp", "run", "-n", name, "--queue" if queue else "--temp"]
+    argv = ["dvc", "exp", "run", "--queue" if queue else "--temp", "-n", name]
     for key, value in overrides.items():
         argv += ["-S", f"{key}={_value(value)}"]
     return argv

@@ -79,7 +79,7 @@ def test_every_ablation_sets_existing_params_on_the_reduced_profile(ablations):
     params = load_params()
     for name, overrides in ablations.ABLATIONS.items():
         argv = ablations.command(name)
-        assert argv[:5] == ["dvc", "exp", "run", "-n", name] and "--queue" in argv
+        assert argv[:6] == ["dvc", "exp", "run", "--queue", "-n", name]
         sets = [argv[i + 1] for i, a in enumerate(argv) if a == "-S"]
         keys = [s.split("=", 1)[0] for s in sets]
         assert set(ablations.PROFILE) <= set(keys) and set(overrides) <= set(keys)
@@ -103,7 +103,7 @@ def test_dry_run_prints_the_queue_and_runs_nothing(ablations, monkeypatch, capsy
 def test_docs_list_each_ablation_command(ablations):
     docs = (REPO_ROOT / "README.md").read_text()
     for name in ablations.ABLATIONS:
-        line = shlex.join(ablations.command(name, queue=False)).replace(" --temp", "")
+        line = shlex.join(ablations.command(name, queue=False))
         assert line in docs, f"README.md lacks: {line}"
 
 
