@@ -117,8 +117,8 @@ def load_json(path: str | Path) -> Any:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(path, f"cannot read: {exc.strerror}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"not valid JSON ({exc})") from None
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, an integer of 4 300 digits
+        raise InputError(path, f"not valid JSON ({str(exc).split('; ')[0]})") from None
     except RecursionError:
         raise InputError(path, "not valid JSON here (nested too deeply)") from None
 
