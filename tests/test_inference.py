@@ -396,3 +396,22 @@ def test_cli_predict_reads_only_the_points_and_names_strays(saved_model, tmp_pat
                             "they are noise")
     code, out, err = _run(capsys, "predict", stray, "--model", tmp_path / "nothing.pt")
     assert code == 2 and err.count("\n") == 1 and "apart" not in err  # an error comes alone
+
+
+def test_weights_that_make_the_network_answer_nan_are_named(tmp_path, saved_model):
+    """Finite weights, but a negative BatchNorm variance: NaN on every cloud, in both orders."""
+    state = torch.load(saved_model, weights_only=True)
+    name = next(k for k in state if k.endswith("running_var"))
+    state[name] = -torch.ones_like(state[name])
+    torch.save(state, tmp_path / "l2g.pt")
+    metadata_path(tmp_path / "l2g.pt").write_text(metadata_path(saved_model).read_text())
+    predictor = Predictor.load(tmp_path / "l2g.pt", seed=1)
+    for refine in (True, False):
+        with pytest.raises(InputError, match=r"l2g.pt: the network's outputs are NaN or infinite"):
+            predictor.predict(box_cloud(), refine=refine)
+
+
+def test_a_model_path_through_a_loop_of_links_says_so(tmp_path):
+    (tmp_path / "loop.pt").symlink_to(tmp_path / "loop.pt")
+    with pytest.raises(InputError, match="loop.pt: cannot read: Too many levels of symbolic links"):
+        Predictor.load(tmp_path / "loop.pt")

@@ -294,6 +294,98 @@ def test_weights_refuse_pickles_and_mismatches(tmp_path):
         load_pretrained_encoder(L2G(**TINY), tmp_path / "deco.pt")
 
 
+def _model(tmp_path, state=None, points=300, config=TINY) -> tuple:
+    """``(l2g.pt, l2g.json)`` of ``state`` (default: a tiny network's) under ``tmp_path``."""
+    torch.save(L2G(**TINY).state_dict() if state is None else state, tmp_path / "l2g.pt")
+    (tmp_path / "l2g.json").write_text(json.dumps({"config": config, "points": points}))
+    return tmp_path / "l2g.pt", tmp_path / "l2g.json"
+
+
+@pytest.mark.parametrize("change, problem", [
+    (lambda s: {**s, 1: s["sampler.temperature"]}, "expected a mapping of names to tensors"),
+    (lambda s: {**s, "sampler.temperature": s["sampler.temperature"].to(torch.complex64)},
+     r"sampler.temperature is complex \(torch.complex64\)"),
+    (lambda s: {**s, "sampler.temperature": s["sampler.temperature"].to("meta")},
+     "sampler.temperature is a meta tensor"),
+    (lambda s: {**s, "regressor.cos.0.weight": s["regressor.cos.0.weight"].to_sparse()},
+     r"regressor.cos.0.weight is not dense \(torch.sparse_coo\)"),
+    (lambda s: {k: (v.to(torch.int32) if v.is_floating_point() else v) for k, v in s.items()},
+     "is torch.int32, the network's torch.float32"),
+    (lambda s: {k: (v.bool() if v.is_floating_point() else v) for k, v in s.items()},
+     "is torch.bool, the network's torch.float32"),
+    (lambda s: {k[len("encoder."):]: v for k, v in s.items()},
+     r"does not match the network of l2g.json: \d+ tensors missing \(first: encoder\.[^)]*\), "
+     r"\d+ tensors unexpected \(first: [^)]*\)$"),
+    (lambda s: {k: v for k, v in s.items() if k != "regressor.cos.0.weight"},
+     r": 1 tensor missing \(first: regressor.cos.0.weight\)$"),
+    (lambda s: {**s, "regressor.cos.0.weight": s["regressor.cos.0.weight"].T},
+     r"regressor.cos.0.weight has shape \(\d+, \d+\), the network's \(\d+, \d+\)"),
+])
+def test_a_weights_file_of_other_tensors_is_one_line_naming_it(tmp_path, change, problem):
+    weights, meta = _model(tmp_path, change(L2G(**TINY).state_dict()))
+    with pytest.raises(InputError, match=problem) as err:
+        load_l2g(weights, meta)
+    assert str(err.value).startswith(str(weights)) and "\n" not in str(err.value)
+
+
+def test_the_pretrained_encoder_given_as_the_model_is_named(tmp_path):
+    net = L2G(**TINY)
+    weights, meta = _model(tmp_path, {k: v for k, v in net.encoder.state_dict().items()
+                                      if not k.startswith("fuse_")})
+    with pytest.raises(InputError, match=r"deco_pretrained.pt\?\)$"):
+        load_l2g(weights, meta)
+
+
+def test_float_weights_of_another_precision_load_by_cast(tmp_path):
+    net = L2G(**TINY).eval()
+    weights, meta = _model(tmp_path, {k: (v.double() if v.is_floating_point() else v)
+                                      for k, v in net.state_dict().items()})
+    loaded, _ = load_l2g(weights, meta)
+    assert all(v.dtype == net.state_dict()[k].dtype for k, v in loaded.state_dict().items())
+
+
+def test_a_compressed_weights_archive_is_refused_before_torch_unpacks_it(tmp_path):
+    import zipfile
+    weights, meta = _model(tmp_path)
+    packed = tmp_path / "packed.pt"
+    with zipfile.ZipFile(weights) as plain, zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as z:
+        for entry in plain.infolist():
+            z.writestr(entry.filename, plain.read(entry) if not entry.filename.endswith("/0")
+                       else bytes(10 ** 6))
+    with pytest.raises(InputError, match=r"packed.pt: its entries unpack to [\d,]+ bytes from"):
+        load_state(packed)
+    load_state(weights)  # torch.save's own archive
+
+
+@pytest.mark.parametrize("points", [10 ** 7, 10 ** 30])
+def test_a_model_asking_for_too_many_points_is_refused(tmp_path, points):
+    weights, meta = _model(tmp_path, points=points)
+    with pytest.raises(InputError, match=r"l2g.json: 'points' must be an integer from 1 to "
+                                         r"1,000,000"):
+        load_l2g(weights, meta)
+
+
+@pytest.mark.parametrize("key", ["neighbours", "local_k", "feature_dim"])
+def test_a_config_size_of_a_billion_is_refused_before_it_allocates(tmp_path, key):
+    """Built on the meta device first: 10^9 neighbours had taken 8 GB before the refusal."""
+    import resource
+    weights, meta = _model(tmp_path, config={**TINY, key: 10 ** 9})
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(InputError, match=r"l2g.json: config (needs clouds of at least 1\d{9} "
+                                         r"points|makes a network of)"):
+        load_l2g(weights, meta)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200_000  # KiB
+
+
+def test_building_a_network_draws_the_random_stream_once(tmp_path):
+    """The meta build of build_l2g leaves torch's stream to the real one, as L2G() alone."""
+    torch.manual_seed(3)
+    direct = L2G(**TINY).state_dict()
+    torch.manual_seed(3)
+    built = build_l2g(TINY, tmp_path, "config", 300).state_dict()
+    assert all(torch.equal(direct[k], built[k]) for k in direct)
+
+
 def test_synthetic_dataset_follows_the_contract(tmp_path):
     paths = write_dataset(tmp_path, per_kind=1, points=200, keypoints=10)
     cloud = np.load(paths.objects / "sphere_000" / "stitched.npy")

@@ -69,6 +69,13 @@ def test_npz_and_json_errors_name_the_file(tmp_path):
         load_npz(tmp_path / "missing.npz")
 
 
+def test_json_with_an_integer_python_will_not_read_is_one_line(tmp_path):
+    (tmp_path / "big.json").write_text('{"mass": ' + "9" * 5000 + "}")
+    with pytest.raises(InputError, match=r"big.json: not valid JSON \(Exceeds the limit \(4300 "
+                                         r"digits\) for integer string conversion[^;]*\)$"):
+        load_json(tmp_path / "big.json")
+
+
 @pytest.mark.parametrize("reader", [load_json, load_npy, load_npz])
 def test_readers_take_only_regular_files(tmp_path, reader):
     """A folder, a pipe (which may never answer) or a device (/dev/zero never ends) is refused

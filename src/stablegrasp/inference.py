@@ -36,6 +36,7 @@ from stablegrasp.model.deco import inference_kernels
 from stablegrasp.model.weights import load_l2g
 from stablegrasp.params import REPO_ROOT, load_params, rng
 from stablegrasp.refinement import RefinementConfig, check_candidates
+from stablegrasp.storage import regular_file
 
 #: The model this checkout's pipeline trains (stage ``train``).
 DEFAULT_MODEL = REPO_ROOT / "models" / "l2g.pt"
@@ -62,12 +63,14 @@ class Predictor:
     seed : ``base.seed``; the resampling stream derives from it.
     refinement : the physics check of the candidates (module docstring); None, or ``refine``
         off: the network's own order.
+    source : what errors of the network's name (its model file, once loaded).
     """
 
     net: torch.nn.Module
     points: int = DEFAULT_POINTS
     seed: int = 0
     refinement: RefinementConfig | None = None
+    source: str | Path = "the network"
 
     def __post_init__(self) -> None:
         self.net.eval()
@@ -87,19 +90,21 @@ class Predictor:
         ``label``, ``generate.density``) and, unless ``seed`` is given, ``base.seed``.
         """
         path = Path(path) if path is not None else DEFAULT_MODEL
-        if not path.is_file():
+        if not (path.exists() or path.is_symlink()):
             hint = " (train one with `dvc repro train`, or pass --model)" if path == DEFAULT_MODEL else ""
-            raise InputError(path, "is not a file: a model is the .pt file `train` writes"
-                             if path.exists() else f"no such model file{hint}")
+            raise InputError(path, f"no such model file{hint}")
+        if path.is_dir():
+            raise InputError(path, "is not a file: a model is the .pt file `train` writes")
+        regular_file(path)  # a dangling link or a loop of links, a device, a pipe: one line
         meta_file = metadata_path(path)
-        if not meta_file.is_file():
+        if not (meta_file.exists() or meta_file.is_symlink()):
             raise InputError(meta_file, f"no such file: a model ({path.name} here) needs its "
                                         "settings beside it (`train` writes both)")
         net, meta = load_l2g(path, meta_file)
         params = load_params() if params is None else params
         seed = int(params["base"]["seed"]) if seed is None else seed
         return cls(net=net, points=meta["points"], seed=seed,
-                   refinement=RefinementConfig.from_params(params))
+                   refinement=RefinementConfig.from_params(params), source=path)
 
     def predict(self, points: np.ndarray, top: int | None = 5, refine: bool | None = None
                 ) -> list[Grasp]:
@@ -120,6 +125,9 @@ class Predictor:
             out = self.net(torch.from_numpy(normalised)[None])
         c1_rows = rows[out["c1_index"][0].numpy()]
         c2, cos_theta, score = (out[k][0].double().numpy() for k in ("c2", "cos_theta", "score"))
+        if not all(np.isfinite(a).all() for a in (c2, cos_theta, score)):
+            raise InputError(self.source, "the network's outputs are NaN or infinite on this "
+                                          "cloud (weights out of range, e.g. a negative variance?)")
         theta = np.arccos(np.clip(cos_theta, -1.0, 1.0))
         c2_world = np.asarray(denormalise(c2, centre, scale), dtype=np.float64)
         if refine is None:

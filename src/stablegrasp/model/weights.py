@@ -10,6 +10,7 @@ import inspect
 import io
 import pickle
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +30,49 @@ def save_state(state: dict[str, torch.Tensor], path: str | Path) -> None:
         tmp.write_bytes(buffer.getvalue())
 
 
-def load_state(path: str | Path) -> dict[str, torch.Tensor]:
-    """A state dict read with ``weights_only=True`` (never unpickling code); any failure is an
-    :class:`InputError` naming ``path``."""
-    regular_file(path)
+#: The most weights a network config may ask for (4 GB of float32; the default has 1.6 million).
+MOST_WEIGHTS = 1_000_000_000
+#: The most points a model's ``l2g.json`` may ask clouds to be resampled to (the network's
+#: memory grows with them: about 4 GB at this count; the pipeline trains on 2 000).
+MOST_POINTS = 1_000_000
+
+
+def _unpacked_size(path: str | Path, size: int) -> None:
+    """Refuse a zip archive (``torch.save``'s format) whose entries unpack to more bytes than
+    the file holds: ``torch.save`` stores them uncompressed, and a compressed one of 1 MB can ask
+    ``torch.load`` for gigabytes."""
+    if not zipfile.is_zipfile(path):
+        return
     try:
-        with warnings.catch_warnings():  # torch's on a bare pickle, refused below in one line
-            warnings.filterwarnings("ignore", message="Detected pickle protocol")
+        with zipfile.ZipFile(path) as archive:
+            unpacked = sum(entry.file_size for entry in archive.infolist())
+    except (zipfile.BadZipFile, OSError, ValueError):
+        return  # torch.load says what is wrong with it
+    if unpacked > size:
+        raise InputError(path, f"its entries unpack to {unpacked:,} bytes from {size:,}: a "
+                               "compressed archive, which torch.save never writes")
+
+
+def _unusual(tensor: torch.Tensor) -> str | None:
+    """What makes ``tensor`` no plain, real, dense tensor of values (None: nothing)."""
+    if tensor.is_meta:
+        return "a meta tensor (a shape without values)"
+    if tensor.is_quantized:
+        return "quantized"
+    if tensor.layout != torch.strided:
+        return f"not dense ({tensor.layout})"
+    if tensor.is_complex():
+        return f"complex ({tensor.dtype})"
+    return None
+
+
+def load_state(path: str | Path) -> dict[str, torch.Tensor]:
+    """A state dict of plain real tensors by name, read with ``weights_only=True`` (never
+    unpickling code); any failure is an :class:`InputError` naming ``path``."""
+    _unpacked_size(path, regular_file(path))
+    try:
+        with warnings.catch_warnings():  # torch's (a bare pickle, quantized tensors): the
+            warnings.simplefilter("ignore")  # file is refused below in one line, or accepted
             state = torch.load(path, weights_only=True, map_location="cpu")
     except pickle.UnpicklingError:  # torch's own text advises unpickling it anyway: not here
         raise InputError(path, "not a PyTorch state_dict: a pickle of something other than "
@@ -43,8 +80,12 @@ def load_state(path: str | Path) -> dict[str, torch.Tensor]:
     except Exception as exc:  # torch raises many types for a corrupt or foreign file
         problem = " ".join(str(exc).split()).split(". ")[0][:200] or type(exc).__name__
         raise InputError(path, f"not a readable PyTorch state_dict ({problem})") from None
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                              for k, v in state.items()):
         raise InputError(path, "not a state_dict: expected a mapping of names to tensors")
+    for name, v in state.items():
+        if problem := _unusual(v):
+            raise InputError(path, f"{name} is {problem}: a state_dict holds plain real tensors")
     broken = [name for name, v in state.items() if v.is_floating_point() and not v.isfinite().all()]
     if broken:
         raise InputError(path, f"{len(broken)} tensors hold NaN or infinite weights (first: "
@@ -67,15 +108,27 @@ def build_l2g(config: Any, source: str | Path, what: str, points: int | None = N
         raise InputError(source, f"{', '.join(f'{what}.{name}' for name in missing)} "
                                  f"{'is' if len(missing) == 1 else 'are'} missing (the network is "
                                  f"built from {what} alone, not from L2G's defaults)")
+    # First without values (the meta device allocates nothing, and the CPU's random stream
+    # stays as it was), so that a size of 10^9 is refused before it asks for gigabytes.
+    with torch.random.fork_rng(devices=[]), torch.device("meta"):
+        shape = _l2g(config, source, what)
+    if points is not None and points < shape.fewest_points:
+        raise InputError(source, f"{what} needs clouds of at least {shape.fewest_points} points "
+                                 f"(its neighbour counts); these have {points}")
+    size = sum(p.numel() for p in shape.parameters())
+    if size > MOST_WEIGHTS:
+        raise InputError(source, f"{what} makes a network of {size:.3g} weights, over "
+                                 f"{MOST_WEIGHTS:.0e} (4 GB of float32): a size is wrong")
+    return _l2g(config, source, what)
+
+
+def _l2g(config: dict, source: str | Path, what: str) -> L2G:
+    """``L2G(**config)``, its complaint an InputError naming ``source``."""
     try:
-        net = L2G(**config)
+        return L2G(**config)
     except (TypeError, ValueError, RuntimeError) as exc:
         raise InputError(source, f"{what} is not a valid network config: "
                                  f"{str(exc).splitlines()[0]}") from None
-    if points is not None and points < net.fewest_points:
-        raise InputError(source, f"{what} needs clouds of at least {net.fewest_points} points "
-                                 f"(its neighbour counts); these have {points}")
-    return net
 
 
 def check_l2g_config(config: Any, source: str | Path, what: str) -> None:
@@ -93,16 +146,42 @@ def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]
     if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
         raise InputError(meta, "expected a JSON object with a 'config' object")
     points = info.get("points")
-    if not (integer(points) and points >= 1):
-        raise InputError(meta, f"'points' must be a positive integer, not {points!r}")
+    if not (integer(points) and 1 <= points <= MOST_POINTS):
+        raise InputError(meta, f"'points' must be an integer from 1 to {MOST_POINTS:,}, "
+                               f"not {points!r}")
     net = build_l2g(info["config"], meta, "config", points)
+    state = load_state(weights)
+    mismatch = _mismatch(state, net)
+    if mismatch:
+        raise InputError(weights, f"does not match the network of {Path(meta).name}: {mismatch}")
     try:
-        net.load_state_dict(load_state(weights))
+        net.load_state_dict(state)
     except RuntimeError as exc:
         first = str(exc).strip().splitlines()
         raise InputError(weights, f"does not match the network of {Path(meta).name}: "
                                   f"{' '.join(first[1:3]) or first[0]}") from None
     return net.eval(), info
+
+
+def _mismatch(state: dict[str, torch.Tensor], net: L2G) -> str | None:
+    """How the tensors of ``state`` differ from ``net``'s by name, shape or kind (None: they do
+    not): a float where the network has floats (cast on loading), else the network's dtype."""
+    own = net.state_dict()
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    if missing or unexpected:
+        counts = [f"{len(names)} tensor{'s' * (len(names) != 1)} {what} (first: {names[0]})"
+                  for names, what in ((missing, "missing"), (unexpected, "unexpected")) if names]
+        encoder = " (the pretrained encoder's, deco_pretrained.pt?)" \
+            if state and set(state) == set(encoder_branches(net)) else ""
+        return ", ".join(counts) + encoder
+    for name, mine in own.items():
+        theirs = state[name]
+        if theirs.shape != mine.shape:
+            return f"{name} has shape {tuple(theirs.shape)}, the network's {tuple(mine.shape)}"
+        if theirs.dtype != mine.dtype and not (theirs.is_floating_point() and mine.is_floating_point()):
+            return f"{name} is {theirs.dtype}, the network's {mine.dtype}"
+    return None
 
 
 def encoder_branches(net: L2G) -> dict[str, torch.Tensor]:
