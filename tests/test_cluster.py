@@ -28,6 +28,17 @@ def label_group(**changes) -> dict:
     return group
 
 
+def test_a_local_dask_cluster_of_minus_one_jobs_has_a_worker_a_core():
+    """helper-34: n_jobs -1 (joblib's every core) made a LocalCluster of no worker: a hang."""
+    import joblib
+    from stablegrasp.labelling import _backend
+
+    from dask.distributed import get_client
+
+    with _backend("dask", "", -1):
+        assert len(get_client().scheduler_info()["workers"]) == joblib.cpu_count()
+
+
 @pytest.mark.slow
 def test_dask_labels_equal_loky(tmp_path):
     """Through the stage's own local cluster (empty ``label.scheduler``) and through a running

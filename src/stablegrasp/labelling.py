@@ -172,7 +172,8 @@ def _backend(backend: str, scheduler: str, n_jobs: int) -> Iterator[None]:
                                               f"{scheduler!r} within {SERVICE_TIMEOUT:g} s: "
                                               f"{reason}") from None
         else:
-            cluster = stack.enter_context(LocalCluster(n_workers=n_jobs, threads_per_worker=1,
+            workers = joblib.cpu_count() if n_jobs == -1 else n_jobs  # -1: every core, as joblib
+            cluster = stack.enter_context(LocalCluster(n_workers=workers, threads_per_worker=1,
                                                        dashboard_address=None))
             client = stack.enter_context(Client(cluster))
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
