@@ -1,5 +1,6 @@
 """Random streams derive from base.seed and names only; params.yaml is checked as it is read."""
 
+import re
 from fnmatch import fnmatchcase
 
 import numpy as np
@@ -137,6 +138,44 @@ def test_values_that_must_come_in_order_are_checked_together(tmp_path):
     assert load_params(path)["train"]["negative_ratio"] == 0.9
 
 
+@pytest.mark.parametrize("key, value, problem", [
+    # helper-34: each was taken, and quietly gave another result
+    ("predict.final_directions", 5000, "predict.final_directions (5000) must not exceed "
+     "label.n_directions (2000): label's direction set holds no more"),
+    ("predict.coarse_directions", 300, "predict.coarse_directions (300) must not exceed "
+     "predict.final_directions (256)"),
+    ("simulate.observe_time", 0.002, "simulate.time_step (0.004166666666666667) must not exceed "
+     "simulate.observe_time (0.002): the watch after the impact would last no step"),
+    ("simulate.roll_timeout", 0.002, "must not exceed simulate.roll_timeout (0.002)"),
+    ("simulate.tolerance", 2.0, "simulate.tolerance (2.0) must be under the width of "
+     "simulate.mass_bounds ([0.0, 2.0]): the bisection would take no step"),
+])
+def test_values_that_must_come_in_order_quietly_changed_results(tmp_path, key, value, problem):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(_with(key, value)))
+    with pytest.raises(InputError, match=re.escape(problem)):
+        load_params(path)
+
+
+@pytest.mark.parametrize("objects, fractions, empty", [
+    (8, None, "val"), (2, None, "test"), (1, None, "val and test"),
+    (100, {"train": 0.8, "val": 0.2, "test": 0.0}, "test"),
+])
+def test_a_split_that_leaves_a_part_empty_is_refused_before_generate(tmp_path, objects,
+                                                                      fractions, empty):
+    """helper-34: with 8 objects a shape, train ran its ten epochs and crashed on no validation."""
+    params = _with("generate.objects_per_shape", objects)
+    if fractions:
+        params["train"]["split"] = fractions
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    with pytest.raises(InputError, match=f"train.split gives {empty} no object of a shape at "
+                                         f"generate.objects_per_shape = {objects} "):
+        load_params(path)
+    path.write_text(yaml.safe_dump(_with("generate.objects_per_shape", 10)))  # the ablations'
+    assert load_params(path)["generate"]["objects_per_shape"] == 10
+
+
 def test_every_rule_names_a_key_of_the_project_params():
     """A rule whose key is misspelt would check nothing: each matches a value of params.yaml."""
     params = load_params(PARAMS_FILE)
@@ -151,7 +190,21 @@ def test_numbers_as_text_joblibs_minus_one_and_values_at_a_rules_edge_are_accept
     del params["generate"]["n_jobs"]  # absent: the stage's default
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(params))
-    assert load_params(path)["train"]["lr"] == "1e-3"
+    assert load_params(path)["train"]["lr"] == 1e-3  # as a float: every stage reads a number
+
+
+def test_numbers_as_text_reach_the_stages_as_floats_in_lists_too(tmp_path):
+    """helper-34: `voxel_size: 1e-3` passed the rules but was divided as text in generate."""
+    params = load_params(PARAMS_FILE)
+    params["generate"]["voxel_size"] = "1e-3"
+    params["pretrain"]["scale"] = ["8e-1", 1.2]
+    params["label"]["torque_length"] = "object_radius"  # a choice, not a number: kept
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    loaded = load_params(path)
+    assert loaded["generate"]["voxel_size"] == 1e-3 and loaded["pretrain"]["scale"] == [0.8, 1.2]
+    assert loaded["label"]["torque_length"] == "object_radius"
+    assert load_params(PARAMS_FILE)["label"]["torsion_k"] == 1e4  # the file's own "1.0e4"
 
 
 def _without(key: str) -> dict:

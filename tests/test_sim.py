@@ -242,11 +242,20 @@ def test_numbers_yaml_reads_as_text_are_the_numbers_they_spell(tmp_path):
         assert count == 1, key
     path.write_text(text)
     params = load_params(path)
-    assert params["simulate"]["time_step"] == "4e-3"
+    assert params["simulate"]["time_step"] == 0.004  # load_params reads the text as a number
     config = SimConfig.from_params(params)
     assert (config.time_step, config.mass_bounds, config.torsion_k) == (0.004, (0.0, 2.0), 1e4)
     with pytest.raises(InputError, match="simulate.time_step must be a number > 0, got '4 ms'"):
         SimConfig.from_params({"simulate": {"time_step": "4 ms"}})
+
+
+def test_a_config_built_in_python_keeps_its_values_in_order():
+    """The orders of params.ORDERS hold for SimConfig itself (its values' rules do already)."""
+    with pytest.raises(InputError, match=r"simulate.time_step \(0.01\) must not exceed "
+                                         r"simulate.observe_time \(0.005\)"):
+        SimConfig(time_step=0.01, observe_time=0.005)
+    with pytest.raises(InputError, match=r"simulate.tolerance \(0.5\) must be under the width"):
+        SimConfig(mass_bounds=(0.5, 1.0), tolerance=0.5)
 
 
 def test_heavier_ball_fails_where_lighter_survives():
@@ -258,7 +267,8 @@ def test_heavier_ball_fails_where_lighter_survives():
     # the bisection reports how the lightest ball that broke the grasp did it; a grasp that
     # survives the heaviest ball has no failure
     assert critical_mass(box(), grasp, coarse(mass_bounds=(0.0, 2.0))).failure in FAILURES
-    assert critical_mass(box(), grasp, coarse(mass_bounds=(0.0, 0.02))).failure is None
+    light_only = coarse(mass_bounds=(0.0, 0.02), tolerance=0.005)
+    assert critical_mass(box(), grasp, light_only).failure is None
 
 
 def _in_hand(rotvec=(0.0, 0.0, 0.0), move=(0.0, 0.0, 0.0)) -> np.ndarray:

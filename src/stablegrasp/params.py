@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import zlib
 from pathlib import Path
-from typing import Any, Iterator, NamedTuple
+from typing import Any, Iterator, Mapping, NamedTuple
 
 import numpy as np
 import yaml
@@ -235,11 +235,33 @@ REQUIRED = ("keypoints.method", "train.accelerator", "train.devices", "train.str
 REQUIRED_GROUPS = ("label", "generate.sizes", "train.model", "train.split", "train.augment",
                    "train.loss_weights")
 
-#: Pairs of values that must come in order, ``low`` at most ``high`` (both checked by ``RULES``
-#: first), with what goes wrong otherwise.
-ORDERS: dict[tuple[str, str], str] = {
-    ("train.negative_ratio", "train.positive_ratio"): "a pair would be both a positive and a negative",
+
+
+class Order(NamedTuple):
+    """What goes wrong when two values of ``params.yaml`` (both checked by ``RULES`` first) are
+    out of order: ``low`` above ``high``, or at it if ``strict``. A range's ``high`` is its width."""
+
+    problem: str
+    strict: bool = False
+
+
+#: Pairs of values that must come in order, by their dotted keys ``(low, high)``.
+ORDERS: dict[tuple[str, str], Order] = {
+    ("train.negative_ratio", "train.positive_ratio"):
+        Order("a pair would be both a positive and a negative"),
+    ("predict.coarse_directions", "predict.final_directions"):
+        Order("the final score would see fewer directions than the first"),
+    ("predict.final_directions", "label.n_directions"):
+        Order("label's direction set holds no more: the check would quietly score fewer"),
+    ("simulate.tolerance", "simulate.mass_bounds"):
+        Order("the bisection would take no step: every critical mass one of the bounds",
+              strict=True),
+    **{("simulate.time_step", f"simulate.{name}"):
+       Order(f"{what} would last no step of the simulation") for name, what in (
+           ("roll_timeout", "the ball's roll"), ("observe_time", "the watch after the impact"))},
 }
+#: The splits of each shape's objects (``train.split``'s keys), in the order they are cut.
+SPLITS = ("train", "val", "test")
 
 
 def choice_rules() -> dict[str, Rule]:
@@ -414,11 +436,60 @@ def check_values(params: dict[str, Any], path: str | Path) -> None:
     for pattern, rule in {**RULES, **choice_rules()}.items():
         for key, value in values_at(params, pattern.split(".")):
             check_value(key, value, rule, path)
-    for (low_key, high_key), problem in ORDERS.items():
-        low, high = (dict(values_at(params, key.split("."))).get(key) for key in (low_key, high_key))
-        if low is not None and high is not None and yaml_number(low) > yaml_number(high):
-            raise InputError(path, f"{low_key} ({low!r}) must not exceed {high_key} ({high!r}): "
-                                   f"{problem}")
+    check_orders({found: value for pair in ORDERS for key in pair
+                  for found, value in values_at(params, key.split("."))}, path)
+    objects = params["generate"]["objects_per_shape"]
+    empty = [name for name, size in zip(SPLITS, split_sizes(params["train"]["split"], objects, path))
+             if size == 0]
+    if empty:
+        raise InputError(path, f"train.split gives {' and '.join(empty)} no object of a shape at "
+                               f"generate.objects_per_shape = {objects} (train needs validation "
+                               "objects, evaluate and simulate test objects)")
+
+
+def check_orders(values: dict[str, Any], path: str | Path) -> None:
+    """An InputError naming ``path`` for the first pair of ``ORDERS`` that ``values`` (dotted key
+    -> value, each checked by its rule) holds out of order; a pair it lacks a key of is skipped."""
+    for (low_key, high_key), order in ORDERS.items():
+        if low_key not in values or high_key not in values:
+            continue
+        low, high = values[low_key], values[high_key]
+        span = isinstance(high, (list, tuple))
+        top = yaml_number(high[1]) - yaml_number(high[0]) if span else yaml_number(high)
+        if yaml_number(low) > top or (order.strict and yaml_number(low) == top):
+            than = f"the width of {high_key} ({high!r})" if span else f"{high_key} ({high!r})"
+            raise InputError(path, f"{low_key} ({low!r}) must "
+                                   f"{'be under' if order.strict else 'not exceed'} {than}: "
+                                   f"{order.problem}")
+
+
+def split_sizes(fractions: Any, count: int, path: str | Path = PARAMS_NAME) -> list[int]:
+    """How many of a shape's ``count`` objects each of ``SPLITS`` gets: the cuts at the rounded
+    cumulative ``fractions`` (``train.split``); an InputError naming ``path`` unless they are
+    the three fractions adding up to 1."""
+    if not (isinstance(fractions, Mapping) and set(fractions) == set(SPLITS)
+            and np.isclose(sum(float(yaml_number(fractions[s])) for s in SPLITS), 1.0)):
+        raise InputError(path, f"train.split must be the fractions {', '.join(SPLITS)} "
+                               f"adding up to 1, got {fractions!r}")
+    stops = np.round(np.cumsum([float(yaml_number(fractions[s])) for s in SPLITS]) * count)
+    return np.diff(stops, prepend=0).astype(int).tolist()
+
+
+def _numbers_from_text(params: dict[str, Any]) -> None:
+    """Each number of ``params`` that YAML read as text (``1e-3``, with no dot) as the float it
+    spells, in place, so that every stage reads a number (the rules took it as one)."""
+    for pattern, rule in RULES.items():
+        if rule.kind not in ("number", "pair", "range"):
+            continue
+        for key, value in list(values_at(params, pattern.split("."))):
+            *group_keys, last = key.split(".")
+            group = params
+            for part in group_keys:
+                group = group[part]
+            if rule.kind == "number" and isinstance(value, str) and value not in rule.choices:
+                group[last] = yaml_number(value)
+            elif rule.kind != "number" and any(isinstance(v, str) for v in value):
+                group[last] = [yaml_number(v) if isinstance(v, str) else v for v in value]
 
 
 def load_params(path: str | Path | None = None) -> dict[str, Any]:
@@ -436,6 +507,7 @@ def load_params(path: str | Path | None = None) -> dict[str, Any]:
     if not isinstance(params, dict) or "base" not in params:
         raise InputError(source, "expected a mapping with a 'base' group")
     check_values(params, source)
+    _numbers_from_text(params)
     return params
 
 

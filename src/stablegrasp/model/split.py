@@ -4,12 +4,7 @@ from __future__ import annotations
 
 from typing import Mapping, Sequence
 
-import numpy as np
-
-from stablegrasp.errors import InputError
-from stablegrasp.params import PARAMS_NAME, rng
-
-SPLITS = ("train", "val", "test")
+from stablegrasp.params import SPLITS, rng, split_sizes
 
 
 def split_objects(index: Mapping | Sequence[Mapping], fractions: Mapping[str, float],
@@ -22,20 +17,16 @@ def split_objects(index: Mapping | Sequence[Mapping], fractions: Mapping[str, fl
     kind's split does not depend on the other kinds. Each list keeps the index's order.
     """
     objects = index["objects"] if isinstance(index, Mapping) else index
-    if not (isinstance(fractions, Mapping) and set(fractions) == set(SPLITS)
-            and np.isclose(sum(float(fractions[s]) for s in SPLITS), 1.0)):
-        raise InputError(PARAMS_NAME, f"train.split must be the fractions {', '.join(SPLITS)} "
-                                      f"adding up to 1, got {fractions!r}")
+    split_sizes(fractions, 0)  # the fractions' own check, before any object is read
     by_kind: dict[str, list[str]] = {}
     for obj in objects:
         by_kind.setdefault(obj["kind"], []).append(obj["id"])
     assignment: dict[str, str] = {}
     for kind, ids in by_kind.items():
         order = rng(seed, "split", kind).permutation(len(ids))
-        cuts = np.round(np.cumsum([float(fractions[s]) for s in SPLITS]) * len(ids)).astype(int)
         start = 0
-        for name, stop in zip(SPLITS, cuts):
-            for i in order[start:stop]:
+        for name, size in zip(SPLITS, split_sizes(fractions, len(ids))):
+            for i in order[start:start + size]:
                 assignment[ids[i]] = name
-            start = stop
+            start += size
     return {name: [o["id"] for o in objects if assignment[o["id"]] == name] for name in SPLITS}

@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation
 
 from stablegrasp.errors import InputError
 from stablegrasp.mechanics import StabilityConfig
-from stablegrasp.params import RULES, checked_field
+from stablegrasp.params import PARAMS_NAME, RULES, check_orders, checked_field
 from stablegrasp.shapes import HAND_OPENING, mass_properties
 
 #: Below this ratio of mesh volume to hull volume a mesh is non-convex and gets decomposed.
@@ -122,11 +122,14 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         """Every ``simulate`` value checked by its rule ``simulate.<field>`` and held as
-        ``params.checked_field`` gives it (a bad one is one line naming params.yaml)."""
+        ``params.checked_field`` gives it, and those of ``params.ORDERS`` in order (a bad one is
+        one line naming params.yaml)."""
         for name in self.__dataclass_fields__:
             if name not in _FROM_LABEL:
                 object.__setattr__(self, name, checked_field(f"simulate.{name}",
                                                              getattr(self, name)))
+        check_orders({f"simulate.{name}": getattr(self, name)
+                      for name in self.__dataclass_fields__}, PARAMS_NAME)
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> "SimConfig":
