@@ -332,3 +332,19 @@ def test_wrench_capacity_is_zero_where_the_pair_cannot_hold():
     assert wrench_capacity(*edge, [1, 0, 0, 0, 0, 0], center=c, mass=0.1, config=CFG) == 0.0
     with pytest.raises(ValueError, match="wrench"):
         wrench_capacity(*edge, [0, 0, 0], center=c, mass=0.1, config=CFG)
+
+
+def test_the_speed_stage_refuses_more_literal_pairs_than_there_are():
+    """helper-34: speed.literal_pairs above the pairs was numpy's traceback, after the labels."""
+    from helpers_data import sphere_cloud
+    from stablegrasp.errors import InputError
+    from stablegrasp.speed import traversal_speed
+
+    points, normals = sphere_cloud(6)
+    com = np.array([0.0, 0.0, 0.03])
+    with pytest.raises(InputError, match=r"^params.yaml: speed.literal_pairs \(16\) must not "
+                                         r"exceed the 15 pairs of 6 keypoints"):
+        traversal_speed(points, normals, com, 0.1, StabilityConfig(n_directions=64), 16, 0)
+    assert traversal_speed(points, normals, com, 0.1, StabilityConfig(n_directions=64), 15,
+                           0)["literal_pairs_timed"] == 15
+

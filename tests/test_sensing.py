@@ -102,3 +102,21 @@ def test_stitched_cloud_of_a_box_lies_on_it_covers_it_and_points_outward():
     assert np.median(sensing.surface_distance(mesh, cloud.points)) < 0.0005
     outside = sensing.surface_distance(mesh, cloud.points + 0.003 * cloud.normals)
     assert np.mean(outside > 0.002) > 0.95
+
+
+@pytest.mark.parametrize("clearance, voxel", [(0.5, None), (None, 0.5)])
+def test_cameras_that_see_no_object_are_one_line_naming_the_params(clearance, voxel):
+    """helper-34: a clearance of 2 m emptied the cloud (a traceback in resampling), a voxel or
+    camera distance out of scale left a handful of voxels for 20-neighbour normals."""
+    from stablegrasp.errors import InputError
+
+    mesh = _box()
+    cameras = _cameras(mesh)
+    rng = np.random.default_rng(5)
+    depths = sensing.render_views(mesh, cameras, 0.0, 0.0, rng)
+    with pytest.raises(InputError, match=r"^params.yaml: the cameras see \d+ voxels of an object "
+                                         r"above generate.table_clearance \([\d.]+ m\), fewer "
+                                         r"than generate.normal_neighbours \(20\)"):
+        sensing.stitch(depths, cameras, clearance or GEN["table_clearance"],
+                       voxel or GEN["voxel_size"], 20, 2000, rng)
+

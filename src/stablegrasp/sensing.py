@@ -22,6 +22,7 @@ import open3d as o3d
 import trimesh
 
 from stablegrasp.errors import InputError
+from stablegrasp.params import PARAMS_NAME
 
 #: Half the side of the table box (m) and its thickness (m): far larger than any object.
 TABLE_HALF_SIZE = 1.0
@@ -235,6 +236,12 @@ def stitch(depths: np.ndarray, cameras: Sequence[Camera], table_clearance: float
     points, views = np.vstack(clouds), np.vstack(views)
     keep = points[:, 2] >= table_clearance
     points, views = voxel_downsample(points[keep], views[keep], voxel_size)
+    if len(points) < neighbours:  # nothing in view (a unit slip?): no normals to fit, no sample
+        raise InputError(PARAMS_NAME, f"the cameras see {len(points)} voxels of an object above "
+                                      f"generate.table_clearance ({table_clearance:g} m), fewer "
+                                      f"than generate.normal_neighbours ({neighbours}): is "
+                                      "generate.cameras.distance, voxel_size or the clearance "
+                                      "out of scale?")
     normals = _unit(np.asarray(_o3d_normals(points, neighbours).normals))
     normals[np.einsum("ij,ij->i", normals, views) < 0] *= -1.0
     sampled, sampled_normals = resample(points, normals, count, rng)

@@ -18,9 +18,10 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from stablegrasp.errors import InputError  # noqa: E402
 from stablegrasp.layout import read_keypoints, read_meta  # noqa: E402
 from stablegrasp.mechanics import StabilityConfig, literal_pair_stability, object_labels  # noqa: E402
-from stablegrasp.params import rng  # noqa: E402
+from stablegrasp.params import PARAMS_NAME, rng  # noqa: E402
 from stablegrasp.shapes import KINDS  # noqa: E402
 
 
@@ -34,9 +35,13 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
 def traversal_speed(points: np.ndarray, normals: np.ndarray, com: np.ndarray, mass: float,
                     config: StabilityConfig, pairs: int, seed: int) -> dict[str, Any]:
     """Fast and literal (scaled) seconds for one object's keypoints ``(n, 3)`` and normals."""
+    iu, ju = np.triu_indices(len(points), 1)
+    if pairs > len(iu):
+        raise InputError(PARAMS_NAME, f"speed.literal_pairs ({pairs}) must not exceed the "
+                                      f"{len(iu)} pairs of {len(points)} keypoints "
+                                      "(keypoints.count)")
     labels, wall, cpu = timed(lambda: object_labels(points, normals, center=com, mass=mass,
                                                     config=config))
-    iu, ju = np.triu_indices(len(points), 1)
     order = np.argsort(-labels.S[iu, ju], kind="stable")
     sample = list(order[: pairs // 2]) + list(
         rng(seed, "speed").choice(len(iu), pairs - pairs // 2, replace=False))
