@@ -344,17 +344,50 @@ def test_float_weights_of_another_precision_load_by_cast(tmp_path):
     assert all(v.dtype == net.state_dict()[k].dtype for k, v in loaded.state_dict().items())
 
 
-def test_a_compressed_weights_archive_is_refused_before_torch_unpacks_it(tmp_path):
+def _repacked(weights, path, bomb: bool):
+    """``weights`` (torch.save's archive) deflated into ``path``, with one entry of 10^8 zero
+    bytes in place of its data if ``bomb``."""
     import zipfile
-    weights, meta = _model(tmp_path)
-    packed = tmp_path / "packed.pt"
-    with zipfile.ZipFile(weights) as plain, zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as z:
+    with zipfile.ZipFile(weights) as plain, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
         for entry in plain.infolist():
-            z.writestr(entry.filename, plain.read(entry) if not entry.filename.endswith("/0")
-                       else bytes(10 ** 6))
-    with pytest.raises(InputError, match=r"packed.pt: its entries unpack to [\d,]+ bytes from"):
-        load_state(packed)
-    load_state(weights)  # torch.save's own archive
+            bombed = bomb and entry.filename.endswith("/0")
+            z.writestr(entry.filename, bytes(10 ** 8) if bombed else plain.read(entry))
+    return path
+
+
+def test_a_compressed_weights_archive_unpacking_past_the_network_is_refused(tmp_path):
+    """A bomb a tenth the size it unpacks to; a merely deflated model still loads."""
+    weights, meta = _model(tmp_path)
+    bomb = _repacked(weights, tmp_path / "bomb.pt", bomb=True)
+    assert bomb.stat().st_size < 10 ** 7  # a tenth of what it unpacks to
+    bomb.with_suffix(".json").write_text(meta.read_text())
+    with pytest.raises(InputError, match=r"bomb.pt: its entries unpack to [\d,]+ bytes, more "
+                                         r"than the [\d,]+ its network's weights take"):
+        load_l2g(bomb, bomb.with_suffix(".json"))
+    deflated = _repacked(weights, tmp_path / "deflated.pt", bomb=False)
+    net, _ = load_l2g(deflated, meta)
+    assert all(torch.equal(v, w) for v, w in zip(net.state_dict().values(),
+                                                  torch.load(weights).values()))
+
+
+def test_batchnorm_counters_of_another_kind_or_missing_load_as_batchnorm_takes_them(tmp_path):
+    """helper-35: a user's float64 copy of every tensor, or one without num_batches_tracked."""
+    state = L2G(**TINY).state_dict()
+    for variant in ({k: v.double() for k, v in state.items()},
+                    {k: v for k, v in state.items() if not k.endswith("num_batches_tracked")},
+                    {k: (v.int() if k.endswith("num_batches_tracked") else v)
+                     for k, v in state.items()}):
+        weights, meta = _model(tmp_path, variant)
+        load_l2g(weights, meta)
+
+
+def test_a_config_of_a_billion_layers_is_refused_before_it_builds_one(tmp_path):
+    """helper-35: the meta device allocates nothing but still builds each block's module."""
+    for key, value in (("local_blocks", 10 ** 9), ("sampler_hidden", [8] * 10 ** 4)):
+        weights, meta = _model(tmp_path, config={**TINY, key: value})
+        with pytest.raises(InputError, match=f"l2g.json: config.{key} asks for more than 64 "
+                                             "layers"):
+            load_l2g(weights, meta)
 
 
 @pytest.mark.parametrize("points", [10 ** 7, 10 ** 30])

@@ -140,10 +140,6 @@ def test_values_that_must_come_in_order_are_checked_together(tmp_path):
 
 @pytest.mark.parametrize("key, value, problem", [
     # helper-34: each was taken, and quietly gave another result
-    ("predict.final_directions", 5000, "predict.final_directions (5000) must not exceed "
-     "label.n_directions (2000): label's direction set holds no more"),
-    ("predict.coarse_directions", 300, "predict.coarse_directions (300) must not exceed "
-     "predict.final_directions (256)"),
     ("simulate.observe_time", 0.002, "simulate.time_step (0.004166666666666667) must not exceed "
      "simulate.observe_time (0.002): the watch after the impact would last no step"),
     ("simulate.roll_timeout", 0.002, "must not exceed simulate.roll_timeout (0.002)"),
@@ -205,6 +201,16 @@ def test_numbers_as_text_reach_the_stages_as_floats_in_lists_too(tmp_path):
     assert loaded["generate"]["voxel_size"] == 1e-3 and loaded["pretrain"]["scale"] == [0.8, 1.2]
     assert loaded["label"]["torque_length"] == "object_radius"
     assert load_params(PARAMS_FILE)["label"]["torsion_k"] == 1e4  # the file's own "1.0e4"
+
+
+def test_numbers_as_text_under_keys_that_are_no_plain_names_are_read_in_place(tmp_path):
+    """helper-35: the conversion split the dotted key again: an int key was a KeyError."""
+    params = load_params(PARAMS_FILE)
+    params["train"]["loss_weights"][5] = "1e0"
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    weights = load_params(path)["train"]["loss_weights"]
+    assert weights[5] == 1.0 and "5" not in weights
 
 
 def _without(key: str) -> dict:

@@ -249,10 +249,6 @@ class Order(NamedTuple):
 ORDERS: dict[tuple[str, str], Order] = {
     ("train.negative_ratio", "train.positive_ratio"):
         Order("a pair would be both a positive and a negative"),
-    ("predict.coarse_directions", "predict.final_directions"):
-        Order("the final score would see fewer directions than the first"),
-    ("predict.final_directions", "label.n_directions"):
-        Order("label's direction set holds no more: the check would quietly score fewer"),
     ("simulate.tolerance", "simulate.mass_bounds"):
         Order("the bisection would take no step: every critical mass one of the bounds",
               strict=True),
@@ -377,15 +373,24 @@ def checked_field(key: str, value: Any) -> Any:
     return tuple(map(yaml_number, value)) if rule.kind in ("pair", "range") else value
 
 
-def values_at(params: Any, parts: list[str], prefix: str = "") -> Iterator[tuple[str, Any]]:
-    """(dotted key, value) of every value of ``params`` at the path ``parts`` (``*``: any key)."""
-    if not parts:
-        yield prefix, params
-        return
+def slots_at(params: Any, parts: list[str], prefix: str = ""
+             ) -> Iterator[tuple[str, dict, Any]]:
+    """(dotted key, its group, its key there) of every value of ``params`` at the path ``parts``
+    (at least one; ``*``: any key), so that a caller can replace it whatever its key is."""
     if isinstance(params, dict):
         for key in (params if parts[0] == "*" else [parts[0]]):
             if key in params:
-                yield from values_at(params[key], parts[1:], f"{prefix}.{key}" if prefix else key)
+                dotted = f"{prefix}.{key}" if prefix else key
+                if len(parts) == 1:
+                    yield dotted, params, key
+                else:
+                    yield from slots_at(params[key], parts[1:], dotted)
+
+
+def values_at(params: Any, parts: list[str]) -> Iterator[tuple[str, Any]]:
+    """(dotted key, value) of every value of ``params`` at the path ``parts`` (``*``: any key)."""
+    for dotted, group, key in slots_at(params, parts):
+        yield dotted, group[key]
 
 
 def required_keys() -> list[str]:
@@ -481,15 +486,12 @@ def _numbers_from_text(params: dict[str, Any]) -> None:
     for pattern, rule in RULES.items():
         if rule.kind not in ("number", "pair", "range"):
             continue
-        for key, value in list(values_at(params, pattern.split("."))):
-            *group_keys, last = key.split(".")
-            group = params
-            for part in group_keys:
-                group = group[part]
+        for _, group, key in list(slots_at(params, pattern.split("."))):
+            value = group[key]
             if rule.kind == "number" and isinstance(value, str) and value not in rule.choices:
-                group[last] = yaml_number(value)
+                group[key] = yaml_number(value)
             elif rule.kind != "number" and any(isinstance(v, str) for v in value):
-                group[last] = [yaml_number(v) if isinstance(v, str) else v for v in value]
+                group[key] = [yaml_number(v) if isinstance(v, str) else v for v in value]
 
 
 def load_params(path: str | Path | None = None) -> dict[str, Any]:

@@ -32,15 +32,17 @@ def save_state(state: dict[str, torch.Tensor], path: str | Path) -> None:
 
 #: The most weights a network config may ask for (4 GB of float32; the default has 1.6 million).
 MOST_WEIGHTS = 1_000_000_000
+#: The most layers a config's width lists and block counts may ask for (the default's have 2 to
+#: 4): each is a module to build, even on the meta device (10^4 blocks took half a minute).
+MOST_LAYERS = 64
 #: The most points a model's ``l2g.json`` may ask clouds to be resampled to (the network's
 #: memory grows with them: about 4 GB at this count; the pipeline trains on 2 000).
 MOST_POINTS = 1_000_000
 
 
-def _unpacked_size(path: str | Path, size: int) -> None:
-    """Refuse a zip archive (``torch.save``'s format) whose entries unpack to more bytes than
-    the file holds: ``torch.save`` stores them uncompressed, and a compressed one of 1 MB can ask
-    ``torch.load`` for gigabytes."""
+def _unpacked_size(path: str | Path, most: int) -> None:
+    """Refuse a zip archive (``torch.save``'s format) whose entries unpack to more than
+    ``most`` bytes: a compressed one of 1 MB can ask ``torch.load`` for gigabytes."""
     if not zipfile.is_zipfile(path):
         return
     try:
@@ -48,9 +50,15 @@ def _unpacked_size(path: str | Path, size: int) -> None:
             unpacked = sum(entry.file_size for entry in archive.infolist())
     except (zipfile.BadZipFile, OSError, ValueError):
         return  # torch.load says what is wrong with it
-    if unpacked > size:
-        raise InputError(path, f"its entries unpack to {unpacked:,} bytes from {size:,}: a "
-                               "compressed archive, which torch.save never writes")
+    if unpacked > most:
+        raise InputError(path, f"its entries unpack to {unpacked:,} bytes, more than the "
+                               f"{most:,} its network's weights take in float64")
+
+
+def _most_bytes(module: torch.nn.Module) -> int:
+    """The bytes a state dict of ``module`` may unpack to: every value in float64, and 1 MB for
+    the archive's own records."""
+    return 8 * sum(v.numel() for v in module.state_dict().values()) + (1 << 20)
 
 
 def _unusual(tensor: torch.Tensor) -> str | None:
@@ -66,10 +74,13 @@ def _unusual(tensor: torch.Tensor) -> str | None:
     return None
 
 
-def load_state(path: str | Path) -> dict[str, torch.Tensor]:
+def load_state(path: str | Path, most: int | None = None) -> dict[str, torch.Tensor]:
     """A state dict of plain real tensors by name, read with ``weights_only=True`` (never
-    unpickling code); any failure is an :class:`InputError` naming ``path``."""
-    _unpacked_size(path, regular_file(path))
+    unpickling code), from an archive that unpacks to at most ``most`` bytes where given; any
+    failure is an :class:`InputError` naming ``path``."""
+    regular_file(path)
+    if most is not None:
+        _unpacked_size(path, most)
     try:
         with warnings.catch_warnings():  # torch's (a bare pickle, quantized tensors): the
             warnings.simplefilter("ignore")  # file is refused below in one line, or accepted
@@ -108,6 +119,12 @@ def build_l2g(config: Any, source: str | Path, what: str, points: int | None = N
         raise InputError(source, f"{', '.join(f'{what}.{name}' for name in missing)} "
                                  f"{'is' if len(missing) == 1 else 'are'} missing (the network is "
                                  f"built from {what} alone, not from L2G's defaults)")
+    deep = [name for name, value in config.items()
+            if (isinstance(value, (list, tuple)) and len(value) > MOST_LAYERS)
+            or (name.endswith("_blocks") and integer(value) and value > MOST_LAYERS)]
+    if deep:
+        raise InputError(source, f"{what}.{deep[0]} asks for more than {MOST_LAYERS} layers: a "
+                                 "size is wrong")
     # First without values (the meta device allocates nothing, and the CPU's random stream
     # stays as it was), so that a size of 10^9 is refused before it asks for gigabytes.
     with torch.random.fork_rng(devices=[]), torch.device("meta"):
@@ -150,7 +167,7 @@ def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]
         raise InputError(meta, f"'points' must be an integer from 1 to {MOST_POINTS:,}, "
                                f"not {points!r}")
     net = build_l2g(info["config"], meta, "config", points)
-    state = load_state(weights)
+    state = load_state(weights, _most_bytes(net))
     mismatch = _mismatch(state, net)
     if mismatch:
         raise InputError(weights, f"does not match the network of {Path(meta).name}: {mismatch}")
@@ -165,9 +182,11 @@ def load_l2g(weights: str | Path, meta: str | Path) -> tuple[L2G, dict[str, Any]
 
 def _mismatch(state: dict[str, torch.Tensor], net: L2G) -> str | None:
     """How the tensors of ``state`` differ from ``net``'s by name, shape or kind (None: they do
-    not): a float where the network has floats (cast on loading), else the network's dtype."""
+    not): where the network has floats, any real float (cast on loading). BatchNorm's counters
+    (``num_batches_tracked``, unread in eval mode) may be of any real kind or missing, as
+    BatchNorm takes them."""
     own = net.state_dict()
-    missing = [k for k in own if k not in state]
+    missing = [k for k in own if k not in state and not k.endswith(".num_batches_tracked")]
     unexpected = [k for k in state if k not in own]
     if missing or unexpected:
         counts = [f"{len(names)} tensor{'s' * (len(names) != 1)} {what} (first: {names[0]})"
@@ -175,11 +194,11 @@ def _mismatch(state: dict[str, torch.Tensor], net: L2G) -> str | None:
         encoder = " (the pretrained encoder's, deco_pretrained.pt?)" \
             if state and set(state) == set(encoder_branches(net)) else ""
         return ", ".join(counts) + encoder
-    for name, mine in own.items():
-        theirs = state[name]
+    for name, theirs in state.items():
+        mine = own[name]
         if theirs.shape != mine.shape:
             return f"{name} has shape {tuple(theirs.shape)}, the network's {tuple(mine.shape)}"
-        if theirs.dtype != mine.dtype and not (theirs.is_floating_point() and mine.is_floating_point()):
+        if mine.is_floating_point() and not theirs.is_floating_point():
             return f"{name} is {theirs.dtype}, the network's {mine.dtype}"
     return None
 
@@ -191,7 +210,7 @@ def encoder_branches(net: L2G) -> dict[str, torch.Tensor]:
 
 def load_pretrained_encoder(net: L2G, path: str | Path) -> None:
     """Load ``models/deco_pretrained.pt`` into ``net.encoder`` (the fusion stays as it is)."""
-    state = load_state(path)
+    state = load_state(path, _most_bytes(net.encoder))
     if set(state) != set(encoder_branches(net)):
         raise InputError(path, "weights do not fit train.model (pretrained with another config?)")
     try:
