@@ -185,5 +185,3 @@ simulate:
 speed:                         # the analytic search per scene: fast traversal against the paper's method
   source: stitched
   literal_pairs: 4             # pairs of each object timed with the literal method, scaled to all pairs
-
-report: {}

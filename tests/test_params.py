@@ -204,13 +204,42 @@ def test_numbers_as_text_reach_the_stages_as_floats_in_lists_too(tmp_path):
 
 
 def test_numbers_as_text_under_keys_that_are_no_plain_names_are_read_in_place(tmp_path):
-    """helper-35: the conversion split the dotted key again: an int key was a KeyError."""
+    """helper-35: the conversion split the dotted key again: an int key was a KeyError (the
+    size names are generate's to check, ``shapes.check_size_ranges``)."""
     params = load_params(PARAMS_FILE)
-    params["train"]["loss_weights"][5] = "1e0"
+    params["generate"]["sizes"]["sphere"][5] = ["1e-2", 0.02]
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(params))
-    weights = load_params(path)["train"]["loss_weights"]
-    assert weights[5] == 1.0 and "5" not in weights
+    sphere = load_params(path)["generate"]["sizes"]["sphere"]
+    assert sphere[5] == [0.01, 0.02] and "5" not in sphere
+
+
+@pytest.mark.parametrize("key, value, problem", [
+    # a misspelt optional key had been read with its default, the value written ignored
+    ("label.muu", 0.3, "label.muu is not a key the pipeline reads (did you mean label.mu?)"),
+    ("simulate.time_stepp", 1e-3, "(did you mean simulate.time_step?)"),
+    ("train.augment.jiter", 0.002, "(did you mean train.augment.jitter?)"),
+    ("predict.max_widht", 0.05, "(did you mean predict.max_width?)"),
+    ("train.loss_weights.projektion", 1.0, "(did you mean train.loss_weights.projection?)"),
+    ("labell", {"mu": 0.3}, "labell is not a key the pipeline reads (did you mean label?)"),
+    ("train.lrr", 1e-3, "(did you mean train.lr?)"),
+    ("notes", "tried mu 0.3", "notes is not a key the pipeline reads: its value would be ignored"),
+    ("label.mu", {"value": 0.3}, "label.mu must be a number > 0, got {'value': 0.3}"),  # its rule's
+])
+def test_a_key_the_pipeline_does_not_read_is_refused_with_the_nearest_it_does(tmp_path, key,
+                                                                            value, problem):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(_with(key, value)))
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value).startswith(f"{path}: ") and problem in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_an_empty_group_holds_no_value_to_ignore(tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump({**load_params(PARAMS_FILE), "report": {}}))
+    assert load_params(path)["report"] == {}
 
 
 def _without(key: str) -> dict:

@@ -9,6 +9,7 @@ from scipy.spatial import ConvexHull
 
 from helpers_data import tiny_generate_params
 from stablegrasp import shapes
+from stablegrasp.errors import InputError
 
 GEN = tiny_generate_params()
 SUBDIV, SECTIONS = GEN["mesh"]["sphere_subdivisions"], GEN["mesh"]["sections"]
@@ -66,6 +67,27 @@ def test_the_largest_object_of_each_kind_fits_the_panda_hand(kind):
     mesh = shapes.build_mesh(kind, largest, 0.3, SUBDIV, SECTIONS)
     assert _narrowest_horizontal_width(mesh) <= shapes.HAND_OPENING
     shapes.check_size_ranges(GEN["sizes"])
+
+
+@pytest.mark.parametrize("kind, name, problem", [
+    ("spheer", None, "generate.sizes.spheer is not a key the pipeline reads (did you mean "
+                     "generate.sizes.sphere?)"),
+    ("sphere", "radiuss", "generate.sizes.sphere.radiuss is not a key the pipeline reads (did "
+                          "you mean generate.sizes.sphere.radius?)"),
+    ("cylinder", "length", "generate.sizes.cylinder.length is not a key the pipeline reads: its "
+                           "value would be ignored"),
+])
+def test_a_size_no_kind_draws_is_refused(kind, name, problem):
+    """A misspelt size had been ignored beside the right one, or named only as the right one
+    missing."""
+    ranges = {k: dict(v) for k, v in GEN["sizes"].items()}
+    if name is None:
+        ranges[kind] = {"radius": [0.01, 0.02]}
+    else:
+        ranges[kind][name] = [0.01, 0.02]
+    with pytest.raises(InputError) as err:
+        shapes.check_size_ranges(ranges)
+    assert str(err.value).startswith(f"params.yaml: {problem}")
 
 
 @pytest.mark.parametrize("kind", shapes.KINDS)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import zlib
 from pathlib import Path
-from typing import Any, Iterator, Mapping, NamedTuple
+from typing import Any, Iterable, Iterator, Mapping, NamedTuple
 
 import numpy as np
 import yaml
@@ -87,6 +87,8 @@ MAX_IMAGE_SIDE = 4096
 _FLAG, _TEXT = Rule("flag"), Rule("text")
 _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(0, 1)
 
+#: L2G's four losses, which ``model.module.L2GModule`` sums by ``train.loss_weights``.
+LOSSES = ("simplification", "projection", "prediction", "classification")
 #: The values of ``params.yaml`` that :func:`load_params` checks before any stage starts work, by
 #: dotted key (``*``: any name at that level), with those of :func:`choice_rules`. Absent keys are
 #: the stages' to default. The ``simulate`` rules are also the ones ``sim.scene.SimConfig`` checks
@@ -150,7 +152,7 @@ RULES: dict[str, Rule] = {
     "train.lr_step_epochs": _count(1),
     "train.lr_gamma": _number(0, 1, above=True),
     "train.max_epochs": _count(1),
-    "train.loss_weights.*": _AT_LEAST_0,
+    **{f"train.loss_weights.{name}": _AT_LEAST_0 for name in LOSSES},
     "train.rotation_weight": _AT_LEAST_0,
     "train.match_radius": _AT_LEAST_0,
     "train.threads": _count(0),
@@ -223,18 +225,17 @@ STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zer
 #: ``SimConfig``; or the stage's own), but the ``simulate`` counts.
 OPTIONAL = ("generate.n_jobs", "label.*", "train.augment.*", "predict.*", "evaluate.*",
             "simulate.*")
-#: L2G's four losses, which ``model.module.L2GModule`` sums by ``train.loss_weights``.
-LOSSES = ("simplification", "projection", "prediction", "classification")
 #: Keys the stages read as they are that no plain key of ``RULES`` names: values their own
-#: code checks, and the weights of ``LOSSES``.
+#: code checks.
 REQUIRED = ("keypoints.method", "train.accelerator", "train.devices", "train.strategy",
-            *(f"train.loss_weights.{name}" for name in LOSSES),
             *(f"simulate.{name}" for name in STAGE_COUNTS))
 #: Groups the stages read as they are, which must be mappings of keys (``RULES`` may name only
 #: keys inside them, or none).
 REQUIRED_GROUPS = ("label", "generate.sizes", "train.model", "train.split", "train.augment",
                    "train.loss_weights")
-
+#: Groups whose keys another check holds: ``train.model`` is L2G's arguments, which
+#: ``model.weights.build_l2g`` takes by name and refuses when unknown.
+CHECKED_AS_GROUPS = ("train.model",)
 
 
 class Order(NamedTuple):
@@ -417,6 +418,60 @@ def not_group_words(key: str, value: object, example: str = "") -> str:
     return f"{key} must be a group of keys{f' (such as {example})' if example else ''}, got {shown}"
 
 
+def _known_patterns() -> list[str]:
+    """The dotted keys (``*``: any name at that level) that ``params.yaml`` may hold."""
+    return [*RULES, *choice_rules(), *REQUIRED, *CHECKED_AS_GROUPS]
+
+
+def unknown_keys(params: dict[str, Any], prefix: str = "",
+                 patterns: list[str] | None = None) -> Iterator[str]:
+    """The dotted keys of ``params`` that the pipeline does not read (none of
+    :func:`_known_patterns`, nor a group holding one), in the file's order: a misspelt optional
+    key would be read with its default, and the value written ignored. An empty group holds
+    no value to ignore."""
+    from fnmatch import fnmatchcase
+
+    patterns = _known_patterns() if patterns is None else patterns
+    for name, value in params.items():
+        key = f"{prefix}.{name}" if prefix else str(name)
+        if value == {} or any(fnmatchcase(key, pattern) for pattern in patterns):
+            continue
+        depth = key.count(".") + 1
+        inside = [pattern for pattern in patterns if pattern.count(".") >= depth
+                  and fnmatchcase(key, ".".join(pattern.split(".")[:depth]))]
+        if not inside:
+            yield key
+        elif isinstance(value, dict):  # a group that is none is check_present's to name
+            yield from unknown_keys(value, key, inside)
+
+
+def unknown_words(key: str, known: Iterable[str], elsewhere: Iterable[str] = ()) -> str:
+    """The words for a key of params.yaml that the pipeline does not read, with the first of
+    ``elsewhere`` (keys of its very name in other groups), else the one of the ``known`` keys
+    beside it whose name its own most resembles, e.g. "label.muu is not a key the pipeline reads
+    (did you mean label.mu?): its value would be ignored"."""
+    from difflib import get_close_matches
+
+    by_name = {name.rpartition(".")[2]: name for name in known}
+    close = list(elsewhere) or [by_name[name] for name in get_close_matches(
+        key.rpartition(".")[2], list(by_name), n=1, cutoff=0.75)]
+    guess = f" (did you mean {close[0]}?)" if close else ""
+    return f"{key} is not a key the pipeline reads{guess}: its value would be ignored"
+
+
+def check_known(params: dict[str, Any], path: str | Path) -> None:
+    """An InputError naming ``path`` for the first of :func:`unknown_keys`
+    (:func:`unknown_words`, against the plain keys and groups beside it)."""
+    for key in unknown_keys(params):
+        parent, _, name = key.rpartition(".")
+        depth = key.count(".") + 1
+        plain = [pattern for pattern in _known_patterns() if "*" not in pattern]
+        beside = {".".join(pattern.split(".")[:depth]) for pattern in plain
+                  if not parent or pattern.startswith(f"{parent}.")}
+        elsewhere = [pattern for pattern in plain if pattern.rpartition(".")[2] == name]
+        raise InputError(path, unknown_words(key, beside, elsewhere))
+
+
 def check_present(params: dict[str, Any], path: str | Path) -> None:
     """An InputError naming ``path`` for the first of ``REQUIRED_GROUPS`` and
     :func:`required_keys` that ``params`` lacks, or that lies in (or is) a group that is no
@@ -434,9 +489,11 @@ def check_present(params: dict[str, Any], path: str | Path) -> None:
 
 
 def check_values(params: dict[str, Any], path: str | Path) -> None:
-    """An InputError naming ``path`` for the first key of :func:`required_keys` that ``params``
+    """An InputError naming ``path`` for the first key that the pipeline does not read
+    (:func:`check_known`), then for the first key of :func:`required_keys` that ``params``
     lacks, then for the first value that breaks its rule in ``RULES`` or :func:`choice_rules`,
     then for the first pair out of ``ORDERS``."""
+    check_known(params, path)
     check_present(params, path)
     for pattern, rule in {**RULES, **choice_rules()}.items():
         for key, value in values_at(params, pattern.split(".")):

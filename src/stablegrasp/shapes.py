@@ -20,7 +20,7 @@ import numpy as np
 import trimesh
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import PARAMS_NAME, missing_words, not_group_words
+from stablegrasp.params import PARAMS_NAME, missing_words, not_group_words, unknown_words
 
 KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagonal_prism",
          "two_hemispheres")
@@ -59,14 +59,23 @@ def narrowest_width(kind: str, sizes: Mapping[str, float]) -> float:
 def check_size_ranges(ranges: object) -> None:
     """An InputError naming params.yaml unless ``generate.sizes`` (``ranges``) gives a range to
     every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'; a
-    missing one, or a kind that is no group, in ``params``' words for them), and the
-    largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
+    missing one, one no kind draws, or a kind that is no group, in ``params``' words for them),
+    and the largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
+    unknown = ([kind for kind in ranges if kind not in SIZE_NAMES]
+               if isinstance(ranges, Mapping) else [])
+    if unknown:
+        known = (f"generate.sizes.{kind}" for kind in SIZE_NAMES)
+        raise InputError(PARAMS_NAME, unknown_words(f"generate.sizes.{unknown[0]}", known))
     for kind, names in SIZE_NAMES.items():
         key, present = f"generate.sizes.{kind}", isinstance(ranges, Mapping) and kind in ranges
         group = ranges[kind] if present else {}
         if not isinstance(group, Mapping):
             raise InputError(PARAMS_NAME, not_group_words(key, group, f"{key}.{names[0]}"))
         missing = [name for name in names if name not in group]
+        unknown = [name for name in group if name not in names]
+        if unknown:
+            raise InputError(PARAMS_NAME, unknown_words(f"{key}.{unknown[0]}",
+                                                        (f"{key}.{name}" for name in names)))
         if missing:
             raise InputError(PARAMS_NAME, missing_words(key + (f".{missing[0]}" if present else ""),
                                                         f": {kind} draws {', '.join(names)}"))
