@@ -81,6 +81,8 @@ def test_config_from_params_takes_train_keys_and_rejects_unknown():
     assert config.success_key == "success_at_0.9"
     with pytest.raises(InputError, match="unknown evaluate keys"):
         EvaluationConfig.from_params({"evaluate": {"topp": 1}})
+    with pytest.raises(InputError, match="unknown evaluate keys"):  # train's to set (helper-37)
+        EvaluationConfig.from_params({"evaluate": {"positive_ratio": 0.7}})
 
 
 def _s(box, a, b, config):

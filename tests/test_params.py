@@ -225,6 +225,15 @@ def test_numbers_as_text_under_keys_that_are_no_plain_names_are_read_in_place(tm
     ("train.lrr", 1e-3, "(did you mean train.lr?)"),
     ("notes", "tried mu 0.3", "notes is not a key the pipeline reads: its value would be ignored"),
     ("label.mu", {"value": 0.3}, "label.mu must be a number > 0, got {'value': 0.3}"),  # its rule's
+    # helper-37: a guess of the same name elsewhere had come before a near one beside it
+    ("train.epochs", 5, "(did you mean train.max_epochs?)"),
+    ("simulate.jitter", 5, "(did you mean simulate.jitter_um?)"),
+    ("seed", 5, "(did you mean base.seed?)"),
+    ("label.Mu", 0.3, "(did you mean label.mu?)"),
+    ("simulate.split", {"train": 0.8}, "(did you mean train.split?)"),
+    ("label.mu ", 0.3, "label.'mu ' is not a key the pipeline reads (did you mean label.mu?)"),
+    # helper-37: the shared keys, read from train and predict, had been taken here too
+    ("evaluate.positive_ratio", 0.7, "(did you mean train.positive_ratio?)"),
 ])
 def test_a_key_the_pipeline_does_not_read_is_refused_with_the_nearest_it_does(tmp_path, key,
                                                                             value, problem):
@@ -234,6 +243,50 @@ def test_a_key_the_pipeline_does_not_read_is_refused_with_the_nearest_it_does(tm
         load_params(path)
     assert str(err.value).startswith(f"{path}: ") and problem in str(err.value)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("group, name, value, problem", [
+    # helper-37: a name with dots had matched as the nested key, and its value was ignored
+    (None, "label.mu", 0.3, "the key 'label.mu' has a dot in its name, which no stage reads: "
+                            "nest its group (label: and mu: under it)"),
+    ("train", "loss_weights.projection", 5, "the key 'loss_weights.projection' in train has a "
+                                            "dot in its name"),
+    # helper-37: a group that was no mapping had passed, then was a TypeError in its config
+    (None, "predict", 0.05, "predict must be a group of keys (such as predict.refine), got 0.05"),
+    (None, "evaluate", [1], "evaluate must be a group of keys (such as evaluate.top), got [1]"),
+])
+def test_a_key_written_so_that_no_stage_would_read_it_is_refused(tmp_path, group, name, value,
+                                                                 problem):
+    params = load_params(PARAMS_FILE)
+    (params if group is None else params[group])[name] = value
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value).startswith(f"{path}: {problem}") and "\n" not in str(err.value)
+
+
+def test_a_key_written_twice_is_refused_but_a_merge_may_be_overridden(tmp_path):
+    """helper-37: the second of two label groups had replaced the first in silence."""
+    path = tmp_path / "params.yaml"
+    text = PARAMS_FILE.read_text(encoding="utf-8")
+    path.write_text(text + "label:\n  g: 9.81\n", encoding="utf-8")
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value) == (f"{path}: not valid YAML: the key 'label' is written twice (lines "
+                              f"{text.splitlines().index('label:') + 1} and "
+                              f"{len(text.splitlines()) + 1}): the second would replace the first")
+    path.write_text(text.replace("\nevaluate:", "\nevaluate:\n  <<: {top: 7}", 1), encoding="utf-8")
+    assert load_params(path)["evaluate"]["top"] == load_params(PARAMS_FILE)["evaluate"]["top"]
+
+
+def test_yaml_nested_too_deeply_is_one_line(tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text(PARAMS_FILE.read_text(encoding="utf-8") + "notes: " + "[" * 2000
+                    + "]" * 2000 + "\n", encoding="utf-8")
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value) == f"{path}: not valid YAML: nested too deeply"
 
 
 def test_an_empty_group_holds_no_value_to_ignore(tmp_path):

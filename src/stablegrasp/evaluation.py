@@ -101,7 +101,8 @@ class EvaluationConfig:
         ``predict.edge_tolerance``."""
         group = dict(params.get("evaluate") or {})
         train = params.get("train") or {}
-        known = {f.name for f in dataclasses.fields(cls)}
+        shared = {"edge_tolerance", "positive_ratio", "cloud_source"}  # read where they belong
+        known = {f.name for f in dataclasses.fields(cls)} - shared
         unknown = set(group) - known
         if unknown:
             raise InputError(PARAMS_NAME, f"unknown evaluate keys: {sorted(unknown)}")

@@ -225,8 +225,9 @@ STAGE_COUNTS = ("objects_per_shape", "validity_grasps", "validity_objects", "zer
 #: ``SimConfig``; or the stage's own), but the ``simulate`` counts.
 OPTIONAL = ("generate.n_jobs", "label.*", "train.augment.*", "predict.*", "evaluate.*",
             "simulate.*")
-#: Keys the stages read as they are that no plain key of ``RULES`` names: values their own
-#: code checks.
+#: Keys the stages read as they are that :func:`required_keys` would otherwise leave out: values
+#: their own code checks (no rule names them), and the ``simulate`` stage's counts (the rest of
+#: ``simulate`` is ``OPTIONAL``).
 REQUIRED = ("keypoints.method", "train.accelerator", "train.devices", "train.strategy",
             *(f"simulate.{name}" for name in STAGE_COUNTS))
 #: Groups the stages read as they are, which must be mappings of keys (``RULES`` may name only
@@ -423,53 +424,78 @@ def _known_patterns() -> list[str]:
     return [*RULES, *choice_rules(), *REQUIRED, *CHECKED_AS_GROUPS]
 
 
-def unknown_keys(params: dict[str, Any], prefix: str = "",
-                 patterns: list[str] | None = None) -> Iterator[str]:
-    """The dotted keys of ``params`` that the pipeline does not read (none of
-    :func:`_known_patterns`, nor a group holding one), in the file's order: a misspelt optional
-    key would be read with its default, and the value written ignored. An empty group holds
-    no value to ignore."""
+def check_known(params: dict[str, Any], path: str | Path, prefix: tuple[str, ...] = (),
+                patterns: list[str] | None = None) -> None:
+    """An InputError naming ``path`` for the first key of ``params`` (in the file's order, below
+    the names ``prefix``) that the pipeline does not read: one that is none of
+    :func:`_known_patterns` nor a group holding one (:func:`unknown_words`), one whose name holds
+    a dot (YAML nests groups: ``label: {mu: ...}``, not ``label.mu: ...``), or a group that is
+    no mapping of keys (:func:`not_group_words`; null is a group left out, which
+    :func:`check_present` names where it must be there). A misspelt optional key had been read
+    with its default, and the value written ignored; an empty group holds no value to ignore."""
     from fnmatch import fnmatchcase
 
     patterns = _known_patterns() if patterns is None else patterns
     for name, value in params.items():
-        key = f"{prefix}.{name}" if prefix else str(name)
+        names = (*prefix, str(name))
+        key = ".".join(names)
+        if "." in str(name):
+            first, _, rest = str(name).partition(".")
+            raise InputError(path, f"the key {name!r}{f' in {_shown(prefix)}' if prefix else ''} "
+                                   f"has a dot in its name, which no stage reads: nest its group "
+                                   f"({first}: and {rest}: under it)")
         if value == {} or any(fnmatchcase(key, pattern) for pattern in patterns):
             continue
-        depth = key.count(".") + 1
-        inside = [pattern for pattern in patterns if pattern.count(".") >= depth
-                  and fnmatchcase(key, ".".join(pattern.split(".")[:depth]))]
+        inside = [pattern for pattern in patterns if pattern.count(".") >= len(prefix) + 1
+                  and fnmatchcase(key, ".".join(pattern.split(".")[:len(names)]))]
         if not inside:
-            yield key
-        elif isinstance(value, dict):  # a group that is none is check_present's to name
-            yield from unknown_keys(value, key, inside)
+            raise InputError(path, unknown_words(_shown(names), _guess(names, value)))
+        if isinstance(value, dict):
+            check_known(value, path, names, inside)
+        elif value is not None:
+            example = next((pattern for pattern in inside if "*" not in pattern), "")
+            raise InputError(path, not_group_words(key, value, example))
 
 
-def unknown_words(key: str, known: Iterable[str], elsewhere: Iterable[str] = ()) -> str:
-    """The words for a key of params.yaml that the pipeline does not read, with the first of
-    ``elsewhere`` (keys of its very name in other groups), else the one of the ``known`` keys
-    beside it whose name its own most resembles, e.g. "label.muu is not a key the pipeline reads
-    (did you mean label.mu?): its value would be ignored"."""
+def _shown(names: tuple[str, ...]) -> str:
+    """The dotted key of ``names``, a name that is blank or padded with spaces quoted."""
+    return ".".join(name if name and name.strip() == name else repr(name) for name in names)
+
+
+def _guess(names: tuple[str, ...], value: Any) -> str | None:
+    """The key a user most likely meant by the unknown key ``names`` holding ``value``: among
+    the plain keys (or groups, for a group) beside it, the one whose name its own most resembles
+    (:func:`closest_name`); else one of its very name in another group; else none."""
+    patterns = [pattern.split(".") for pattern in _known_patterns()]
+    if isinstance(value, dict):
+        kind = sorted({".".join(parts[:n]) for parts in patterns for n in range(1, len(parts))
+                       if "*" not in parts[:n]})
+    else:
+        kind = sorted(".".join(parts) for parts in patterns if "*" not in parts)
+    beside = {key.rpartition(".")[2]: key for key in kind
+              if key.rpartition(".")[0] == ".".join(names[:-1])}
+    close = closest_name(names[-1], beside)
+    if close is not None:
+        return beside[close]
+    return next((key for key in kind if key.rpartition(".")[2] == names[-1].lower()), None)
+
+
+def closest_name(name: str, names: Iterable[str]) -> str | None:
+    """The one of ``names`` that ``name`` most resembles, case aside (difflib's ratio at least
+    0.6), else None."""
     from difflib import get_close_matches
 
-    by_name = {name.rpartition(".")[2]: name for name in known}
-    close = list(elsewhere) or [by_name[name] for name in get_close_matches(
-        key.rpartition(".")[2], list(by_name), n=1, cutoff=0.75)]
-    guess = f" (did you mean {close[0]}?)" if close else ""
-    return f"{key} is not a key the pipeline reads{guess}: its value would be ignored"
+    lowered = {known.lower(): known for known in names}
+    close = get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
+    return lowered[close[0]] if close else None
 
 
-def check_known(params: dict[str, Any], path: str | Path) -> None:
-    """An InputError naming ``path`` for the first of :func:`unknown_keys`
-    (:func:`unknown_words`, against the plain keys and groups beside it)."""
-    for key in unknown_keys(params):
-        parent, _, name = key.rpartition(".")
-        depth = key.count(".") + 1
-        plain = [pattern for pattern in _known_patterns() if "*" not in pattern]
-        beside = {".".join(pattern.split(".")[:depth]) for pattern in plain
-                  if not parent or pattern.startswith(f"{parent}.")}
-        elsewhere = [pattern for pattern in plain if pattern.rpartition(".")[2] == name]
-        raise InputError(path, unknown_words(key, beside, elsewhere))
+def unknown_words(key: str, guess: str | None = None) -> str:
+    """The words for a key of params.yaml that the pipeline does not read, with the key it
+    likely meant, e.g. "label.muu is not a key the pipeline reads (did you mean label.mu?): its
+    value would be ignored"."""
+    return (f"{key} is not a key the pipeline reads{f' (did you mean {guess}?)' if guess else ''}"
+            ": its value would be ignored")
 
 
 def check_present(params: dict[str, Any], path: str | Path) -> None:
@@ -551,6 +577,31 @@ def _numbers_from_text(params: dict[str, Any]) -> None:
                 group[key] = [yaml_number(v) if isinstance(v, str) else v for v in value]
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, but a key written twice in one mapping is an error (the safe loader
+    keeps the last in silence: a second ``label:`` group replaced the whole first one). Keys
+    that a merge (``<<:``) brings in may still be overridden, as YAML means."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    earlier = seen.setdefault(key, key_node)
+                except TypeError:  # an unhashable key: the safe loader's own error follows
+                    continue
+                if earlier is not key_node:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"the key {key!r} is written twice (lines "
+                                    f"{earlier.start_mark.line + 1} and "
+                                    f"{key_node.start_mark.line + 1}): the second would replace "
+                                    "the first", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_params(path: str | Path | None = None) -> dict[str, Any]:
     """The whole of ``params.yaml`` as a dict (``path`` defaults to the repository's), its
     values checked (``RULES``); errors name the file as given, the repository's as ``PARAMS_NAME``
@@ -558,11 +609,13 @@ def load_params(path: str | Path | None = None) -> dict[str, Any]:
     path, source = (PARAMS_FILE, PARAMS_NAME) if path is None else (Path(path), path)
     try:
         with open(path, encoding="utf-8") as fh:
-            params = yaml.safe_load(fh)
+            params = yaml.load(fh, Loader=_UniqueKeyLoader)
     except OSError as exc:
         raise InputError(source, f"cannot read parameters: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise InputError(source, f"not valid YAML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise InputError(source, "not valid YAML: nested too deeply") from None
     if not isinstance(params, dict) or "base" not in params:
         raise InputError(source, "expected a mapping with a 'base' group")
     check_values(params, source)

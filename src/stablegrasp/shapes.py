@@ -20,7 +20,8 @@ import numpy as np
 import trimesh
 
 from stablegrasp.errors import InputError
-from stablegrasp.params import PARAMS_NAME, missing_words, not_group_words, unknown_words
+from stablegrasp.params import (PARAMS_NAME, closest_name, missing_words, not_group_words,
+                                unknown_words)
 
 KINDS = ("sphere", "cylinder", "triangular_prism", "rectangular_prism", "octagonal_prism",
          "two_hemispheres")
@@ -64,8 +65,9 @@ def check_size_ranges(ranges: object) -> None:
     unknown = ([kind for kind in ranges if kind not in SIZE_NAMES]
                if isinstance(ranges, Mapping) else [])
     if unknown:
-        known = (f"generate.sizes.{kind}" for kind in SIZE_NAMES)
-        raise InputError(PARAMS_NAME, unknown_words(f"generate.sizes.{unknown[0]}", known))
+        guess = closest_name(str(unknown[0]), SIZE_NAMES)
+        raise InputError(PARAMS_NAME, unknown_words(f"generate.sizes.{unknown[0]}",
+                                                    guess and f"generate.sizes.{guess}"))
     for kind, names in SIZE_NAMES.items():
         key, present = f"generate.sizes.{kind}", isinstance(ranges, Mapping) and kind in ranges
         group = ranges[kind] if present else {}
@@ -74,8 +76,9 @@ def check_size_ranges(ranges: object) -> None:
         missing = [name for name in names if name not in group]
         unknown = [name for name in group if name not in names]
         if unknown:
+            guess = closest_name(str(unknown[0]), names)
             raise InputError(PARAMS_NAME, unknown_words(f"{key}.{unknown[0]}",
-                                                        (f"{key}.{name}" for name in names)))
+                                                        guess and f"{key}.{guess}"))
         if missing:
             raise InputError(PARAMS_NAME, missing_words(key + (f".{missing[0]}" if present else ""),
                                                         f": {kind} draws {', '.join(names)}"))
