@@ -131,6 +131,38 @@ def test_rank_deficient_is_exactly_zero():
     assert reference_pair(*one_face, center=c, mass=0.1, cfg=cfg, directions=DIRS) == 0.0
 
 
+@pytest.mark.parametrize("alpha", [2.0, 3.0])
+def test_a_torque_length_of_zero_is_no_grasp_not_a_division_by_zero(alpha):
+    """helper-36: coincident contacts under grasp_span (l = 0) were a ZeroDivisionError, and one
+    repeated keypoint stopped the labelling of its whole object."""
+    cfg = StabilityConfig(torque_length="grasp_span", torsion_alpha=alpha, n_directions=16)
+    c = np.zeros(3)
+    same_point = ([0.02, 0.0, 0.0], [1, 0, 0], [0.02, 0.0, 0.0], [-1, 0, 0])
+    assert pair_labels(*same_point, center=c, mass=0.05, config=cfg) == (0.0, 0.0, False)
+    assert literal_pair_stability(*same_point, center=c, mass=0.05, config=cfg) == 0.0
+    assert wrench_capacity(*same_point, [0, 0, 0, 1, 0, 0], center=c, mass=0.05, config=cfg) == 0.0
+    points = np.array([[0.02, 0, 0], [-0.02, 0, 0], [0, 0.02, 0], [0.02, 0, 0]])
+    S = object_labels(points, points / 0.02, center=c, mass=0.05, config=cfg).S
+    assert S[0, 3] == 0.0 and S[0, 1] == pytest.approx(S[3, 1], rel=1e-9) and S[0, 1] > 0
+
+
+@pytest.mark.parametrize("radius", [0.0, -0.04, float("nan"), math.inf, True, "4 cm"])
+def test_a_given_radius_must_be_a_positive_number(radius):
+    """helper-36: 0 was a ZeroDivisionError, NaN a LinAlgError, a negative radius was taken."""
+    with pytest.raises(ValueError, match="radius must be a positive number"):
+        pair_stability(*_antipodal(0.04), center=np.array([0.0, 0.0, 0.05]), mass=0.1,
+                       config=CFG, radius=radius)
+
+
+def test_a_normal_too_long_to_square_is_its_direction():
+    """helper-36: a normal of length 1e200 overflowed to a LinAlgError."""
+    c = np.array([0.0, 0.0, 0.05])
+    p1, o1, p2, o2 = _antipodal(0.04)
+    S = pair_stability(p1, o1, p2, o2, center=c, mass=0.1, config=CFG)
+    assert pair_stability(p1, np.asarray(o1) * 1e200, p2, o2, center=c, mass=0.1,
+                          config=CFG) == pytest.approx(S, rel=1e-12)
+
+
 def test_symmetry_of_pair_and_object():
     rng = np.random.default_rng(5)
     p, n, c, m = shape_cloud("rectangular_prism", rng, 14)

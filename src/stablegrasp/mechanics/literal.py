@@ -15,7 +15,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from stablegrasp.mechanics.config import LITERAL_SEED, StabilityConfig
 from stablegrasp.mechanics.contact import contact_wrench_matrices
-from stablegrasp.mechanics.stability import pair_domain, validate_pair
+from stablegrasp.mechanics.stability import object_radius, pair_domain, validate_pair
 
 
 def _feasible_forces(rng: np.random.Generator, count: int, config: StabilityConfig
@@ -45,10 +45,8 @@ def literal_pair_stability(p1, o1, p2, o2, *, center, mass: float, config: Stabi
     points, outward, c = validate_pair(p1, o1, p2, o2, center, mass)
     count = config.n_directions if directions is None else len(directions)
     span = float(np.linalg.norm(points[1] - points[0]))
-    if radius is None:
-        radius = float(np.max(np.linalg.norm(points - c, axis=1)))
-    G, wg = pair_domain(contact_wrench_matrices(points, outward, c), span, radius, mass,
-                         config)
+    G, wg = pair_domain(contact_wrench_matrices(points, outward, c), span,
+                        object_radius(points, c, radius), mass, config)
     rng = np.random.default_rng(LITERAL_SEED)
     forces = np.concatenate([_feasible_forces(rng, count, config),
                              _feasible_forces(rng, count, config)], axis=1)

@@ -80,10 +80,29 @@ def _as_vec(x, name: str) -> np.ndarray:
 
 
 def _unit_rows(normals: np.ndarray) -> np.ndarray:
-    norms = np.linalg.norm(normals, axis=1, keepdims=True)
+    """Finite (K, 3) normals as unit rows; a row too long to square (1e200) is first scaled by
+    its largest component."""
+    with np.errstate(over="ignore"):
+        norms = np.linalg.norm(normals, axis=1, keepdims=True)
     if np.any(norms < MIN_NORMAL_NORM):
         raise ValueError("normals must be non-zero")
+    long = ~np.isfinite(norms[:, 0])
+    if np.any(long):
+        normals = normals.copy()
+        normals[long] /= np.max(np.abs(normals[long]), axis=1, keepdims=True)
+        norms[long] = np.linalg.norm(normals[long], axis=1, keepdims=True)
     return normals / norms
+
+
+def object_radius(points: np.ndarray, center: np.ndarray, radius: float | None) -> float:
+    """The object radius for ``torque_length="object_radius"``: ``radius`` if given (a positive
+    number, else a ValueError), else the largest distance of ``points`` (K, 3) from ``center``."""
+    if radius is None:
+        return float(np.max(np.linalg.norm(points - center, axis=1)))
+    if isinstance(radius, bool) or not (isinstance(radius, (int, float, np.number))
+                                        and math.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius must be a positive number (m), got {radius!r}")
+    return float(radius)
 
 
 def _scaled_columns(config: StabilityConfig) -> np.ndarray:
@@ -117,8 +136,12 @@ def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
 
 def pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
                 config: StabilityConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair."""
-    length = resolve_torque_length(config, span, radius)
+    """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair.
+
+    A torque length of 0 (coincident contacts under ``grasp_span``; every point at the centre
+    under ``object_radius``) gives the moments no scale: they count as not resisted at all
+    (G's moment rows 0, so G has rank 3 or less and S = 0), not as a division by zero."""
+    length = resolve_torque_length(config, span, radius) or math.inf
     G = normalise_wrenches(np.concatenate([wrench[0], wrench[1]], axis=1), config.f_ref, length)
     return G, gravity_wrench(mass, config)
 
@@ -171,8 +194,7 @@ def _checked_domain(p1, o1, p2, o2, center, mass, config: StabilityConfig, radiu
     and the torque length l (m) of one pair (``radius`` None: the farther contact's distance)."""
     points, outward, c = validate_pair(p1, o1, p2, o2, center, mass)
     span = float(np.linalg.norm(points[1] - points[0]))
-    if radius is None:
-        radius = float(np.max(np.linalg.norm(points - c, axis=1)))
+    radius = object_radius(points, c, radius)
     G, wg = pair_domain(contact_wrench_matrices(points, outward, c), span, radius, mass, config)
     return points, outward, G, wg, resolve_torque_length(config, span, radius)
 
@@ -190,6 +212,8 @@ def wrench_capacity(p1, o1, p2, o2, wrench, *, center, mass: float, config: Stab
     if wrench.shape != (6,) or not np.all(np.isfinite(wrench)) or not np.any(wrench):
         raise ValueError("wrench must be 6 finite numbers, not all zero")
     _, _, G, wg, length = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
+    if length == 0.0:  # G resists no moment (pair_domain): the pair holds nothing
+        return 0.0
     x = normalise_wrenches(wrench[:, None], config.f_ref, length)[:, 0]
     u = (x / np.linalg.norm(x))[None, :]
     rho = _domain_stability(G, wg, config, u, domain.direction_weights(u), epsilon=False)[2]
@@ -234,8 +258,7 @@ def pairs_stability(points, normals, pairs, *, center, mass: float, config: Stab
     pts, nrm, c = _validate_object(points, normals, center, mass)
     index = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     dirs = direction_set(config.n_directions if count is None else min(int(count), config.n_directions))
-    if radius is None:
-        radius = float(np.max(np.linalg.norm(pts - c, axis=1)))
+    radius = object_radius(pts, c, radius)
     wrench = contact_wrench_matrices(pts, nrm, c)
     spans = np.linalg.norm(pts[index[:, 1]] - pts[index[:, 0]], axis=1)
     phi = domain.direction_weights(dirs)
@@ -271,7 +294,7 @@ def object_labels(points, normals, *, center, mass: float, config: StabilityConf
     pts, nrm, c = _validate_object(points, normals, center, mass)
     dirs = direction_set(config.n_directions) if directions is None else check_directions(directions)
     K = len(pts)
-    radius = float(np.max(np.linalg.norm(pts - c, axis=1)))
+    radius = object_radius(pts, c, None)
     wrench = contact_wrench_matrices(pts, nrm, c)
     I, J = np.triu_indices(K, 1)
     fc = np.zeros((K, K), dtype=bool)
