@@ -131,27 +131,44 @@ def test_rank_deficient_is_exactly_zero():
     assert reference_pair(*one_face, center=c, mass=0.1, cfg=cfg, directions=DIRS) == 0.0
 
 
-@pytest.mark.parametrize("alpha", [2.0, 3.0])
-def test_a_torque_length_of_zero_is_no_grasp_not_a_division_by_zero(alpha):
+@pytest.mark.parametrize("alpha, gravity", [(2.0, True), (3.0, True), (1.5, True), (2.0, False)])
+def test_a_torque_length_of_zero_is_no_grasp_not_a_division_by_zero(alpha, gravity):
     """helper-36: coincident contacts under grasp_span (l = 0) were a ZeroDivisionError, and one
     repeated keypoint stopped the labelling of its whole object."""
-    cfg = StabilityConfig(torque_length="grasp_span", torsion_alpha=alpha, n_directions=16)
+    cfg = StabilityConfig(torque_length="grasp_span", torsion_alpha=alpha, n_directions=16,
+                          gravity=gravity)
     c = np.zeros(3)
     same_point = ([0.02, 0.0, 0.0], [1, 0, 0], [0.02, 0.0, 0.0], [-1, 0, 0])
     assert pair_labels(*same_point, center=c, mass=0.05, config=cfg) == (0.0, 0.0, False)
+    subnormal = ([1e-310, 0.0, 0.0], [1, 0, 0], [0.0, 0.0, 0.0], [-1, 0, 0])  # had overflowed
+    assert pair_stability(*subnormal, center=c, mass=0.05, config=cfg) == 0.0
     assert literal_pair_stability(*same_point, center=c, mass=0.05, config=cfg) == 0.0
     assert wrench_capacity(*same_point, [0, 0, 0, 1, 0, 0], center=c, mass=0.05, config=cfg) == 0.0
     points = np.array([[0.02, 0, 0], [-0.02, 0, 0], [0, 0.02, 0], [0.02, 0, 0]])
     S = object_labels(points, points / 0.02, center=c, mass=0.05, config=cfg).S
     assert S[0, 3] == 0.0 and S[0, 1] == pytest.approx(S[3, 1], rel=1e-9) and S[0, 1] > 0
+    at_centre = np.zeros((3, 3))  # object_radius 0: every pair coincides
+    labels = object_labels(at_centre, np.eye(3), center=c, mass=0.05,
+                           config=dataclasses.replace(cfg, torque_length="object_radius"))
+    assert not labels.S.any()
 
 
-@pytest.mark.parametrize("radius", [0.0, -0.04, float("nan"), math.inf, True, "4 cm"])
-def test_a_given_radius_must_be_a_positive_number(radius):
-    """helper-36: 0 was a ZeroDivisionError, NaN a LinAlgError, a negative radius was taken."""
-    with pytest.raises(ValueError, match="radius must be a positive number"):
+@pytest.mark.parametrize("radius", [0.0, -0.04, float("nan"), math.inf, True, "4 cm", 1e-309,
+                                    np.complex128(0.04 + 1j), [0.04]])
+def test_a_given_radius_must_be_a_length(radius):
+    """helper-36: 0 was a ZeroDivisionError, NaN and 1e-309 a LinAlgError, a negative radius was
+    taken."""
+    with pytest.raises(ValueError, match=r"radius must be a number of at least 1e-06 m, got"):
         pair_stability(*_antipodal(0.04), center=np.array([0.0, 0.0, 0.05]), mass=0.1,
                        config=CFG, radius=radius)
+
+
+def test_a_given_radius_may_be_any_real_numpy_number():
+    c = np.array([0.0, 0.0, 0.05])
+    S = pair_stability(*_antipodal(0.04), center=c, mass=0.1, config=CFG, radius=0.04)
+    for radius in (np.float32(0.04), np.array(0.04), np.float64(0.04)):
+        assert pair_stability(*_antipodal(0.04), center=c, mass=0.1, config=CFG,
+                              radius=radius) == pytest.approx(S, rel=1e-6)
 
 
 def test_a_normal_too_long_to_square_is_its_direction():
@@ -296,8 +313,9 @@ def test_config_is_checked_by_the_params_rules():
     assert {f"label.{f.name}" for f in dataclasses.fields(StabilityConfig)} <= set(RULES)
     with pytest.raises(InputError, match="^params.yaml: label.mu must be a number > 0, got -1.0$"):
         StabilityConfig(mu=-1.0)
-    with pytest.raises(InputError, match="^params.yaml: label.torque_length must be a number > 0 "
-                                         "or one of object_radius, grasp_span, got 'span'$"):
+    with pytest.raises(InputError, match="^params.yaml: label.torque_length must be a number "
+                                         ">= 1e-06 or one of object_radius, grasp_span, got "
+                                         "'span'$"):
         StabilityConfig(torque_length="span")
     with pytest.raises(InputError, match="^params.yaml: label.torsion_alpha must be a number >= 1"):
         StabilityConfig(torsion_alpha=0.5)

@@ -77,8 +77,10 @@ def _with(key: str, value) -> dict:
     ("label.mu", None, "label.mu must be a number > 0, got None"),
     ("label.torsion_alpha", 0.5, "label.torsion_alpha must be a number >= 1, got 0.5"),
     ("label.torque_length", "span",
-     "label.torque_length must be a number > 0 or one of object_radius, grasp_span, got 'span'"),
-    ("label.torque_length", 0, "label.torque_length must be a number > 0 or one of"),
+     "label.torque_length must be a number >= 1e-06 or one of object_radius, grasp_span, got 'span'"),
+    ("label.torque_length", 0, "label.torque_length must be a number >= 1e-06 or one of"),
+    # helper-38: a subnormal length overflowed the moments' scale (a LinAlgError in label)
+    ("label.torque_length", 1e-310, "label.torque_length must be a number >= 1e-06 or one of"),
     ("label.n_directions", 8, "label.n_directions must be an integer >= 16 and <= 1048576, got 8"),
     ("label.mu", 10**400, "label.mu must be a number > 0, got 1000"),  # was an OverflowError
     ("label.backend", "ray", "label.backend must be one of loky, dask, got 'ray'"),

@@ -84,6 +84,12 @@ MAX_DIRECTIONS = 1 << 20
 #: it cannot allocate stops it with a C++ error, not Python's MemoryError.
 MAX_IMAGE_SIDE = 4096
 
+#: The shortest torque length (m) the stability model takes: ``label.torque_length`` as a number,
+#: and a radius given to ``stablegrasp.mechanics``, are refused below it, and a grasp span or
+#: object radius below it counts as contacts that coincide (S = 0). A micrometre is far below
+#: any grasp's; near 1e-308 the moments' scale overflows.
+MIN_TORQUE_LENGTH = 1e-6
+
 _FLAG, _TEXT = Rule("flag"), Rule("text")
 _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(0, 1)
 
@@ -123,7 +129,8 @@ RULES: dict[str, Rule] = {
     # convex hull here; the torque length is metres or the name of a length of the object.
     **{f"label.{name}": _POSITIVE for name in ("mu", "torsion_k", "n_max", "f_ref", "g")},
     "label.torsion_alpha": _number(1),
-    "label.torque_length": Rule("number", 0, above=True, choices=("object_radius", "grasp_span")),
+    "label.torque_length": Rule("number", MIN_TORQUE_LENGTH,
+                                choices=("object_radius", "grasp_span")),
     "label.gravity": _FLAG,
     "label.n_directions": _count(16, MAX_DIRECTIONS),
     "label.n_jobs": _count(1),

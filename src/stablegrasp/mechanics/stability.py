@@ -31,6 +31,7 @@ from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closur
                                            gravity_wrench, normalise_wrenches,
                                            resolve_torque_length)
 from stablegrasp.mechanics.directions import check_directions, direction_set
+from stablegrasp.params import MIN_TORQUE_LENGTH
 
 SPHERE_AREA = math.pi ** 3  # |S^5|
 SETTINGS = domain.solver_settings()
@@ -95,14 +96,17 @@ def _unit_rows(normals: np.ndarray) -> np.ndarray:
 
 
 def object_radius(points: np.ndarray, center: np.ndarray, radius: float | None) -> float:
-    """The object radius for ``torque_length="object_radius"``: ``radius`` if given (a positive
-    number, else a ValueError), else the largest distance of ``points`` (K, 3) from ``center``."""
+    """The object radius for ``torque_length="object_radius"``: ``radius`` if given (a real
+    number of at least ``MIN_TORQUE_LENGTH`` metres, a NumPy scalar or 0-d array too, else a
+    ValueError), else the largest distance of ``points`` (K, 3) from ``center``."""
     if radius is None:
         return float(np.max(np.linalg.norm(points - center, axis=1)))
-    if isinstance(radius, bool) or not (isinstance(radius, (int, float, np.number))
-                                        and math.isfinite(radius) and radius > 0):
-        raise ValueError(f"radius must be a positive number (m), got {radius!r}")
-    return float(radius)
+    value = np.asarray(radius) if not isinstance(radius, (str, bytes)) else np.asarray(None)
+    if not (value.ndim == 0 and value.dtype.kind in "iuf" and math.isfinite(float(value))
+            and float(value) >= MIN_TORQUE_LENGTH):
+        raise ValueError(f"radius must be a number of at least {MIN_TORQUE_LENGTH:g} m, "
+                         f"got {radius!r}")
+    return float(value)
 
 
 def _scaled_columns(config: StabilityConfig) -> np.ndarray:
@@ -138,10 +142,15 @@ def pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
                 config: StabilityConfig) -> tuple[np.ndarray, np.ndarray]:
     """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair.
 
-    A torque length of 0 (coincident contacts under ``grasp_span``; every point at the centre
-    under ``object_radius``) gives the moments no scale: they count as not resisted at all
-    (G's moment rows 0, so G has rank 3 or less and S = 0), not as a division by zero."""
-    length = resolve_torque_length(config, span, radius) or math.inf
+    A torque length under ``MIN_TORQUE_LENGTH`` comes only from contacts that coincide, as
+    far as a grasp goes (a span under it with ``grasp_span``; both contacts that close to the
+    centre with ``object_radius``). At one point the forces' moments are p x f of their sum,
+    so G has rank 5 or less (4 for opposite normals), and S = 0 as the design page says; the
+    moments are given no scale (G's moment rows 0) so that this holds exactly, not through a
+    division by zero or a scale that overflows."""
+    length = resolve_torque_length(config, span, radius)
+    if length < MIN_TORQUE_LENGTH:
+        length = math.inf
     G = normalise_wrenches(np.concatenate([wrench[0], wrench[1]], axis=1), config.f_ref, length)
     return G, gravity_wrench(mass, config)
 
@@ -212,7 +221,7 @@ def wrench_capacity(p1, o1, p2, o2, wrench, *, center, mass: float, config: Stab
     if wrench.shape != (6,) or not np.all(np.isfinite(wrench)) or not np.any(wrench):
         raise ValueError("wrench must be 6 finite numbers, not all zero")
     _, _, G, wg, length = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
-    if length == 0.0:  # G resists no moment (pair_domain): the pair holds nothing
+    if length < MIN_TORQUE_LENGTH:  # the contacts coincide (pair_domain): no grasp
         return 0.0
     x = normalise_wrenches(wrench[:, None], config.f_ref, length)[:, 0]
     u = (x / np.linalg.norm(x))[None, :]
