@@ -553,7 +553,7 @@ def test_every_stage_runs_through_run_stage():
     ("simulate", ("literal_measure: false", "literal_measure: maybe"),
      "params.yaml: simulate.literal_measure must be true or false, got 'maybe'"),
     ("generate", ("n_jobs: 2                    # parallel workers", "n_jobs: two  # parallel workers"),
-     "params.yaml: generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
+     "params.yaml: generate.n_jobs must be an integer >= 1 and <= 1024 (or -1: every core), got 'two'"),
 ])
 def test_stage_with_bad_params_prints_one_line_and_writes_nothing(tmp_path, stage, params, problem):
     if isinstance(params, tuple):  # the project's own parameters with one value made bad

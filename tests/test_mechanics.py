@@ -294,6 +294,34 @@ def test_other_torsion_exponents():
         assert S > 0
 
 
+def test_the_general_path_measures_an_origin_on_the_boundary_as_alpha_2_does():
+    """Gravity off, fingers on two faces that meet at an edge: f = 0 puts the origin on D's
+    boundary, with no force closure. Just off alpha = 2 the general path gives alpha = 2's S
+    and epsilon 0 (it had given S = 0), and at alpha = 3 a larger S (looser torsion)."""
+    edge = ([0.02, 0.0, 0.0], [1, 0, 0], [0.0, 0.02, 0.0], [0, 1, 0])
+    cfg = dataclasses.replace(CFG, gravity=False)
+    kw = dict(center=np.zeros(3), mass=0.1, directions=DIRS[:8])
+    S, eps, closure = pair_labels(*edge, config=cfg, **kw)
+    assert S > 0 and eps == 0.0 and not closure
+    near = pair_labels(*edge, config=dataclasses.replace(cfg, torsion_alpha=2.0 + 1e-9), **kw)
+    assert near[0] == pytest.approx(S, rel=1e-6) and near[1] == 0.0
+    assert pair_stability(*edge, config=dataclasses.replace(cfg, torsion_alpha=3.0), **kw) > S
+
+
+@pytest.mark.parametrize("alpha", [1.999, 2.001])
+def test_the_general_path_takes_no_ray_past_the_contact_sets(alpha):
+    """Just off alpha = 2 every ray of the general path is alpha = 2's within 0.3 %: on the
+    eighth of these directions SLSQP had stopped outside the contact sets, 28 % too far."""
+    pinch = ([0.02, 0.001, 0.003], [1, 0.05, 0], [-0.02, 0.0, 0.0], [-1, 0, 0.02])
+    c, mass = np.zeros(3), 0.1
+    length = max(np.linalg.norm(pinch[0]), np.linalg.norm(pinch[2]))  # the object radius
+    physical = DIRS[:16] * np.array([1, 1, 1, length, length, length]) * CFG.f_ref
+    cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
+    exact = [wrench_capacity(*pinch, w, center=c, mass=mass, config=CFG) for w in physical]
+    general = [wrench_capacity(*pinch, w, center=c, mass=mass, config=cfg) for w in physical]
+    assert general == pytest.approx(exact, rel=3e-3)
+
+
 def test_literal_method_baseline():
     c = [0.0, 0.0, 0.05]
     good = literal_pair_stability(*_antipodal(0.04), center=c, mass=0.1, config=CFG)

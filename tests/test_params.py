@@ -63,7 +63,7 @@ def _with(key: str, value) -> dict:
 
 
 @pytest.mark.parametrize("key, value, problem", [
-    ("generate.n_jobs", "two", "generate.n_jobs must be an integer >= 1 (or -1: every core), got 'two'"),
+    ("generate.n_jobs", "two", "generate.n_jobs must be an integer >= 1 and <= 1024 (or -1: every core), got 'two'"),
     ("generate.objects_per_shape", 0, "generate.objects_per_shape must be an integer >= 1, got 0"),
     ("generate.points", 2000.5, "generate.points must be an integer >= 1"),
     ("base.seed", -1, "base.seed must be an integer >= 0, got -1"),
@@ -73,6 +73,11 @@ def _with(key: str, value) -> dict:
     ("train.weight_decay", -1e-4, "train.weight_decay must be a number >= 0"),
     ("train.match_radius", ".inf", "train.match_radius must be a number >= 0"),
     ("label.n_jobs", None, "label.n_jobs must be an integer >= 1"),
+    # joblib and torch tried to start them all (10^20: torch's overflow when train started)
+    ("train.threads", 10**20, "train.threads must be an integer >= 0 and <= 1024, got 100000000000000000000"),
+    ("train.num_workers", 4096, "train.num_workers must be an integer >= 0 and <= 1024, got 4096"),
+    ("simulate.n_jobs", 1025,
+     "simulate.n_jobs must be an integer >= 1 and <= 1024 (or -1: every core), got 1025"),
     # the stability model's numbers, which only label's own config had checked
     ("label.mu", None, "label.mu must be a number > 0, got None"),
     ("label.torsion_alpha", 0.5, "label.torsion_alpha must be a number >= 1, got 0.5"),

@@ -46,7 +46,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp
 from stablegrasp.inference import Predictor, one_core
 from stablegrasp.layout import StagePaths, read_keypoints, read_labels, read_meta, read_split
-from stablegrasp.mechanics import StabilityConfig, pair_stability
+from stablegrasp.mechanics import StabilityConfig, object_radius, pair_stability
 from stablegrasp.model.losses import rotation_angle
 from stablegrasp.model.targets import grasp_targets
 from stablegrasp.params import PARAMS_NAME
@@ -99,17 +99,15 @@ class EvaluationConfig:
     def from_params(cls, params: dict) -> "EvaluationConfig":
         """From the whole params dict: the ``evaluate`` group, ``train``'s shared keys and
         ``predict.edge_tolerance``."""
-        group = dict(params.get("evaluate") or {})
+        group = params.get("evaluate") or {}
         train = params.get("train") or {}
-        shared = {"edge_tolerance", "positive_ratio", "cloud_source"}  # read where they belong
-        known = {f.name for f in dataclasses.fields(cls)} - shared
-        unknown = set(group) - known
+        shared = {"positive_ratio": train.get("positive_ratio", cls.positive_ratio),  # read
+                  "cloud_source": train.get("cloud_source", cls.cloud_source),  # where they
+                  "edge_tolerance": RefinementConfig.from_params(params).edge_tolerance}  # belong
+        unknown = set(group) - ({f.name for f in dataclasses.fields(cls)} - set(shared))
         if unknown:
             raise InputError(PARAMS_NAME, f"unknown evaluate keys: {sorted(unknown)}")
-        group.setdefault("positive_ratio", train.get("positive_ratio", cls.positive_ratio))
-        group.setdefault("cloud_source", train.get("cloud_source", cls.cloud_source))
-        group.setdefault("edge_tolerance", RefinementConfig.from_params(params).edge_tolerance)
-        return cls(**group)
+        return cls(**group, **shared)
 
     @property
     def success_key(self) -> str:
@@ -203,7 +201,7 @@ def evaluate_object(oid: str, predictor: Predictor, lines_only: Predictor, paths
     cloud = load_npy(paths.objects / oid / f"{config.cloud_source}.npy").T.astype(np.float64)
     _, points, _ = read_keypoints(paths.keypoints / oid / f"{config.cloud_source}.npy")
     S = read_labels(paths.labels / oid / f"{config.cloud_source}.npz", len(points))["S"]
-    radius = float(np.linalg.norm(points - center, axis=1).max())
+    radius = object_radius(points, center, None)
 
     start = time.perf_counter()
     grasps = predictor.predict(cloud, top=None)

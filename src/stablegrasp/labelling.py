@@ -36,7 +36,8 @@ from tqdm import tqdm
 from stablegrasp import kernels
 from stablegrasp.errors import SERVICE_TIMEOUT, InputError, about
 from stablegrasp.layout import read_index, read_keypoints, read_meta
-from stablegrasp.mechanics import StabilityConfig, direction_set, object_labels, pair_stability
+from stablegrasp.mechanics import (StabilityConfig, direction_set, object_labels, object_radius,
+                                   pair_stability)
 from stablegrasp.mechanics import config as mconfig
 from stablegrasp.params import PARAMS_NAME, RULES, check_value, finite_number
 from stablegrasp.shapes import KINDS, SOURCES
@@ -196,7 +197,7 @@ def direction_set_error(summaries: list[dict[str, Any]], objects_dir: Path, keyp
         _, points, normals = read_keypoints(keypoints_dir / row["id"] / f"{row['source']}.npy")
         com, mass, _ = read_meta(objects_dir / row["id"] / "meta.json")
         i, j = load_npz(Path(row["path"]))["best_pair"]
-        radius = float(np.max(np.linalg.norm(points - com, axis=1)))
+        radius = object_radius(points, com, None)
         args = (points[i], normals[i], points[j], normals[j])
         kw = dict(center=com, mass=mass, config=config, radius=radius)
         s_n = pair_stability(*args, **kw, directions=direction_set(config.n_directions))

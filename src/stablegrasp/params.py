@@ -90,6 +90,11 @@ MAX_IMAGE_SIDE = 4096
 #: any grasp's; near 1e-308 the moments' scale overflows.
 MIN_TORQUE_LENGTH = 1e-6
 
+#: The most workers or threads a stage may start (``*.n_jobs``, ``train.threads``,
+#: ``train.num_workers``): more than one machine's cores. joblib and torch would try to start
+#: them all (at 10^20 torch's own overflow error, after the stages before ``train`` had run).
+MAX_WORKERS = 1024
+
 _FLAG, _TEXT = Rule("flag"), Rule("text")
 _POSITIVE, _AT_LEAST_0, _FRACTION = _number(0, above=True), _number(0), _number(0, 1)
 
@@ -107,7 +112,7 @@ RULES: dict[str, Rule] = {
     "generate.objects_per_shape": _count(1),
     "generate.points": _count(1),
     "generate.density": _POSITIVE,
-    "generate.n_jobs": _count(1),
+    "generate.n_jobs": _count(1, MAX_WORKERS),
     "generate.sizes.*.*": Rule("range", 0, above=True),
     "generate.sizes.two_hemispheres.radius_ratio": Rule("range", 0, 1, above=True),
     "generate.mesh.sphere_subdivisions": _count(1),
@@ -133,7 +138,7 @@ RULES: dict[str, Rule] = {
                                 choices=("object_radius", "grasp_span")),
     "label.gravity": _FLAG,
     "label.n_directions": _count(16, MAX_DIRECTIONS),
-    "label.n_jobs": _count(1),
+    "label.n_jobs": _count(1, MAX_WORKERS),
     "label.backend": Rule("choice", choices=("loky", "dask")),
     "label.scheduler": Rule("optional text"),  # empty (or blank): a local cluster
     "pretrain.epochs": _count(1),
@@ -162,8 +167,8 @@ RULES: dict[str, Rule] = {
     **{f"train.loss_weights.{name}": _AT_LEAST_0 for name in LOSSES},
     "train.rotation_weight": _AT_LEAST_0,
     "train.match_radius": _AT_LEAST_0,
-    "train.threads": _count(0),
-    "train.num_workers": _count(0),
+    "train.threads": _count(0, MAX_WORKERS),
+    "train.num_workers": _count(0, MAX_WORKERS),
     "train.num_nodes": _count(1),
     "train.mlflow_uri": _TEXT,
     "train.mlflow_artifacts": _TEXT,
@@ -201,7 +206,7 @@ RULES: dict[str, Rule] = {
     "simulate.tolerance": _POSITIVE,
     "simulate.repeats": _count(1),
     "simulate.jitter_um": _number(0, MAX_JITTER_UM, above=True),
-    "simulate.n_jobs": _count(1),
+    "simulate.n_jobs": _count(1, MAX_WORKERS),
     "simulate.time_step": _POSITIVE,
     "simulate.robot_offset": Rule("pair"),
     **{f"simulate.{name}": _POSITIVE for name in (

@@ -54,7 +54,7 @@ from scipy.spatial import cKDTree
 
 from stablegrasp.errors import InputError
 from stablegrasp.grasp import DEGENERATE
-from stablegrasp.mechanics import StabilityConfig, pairs_stability
+from stablegrasp.mechanics import StabilityConfig, object_radius, pairs_stability
 from stablegrasp.params import PARAMS_NAME
 from stablegrasp.surface import contact_normal, edge_normals
 
@@ -127,7 +127,7 @@ class CloudPhysics:
         self.config = config
         self.tree = cKDTree(self.points)
         self.center, self.mass = hull_mass_properties(self.points, config.density, None)
-        self.radius = float(np.linalg.norm(self.points - self.center, axis=1).max())
+        self.radius = object_radius(self.points, self.center, None)
         self._normals = np.zeros_like(self.points)
         self._fitted = np.zeros(len(self.points), dtype=bool)
         self._sharp: dict[int, np.ndarray] = {}

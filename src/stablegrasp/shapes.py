@@ -14,7 +14,7 @@ must keep the object's narrowest horizontal width within the Franka Panda hand's
 
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Collection, Iterable, Mapping
 
 import numpy as np
 import trimesh
@@ -62,23 +62,15 @@ def check_size_ranges(ranges: object) -> None:
     every size name of every kind (:data:`SIZE_NAMES`; the ranges' values are ``params``'; a
     missing one, one no kind draws, or a kind that is no group, in ``params``' words for them),
     and the largest object of each kind fits the open hand (:data:`HAND_OPENING`)."""
-    unknown = ([kind for kind in ranges if kind not in SIZE_NAMES]
-               if isinstance(ranges, Mapping) else [])
-    if unknown:
-        guess = closest_name(str(unknown[0]), SIZE_NAMES)
-        raise InputError(PARAMS_NAME, unknown_words(f"generate.sizes.{unknown[0]}",
-                                                    guess and f"generate.sizes.{guess}"))
+    if isinstance(ranges, Mapping):
+        _refuse_unknown("generate.sizes", ranges, SIZE_NAMES)
     for kind, names in SIZE_NAMES.items():
         key, present = f"generate.sizes.{kind}", isinstance(ranges, Mapping) and kind in ranges
         group = ranges[kind] if present else {}
         if not isinstance(group, Mapping):
             raise InputError(PARAMS_NAME, not_group_words(key, group, f"{key}.{names[0]}"))
+        _refuse_unknown(key, group, names)
         missing = [name for name in names if name not in group]
-        unknown = [name for name in group if name not in names]
-        if unknown:
-            guess = closest_name(str(unknown[0]), names)
-            raise InputError(PARAMS_NAME, unknown_words(f"{key}.{unknown[0]}",
-                                                        guess and f"{key}.{guess}"))
         if missing:
             raise InputError(PARAMS_NAME, missing_words(key + (f".{missing[0]}" if present else ""),
                                                         f": {kind} draws {', '.join(names)}"))
@@ -88,6 +80,16 @@ def check_size_ranges(ranges: object) -> None:
                                           f"{widest * 1000:.1f} mm across at their narrowest, "
                                           f"more than the hand's {HAND_OPENING * 1000:.0f} mm "
                                           f"opening")
+
+
+def _refuse_unknown(key: str, found: Iterable, known: Collection[str]) -> None:
+    """An InputError naming params.yaml for the first name of ``found`` under ``key`` that is
+    not one of ``known``, with the one it most likely meant (``params``' words)."""
+    unknown = [name for name in found if name not in known]
+    if unknown:
+        guess = closest_name(str(unknown[0]), known)
+        raise InputError(PARAMS_NAME, unknown_words(f"{key}.{unknown[0]}",
+                                                    guess and f"{key}.{guess}"))
 
 
 def draw_sizes(kind: str, ranges: Mapping[str, Mapping[str, list]], rng: np.random.Generator

@@ -20,7 +20,8 @@ import numpy as np  # noqa: E402
 
 from stablegrasp.errors import InputError  # noqa: E402
 from stablegrasp.layout import read_keypoints, read_meta  # noqa: E402
-from stablegrasp.mechanics import StabilityConfig, literal_pair_stability, object_labels  # noqa: E402
+from stablegrasp.mechanics import (StabilityConfig, literal_pair_stability, object_labels,  # noqa: E402
+                                   object_radius)
 from stablegrasp.params import PARAMS_NAME, rng  # noqa: E402
 from stablegrasp.shapes import KINDS  # noqa: E402
 
@@ -45,7 +46,7 @@ def traversal_speed(points: np.ndarray, normals: np.ndarray, com: np.ndarray, ma
     order = np.argsort(-labels.S[iu, ju], kind="stable")
     sample = list(order[: pairs // 2]) + list(
         rng(seed, "speed").choice(len(iu), pairs - pairs // 2, replace=False))
-    radius = float(np.max(np.linalg.norm(points - com, axis=1)))
+    radius = object_radius(points, com, None)
     lit = [timed(lambda: literal_pair_stability(points[iu[k]], normals[iu[k]], points[ju[k]],
                                                 normals[ju[k]], center=com, mass=mass,
                                                 config=config, radius=radius))[1:]

@@ -11,10 +11,10 @@ from stablegrasp.mechanics.config import StabilityConfig
 from stablegrasp.mechanics.contact import force_closure
 from stablegrasp.mechanics.directions import direction_set
 from stablegrasp.mechanics.literal import literal_pair_stability
-from stablegrasp.mechanics.stability import (ObjectLabels, object_labels, object_stability,
-                                             pair_labels, pair_stability, pairs_stability,
-                                             wrench_capacity)
+from stablegrasp.mechanics.stability import (ObjectLabels, object_labels, object_radius,
+                                             object_stability, pair_labels, pair_stability,
+                                             pairs_stability, wrench_capacity)
 
 __all__ = ["StabilityConfig", "ObjectLabels", "pair_stability", "pairs_stability", "pair_labels",
            "object_stability", "object_labels", "literal_pair_stability", "force_closure",
-           "direction_set", "wrench_capacity"]
+           "direction_set", "wrench_capacity", "object_radius"]

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from stablegrasp.mechanics.config import VERTICAL_TOL, StabilityConfig
+from stablegrasp.params import MIN_TORQUE_LENGTH
 
 
 def contact_frames(inward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -70,12 +71,22 @@ def gravity_wrench(mass: float, config: StabilityConfig) -> np.ndarray:
 
 
 def resolve_torque_length(config: StabilityConfig, span: float, radius: float) -> float:
-    """The torque length l in metres: the configured number, the grasp span or the object radius."""
+    """The torque length l in metres: the configured number, the grasp span or the object radius;
+    inf where that is under ``MIN_TORQUE_LENGTH``.
+
+    Only contacts that coincide, as far as a grasp goes, give a length that short (a span under
+    it with ``grasp_span``; both contacts that close to the centre with ``object_radius``). At
+    one point the forces' moments are p x f of their sum, so G has rank 5 or less (4 for
+    opposite normals), and S = 0 as the design page says: an infinite length gives the moments
+    no scale (G's moment rows 0, :func:`normalise_wrenches`), so that this holds exactly, not
+    through a division by zero or a scale that overflows."""
     if config.torque_length == "grasp_span":
-        return float(span)
-    if config.torque_length == "object_radius":
-        return float(radius)
-    return float(config.torque_length)
+        length = float(span)
+    elif config.torque_length == "object_radius":
+        length = float(radius)
+    else:
+        length = float(config.torque_length)
+    return length if length >= MIN_TORQUE_LENGTH else math.inf
 
 
 def force_closure(p1: np.ndarray, o1: np.ndarray, p2: np.ndarray, o2: np.ndarray, mu: float

@@ -101,7 +101,7 @@ def object_radius(points: np.ndarray, center: np.ndarray, radius: float | None) 
     ValueError), else the largest distance of ``points`` (K, 3) from ``center``."""
     if radius is None:
         return float(np.max(np.linalg.norm(points - center, axis=1)))
-    value = np.asarray(radius) if not isinstance(radius, (str, bytes)) else np.asarray(None)
+    value = np.asarray(radius)
     if not (value.ndim == 0 and value.dtype.kind in "iuf" and math.isfinite(float(value))
             and float(value) >= MIN_TORQUE_LENGTH):
         raise ValueError(f"radius must be a number of at least {MIN_TORQUE_LENGTH:g} m, "
@@ -140,17 +140,9 @@ def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
 
 def pair_domain(wrench: np.ndarray, span: float, radius: float, mass: float,
                 config: StabilityConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair.
-
-    A torque length under ``MIN_TORQUE_LENGTH`` comes only from contacts that coincide, as
-    far as a grasp goes (a span under it with ``grasp_span``; both contacts that close to the
-    centre with ``object_radius``). At one point the forces' moments are p x f of their sum,
-    so G has rank 5 or less (4 for opposite normals), and S = 0 as the design page says; the
-    moments are given no scale (G's moment rows 0) so that this holds exactly, not through a
-    division by zero or a scale that overflows."""
+    """Normalised grasp matrix (6, 8) in physical force units and w_g (6,) of one pair (its
+    moment rows 0 where the contacts coincide: :func:`resolve_torque_length`)."""
     length = resolve_torque_length(config, span, radius)
-    if length < MIN_TORQUE_LENGTH:
-        length = math.inf
     G = normalise_wrenches(np.concatenate([wrench[0], wrench[1]], axis=1), config.f_ref, length)
     return G, gravity_wrench(mass, config)
 
@@ -200,7 +192,8 @@ def pair_labels(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
 
 def _checked_domain(p1, o1, p2, o2, center, mass, config: StabilityConfig, radius: float | None):
     """Checked points (2, 3) and outward normals (2, 3), ``pair_domain``'s G (6, 8) and w_g (6,),
-    and the torque length l (m) of one pair (``radius`` None: the farther contact's distance)."""
+    and the torque length l (m; inf where the contacts coincide) of one pair (``radius`` None: the
+    farther contact's distance)."""
     points, outward, c = validate_pair(p1, o1, p2, o2, center, mass)
     span = float(np.linalg.norm(points[1] - points[0]))
     radius = object_radius(points, c, radius)
@@ -221,7 +214,7 @@ def wrench_capacity(p1, o1, p2, o2, wrench, *, center, mass: float, config: Stab
     if wrench.shape != (6,) or not np.all(np.isfinite(wrench)) or not np.any(wrench):
         raise ValueError("wrench must be 6 finite numbers, not all zero")
     _, _, G, wg, length = _checked_domain(p1, o1, p2, o2, center, mass, config, radius)
-    if length < MIN_TORQUE_LENGTH:  # the contacts coincide (pair_domain): no grasp
+    if math.isinf(length):  # the contacts coincide (resolve_torque_length): no grasp
         return 0.0
     x = normalise_wrenches(wrench[:, None], config.f_ref, length)[:, 0]
     u = (x / np.linalg.norm(x))[None, :]
@@ -233,11 +226,10 @@ def _domain_stability(G: np.ndarray, wg: np.ndarray, config: StabilityConfig, di
                       phi: np.ndarray, epsilon: bool) -> tuple[float, float, float]:
     """(S, epsilon, the smallest rho(u) over ``dirs``) of one pair's domain (``pair_domain``'s
     G (6, 8) and w_g (6,)) on the directions ``dirs`` (K, 6) with their weights ``phi`` (K,);
-    epsilon is 0 unless asked for (the general-alpha path always takes it as that smallest rho);
+    epsilon is 0 unless asked for (the general-alpha path always takes it, as that smallest rho);
     all three are 0 where the pair cannot hold the object."""
     if config.torsion_alpha != 2.0:
-        S, rho_min = torsion.pair_stability_general(G, wg, config, dirs)
-        return S, rho_min, rho_min
+        return torsion.pair_stability_general(G, wg, config, dirs)
     pair = _factor(G * np.tile(_scaled_columns(config), 2), wg, config.mu)
     if not pair.holds:
         return 0.0, 0.0, 0.0
@@ -315,7 +307,7 @@ def object_labels(points, normals, *, center, mass: float, config: StabilityConf
     if config.torsion_alpha != 2.0:
         for i, j, span in zip(I, J, spans):
             G, wg = pair_domain(wrench[[i, j]], span, radius, mass, config)
-            S[i, j], eps[i, j] = torsion.pair_stability_general(G, wg, config, dirs)
+            S[i, j], eps[i, j], _ = torsion.pair_stability_general(G, wg, config, dirs)
         refined[I, J] = True
         coarse_error = np.zeros((0, len(REFINE_LEVELS) - 1))
     else:

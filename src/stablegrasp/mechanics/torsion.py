@@ -13,23 +13,29 @@ for alpha >= 2 but is not a cone, so the closed-form cone machinery of
 
 rho(u) is a 3-unknown smooth nonlinear programme (t and the 2-D null space of G), solved by
 SLSQP from the gate's most interior point; epsilon is the smallest rho over the direction set
-(an upper bound on the inradius, a few per cent high at 2000 directions). The gate here asks
-for the origin strictly inside D, so a pair whose origin lies on the boundary of D (gravity off
-without force closure) scores 0 on this path, where the alpha = 2 path integrates it.
+(an upper bound on the inradius, a few per cent high at 2000 directions). Where the origin lies
+on the boundary of D (the gate's margin within GATE_TOL of 0; with gravity off, where f = 0
+holds it and no interior point was found: a pair without force closure), the rays start
+BOUNDARY_SHIFT of the way to the interior force f_c (every N = 1/2), as on the alpha = 2 path,
+and epsilon is 0.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy.optimize import minimize
 
-from stablegrasp.mechanics.config import GATE_TOL, RANK_RTOL, SLSQP_TOL, StabilityConfig
+from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, GATE_TOL, RANK_RTOL, SLSQP_TOL,
+                                          StabilityConfig)
 from stablegrasp.mechanics.domain import direction_weights, radial_weight
 
 _SPHERE_AREA = math.pi ** 3
 _GATE_STARTS = ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+_FALLBACK_TOL = 1e-10  # trust-constr's xtol and gtol, where SLSQP ends infeasible
+_BACKOFF_STEPS = 60  # bisections back to the feasible set, where trust-constr ends outside too
 
 
 def _scaled(G: np.ndarray, config: StabilityConfig) -> np.ndarray:
@@ -56,8 +62,9 @@ def _slacks(f: np.ndarray, mu: float, alpha: float) -> np.ndarray:
 
 
 def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfig,
-                           directions: np.ndarray) -> tuple[float, float]:
-    """(S, epsilon) of one pair for any alpha >= 1.
+                           directions: np.ndarray) -> tuple[float, float, float]:
+    """(S, epsilon, the smallest rho(u) over ``directions``) of one pair for any alpha >= 1
+    (epsilon is that smallest rho, but 0 where the origin lies on the boundary of D).
 
     G : (6, 8) normalised grasp matrix on physical (a, b, N, M); wg : (6,) normalised weight;
     directions : (K, 6) unit vectors.
@@ -65,7 +72,7 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     Gs = _scaled(G, config)
     U, sv, Vt = np.linalg.svd(Gs)
     if sv[5] < RANK_RTOL * sv[0]:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     P = np.linalg.pinv(Gs)
     Z = Vt[6:].T
     f0 = -P @ wg
@@ -85,19 +92,51 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
         if res.success and np.all(margin(res.x) > -GATE_TOL) and (best is None
                                                                   or res.x[2] > best[2]):
             best = res.x
-    if best is None or best[2] <= GATE_TOL:
-        return 0.0, 0.0
-    w0 = best[:2]
+    if best is not None and best[2] >= -GATE_TOL:
+        interior, w0 = bool(best[2] > GATE_TOL), best[:2]
+    elif not np.any(wg):  # f = 0 holds the origin: on D's boundary (SLSQP fails at that kink)
+        interior, w0 = False, np.zeros(2)
+    else:
+        return 0.0, 0.0, 0.0
+    if not interior:  # measured from a point just inside D (the module's docstring)
+        f0 = BOUNDARY_SHIFT * np.tile([0.0, 0.0, 0.5, 0.0], 2) + (1.0 - BOUNDARY_SHIFT) * f0
+        w0 = (1.0 - BOUNDARY_SHIFT) * w0
     phi = direction_weights(directions)
-    rho = np.empty(len(directions))
-    for k, u in enumerate(directions):
-        g = -P @ u
-        res = minimize(lambda x: -x[0], np.array([0.0, *w0]), method="SLSQP",
-                       jac=lambda x: np.array([-1.0, 0.0, 0.0]),
-                       constraints=[{"type": "ineq",
-                                     "fun": lambda x, g=g: _slacks(f0 + x[0] * g + Z @ x[1:],
-                                                                   mu, alpha)}],
-                       options={"ftol": SLSQP_TOL, "maxiter": 500})
-        rho[k] = max(res.x[0], 0.0)
+    rho = np.array([_ray(f0, -P @ u, Z, w0, mu, alpha) for u in directions])
     terms = np.array([radial_weight(r, a) for r, a in zip(rho, phi)])
-    return _SPHERE_AREA * float(np.mean(terms)), float(rho.min())
+    rho_min = float(rho.min())
+    return _SPHERE_AREA * float(np.mean(terms)), rho_min if interior else 0.0, rho_min
+
+
+def _ray(f0: np.ndarray, g: np.ndarray, Z: np.ndarray, w0: np.ndarray, mu: float, alpha: float
+         ) -> float:
+    """rho along one direction: the largest t >= 0 with f0 + t g + Z w feasible for some w (2,),
+    from the strictly feasible start (t, w) = (0, w0); f0, g (8,), Z (8, 2).
+
+    SLSQP first. Where it ends outside the contact sets by more than GATE_TOL (about 1 % of rays:
+    its iteration limit at a kink of the square root; at alpha < 2 up to a third too far out),
+    trust-constr from the same start; where that ends outside too, the farthest feasible point
+    on the way from the start to its end (a lower bound on rho)."""
+    start = np.array([0.0, *w0])
+
+    def slacks(x):
+        return _slacks(f0 + x[0] * g + Z @ x[1:], mu, alpha)
+
+    def feasible(x):
+        return float(np.min(slacks(x))) >= -GATE_TOL
+
+    problem = dict(fun=lambda x: -x[0], x0=start, jac=lambda x: np.array([-1.0, 0.0, 0.0]),
+                   constraints=[{"type": "ineq", "fun": slacks}])
+    x = minimize(method="SLSQP", options={"ftol": SLSQP_TOL, "maxiter": 100}, **problem).x
+    if not feasible(x):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # its notes on quasi-Newton updates of a linear aim
+            x = minimize(method="trust-constr", options={"xtol": _FALLBACK_TOL, "maxiter": 100,
+                                                         "gtol": _FALLBACK_TOL}, **problem).x
+    if not feasible(x):
+        low, high = 0.0, 1.0
+        for _ in range(_BACKOFF_STEPS):
+            mid = 0.5 * (low + high)
+            low, high = (mid, high) if feasible(start + mid * (x - start)) else (low, mid)
+        x = start + low * (x - start)
+    return max(float(x[0]), 0.0)

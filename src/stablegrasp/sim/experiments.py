@@ -93,7 +93,7 @@ from stablegrasp.errors import InputError
 from stablegrasp.grasp import Grasp, approach_angles
 from stablegrasp.layout import (StagePaths, check_meta, read_index, read_keypoints, read_labels,
                                 read_split)
-from stablegrasp.mechanics import StabilityConfig
+from stablegrasp.mechanics import StabilityConfig, object_radius
 from stablegrasp.params import JITTER_UM, PARAMS_NAME, RULES, STAGE_COUNTS, check_value, rng
 from stablegrasp.shapes import KINDS
 from stablegrasp.sim import FAILURES, GRASP_NAMES, grasps as grasp_sets
@@ -366,7 +366,7 @@ def _add_test_object(builder: _Builder, oid: str, kind: str, paths: Paths, param
     _, points, normals = read_keypoints(paths.keypoints / oid / f"{source}.npy")
     labels = read_labels(paths.labels / oid / f"{source}.npz", len(points))
     center = builder.objects[index].center_of_mass
-    radius = float(np.linalg.norm(points - center, axis=1).max())
+    radius = object_radius(points, center, None)
     if predictor is not None:
         cloud = load_npy(paths.objects / oid / f"{source}.npy").T.astype(np.float64)
         top = predictor.predict(cloud, top=1)
