@@ -308,6 +308,19 @@ def test_the_general_path_measures_an_origin_on_the_boundary_as_alpha_2_does():
     assert pair_stability(*edge, config=dataclasses.replace(cfg, torsion_alpha=3.0), **kw) > S
 
 
+def test_the_general_path_finds_a_pure_squeeze_inside_d():
+    """A centred pinch with gravity off (or no mass) is a pure squeeze, at the kink of the
+    friction cone's square root, where SLSQP's gate finds no interior point (helper-39): at
+    alpha = 1.5 it had scored 0 at 1e-6 kg, and 0 or a boundary pair's S at 0 kg."""
+    pinch = ([0.02, 0.0, 0.0], [1, 0, 0], [-0.02, 0.0, 0.0], [-1, 0, 0])
+    cfg = dataclasses.replace(CFG, torsion_alpha=1.5)
+    kw = dict(center=np.zeros(3), directions=DIRS[:8])
+    off = pair_labels(*pinch, mass=0.1, config=dataclasses.replace(cfg, gravity=False), **kw)
+    light = pair_labels(*pinch, mass=1e-6, config=cfg, **kw)
+    assert off[0] > 0 and off[1] > 0 and off[2]
+    assert light[0] == pytest.approx(off[0], rel=1e-3) and light[1] == pytest.approx(off[1], rel=1e-3)
+
+
 @pytest.mark.parametrize("alpha", [1.999, 2.001])
 def test_the_general_path_takes_no_ray_past_the_contact_sets(alpha):
     """Just off alpha = 2 every ray of the general path is alpha = 2's within 0.3 %: on the

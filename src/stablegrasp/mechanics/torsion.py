@@ -34,6 +34,7 @@ from stablegrasp.mechanics.domain import direction_weights, radial_weight
 
 _SPHERE_AREA = math.pi ** 3
 _GATE_STARTS = ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+_F_C = np.tile([0.0, 0.0, 0.5, 0.0], 2)  # every N = 1/2: strictly inside both contact sets
 _FALLBACK_TOL = 1e-10  # trust-constr's xtol and gtol, where SLSQP ends infeasible
 _BACKOFF_STEPS = 60  # bisections back to the feasible set, where trust-constr ends outside too
 
@@ -92,6 +93,13 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
         if res.success and np.all(margin(res.x) > -GATE_TOL) and (best is None
                                                                   or res.x[2] > best[2]):
             best = res.x
+    # Where SLSQP fails (at the square root's kink: a pure squeeze with gravity off), the point
+    # of f0 + Z w nearest f_c still shows an interior origin if it is strictly inside: the rays
+    # need a strictly feasible start, not the most interior one.
+    w_c = Z.T @ (_F_C - f0)  # Z's columns are orthonormal
+    sigma_c = float(np.min(margin(np.array([*w_c, 0.0]))[[0, 2, 3, 5]]))
+    if (best is None or best[2] < sigma_c) and np.all(margin(np.array([*w_c, 0.0])) >= 0.0):
+        best = np.array([*w_c, sigma_c])
     if best is not None and best[2] >= -GATE_TOL:
         interior, w0 = bool(best[2] > GATE_TOL), best[:2]
     elif not np.any(wg):  # f = 0 holds the origin: on D's boundary (SLSQP fails at that kink)
@@ -99,7 +107,7 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     else:
         return 0.0, 0.0, 0.0
     if not interior:  # measured from a point just inside D (the module's docstring)
-        f0 = BOUNDARY_SHIFT * np.tile([0.0, 0.0, 0.5, 0.0], 2) + (1.0 - BOUNDARY_SHIFT) * f0
+        f0 = BOUNDARY_SHIFT * _F_C + (1.0 - BOUNDARY_SHIFT) * f0
         w0 = (1.0 - BOUNDARY_SHIFT) * w0
     phi = direction_weights(directions)
     rho = np.array([_ray(f0, -P @ u, Z, w0, mu, alpha) for u in directions])
@@ -113,10 +121,12 @@ def _ray(f0: np.ndarray, g: np.ndarray, Z: np.ndarray, w0: np.ndarray, mu: float
     """rho along one direction: the largest t >= 0 with f0 + t g + Z w feasible for some w (2,),
     from the strictly feasible start (t, w) = (0, w0); f0, g (8,), Z (8, 2).
 
-    SLSQP first. Where it ends outside the contact sets by more than GATE_TOL (about 1 % of rays:
-    its iteration limit at a kink of the square root; at alpha < 2 up to a third too far out),
-    trust-constr from the same start; where that ends outside too, the farthest feasible point
-    on the way from the start to its end (a lower bound on rho)."""
+    SLSQP first. Where it ends outside the contact sets by more than GATE_TOL (up to 1 % of the
+    rays of a pair inside D, a fifth to a third of one on its boundary: its iteration limit at
+    a kink of the square root; at alpha < 2 up to 60 % too far out), trust-constr from the same
+    start; where that ends outside too (or at no number), the farthest feasible point on the
+    way from the start to its end (a lower bound on rho). A local solve may also stop short
+    inside, which is not caught (a ray 35 % short at alpha = 1.9 has been seen)."""
     start = np.array([0.0, *w0])
 
     def slacks(x):
@@ -134,6 +144,7 @@ def _ray(f0: np.ndarray, g: np.ndarray, Z: np.ndarray, w0: np.ndarray, mu: float
             x = minimize(method="trust-constr", options={"xtol": _FALLBACK_TOL, "maxiter": 100,
                                                          "gtol": _FALLBACK_TOL}, **problem).x
     if not feasible(x):
+        x = x if np.all(np.isfinite(x)) else start
         low, high = 0.0, 1.0
         for _ in range(_BACKOFF_STEPS):
             mid = 0.5 * (low + high)
