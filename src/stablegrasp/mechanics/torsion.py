@@ -12,8 +12,11 @@ for alpha >= 2 but is not a cone, so the closed-form cone machinery of
   cross-section lies inside the scaled n_max one, so this cone is the hull).
 
 rho(u) is a 3-unknown smooth nonlinear programme (t and the 2-D null space of G), solved by
-SLSQP from the gate's most interior point; epsilon is the smallest rho over the direction set
-(an upper bound on the inradius, a few per cent high at 2000 directions). Where the origin lies
+SLSQP (with the fallbacks of :func:`_ray`) from the gate's start: the most interior point
+SLSQP finds, or the squeeze nearest every N = 1/2 where that is further inside (where SLSQP
+fails at the square root's kink: a pure squeeze with gravity off). epsilon is the smallest rho
+over the direction set (an upper bound on the inradius, a few per cent high at 2000
+directions). Where the origin lies
 on the boundary of D (the gate's margin within GATE_TOL of 0; with gravity off, where f = 0
 holds it and no interior point was found: a pair without force closure), the rays start
 BOUNDARY_SHIFT of the way to the interior force f_c (every N = 1/2), as on the alpha = 2 path,
@@ -97,8 +100,9 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     # of f0 + Z w nearest f_c still shows an interior origin if it is strictly inside: the rays
     # need a strictly feasible start, not the most interior one.
     w_c = Z.T @ (_F_C - f0)  # Z's columns are orthonormal
-    sigma_c = float(np.min(margin(np.array([*w_c, 0.0]))[[0, 2, 3, 5]]))
-    if (best is None or best[2] < sigma_c) and np.all(margin(np.array([*w_c, 0.0])) >= 0.0):
+    at_c = margin(np.array([*w_c, 0.0]))
+    sigma_c = float(np.min(at_c[[0, 2, 3, 5]]))  # the rows margin tightens
+    if (best is None or best[2] < sigma_c) and np.all(at_c >= 0.0):
         best = np.array([*w_c, sigma_c])
     if best is not None and best[2] >= -GATE_TOL:
         interior, w0 = bool(best[2] > GATE_TOL), best[:2]
