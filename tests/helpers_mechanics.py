@@ -184,3 +184,68 @@ def reference_pair(p1, o1, p2, o2, *, center, mass, cfg, directions, radius=None
 def reference_rho(G, wg, cfg, u):
     """rho(u) by clarabel for a given normalised grasp matrix (6, 8) and w_g (6,)."""
     return _cones_problem(G, wg, cfg, u).x[0]
+
+
+def _golden_max(f, lo, hi, steps=45):
+    """The largest value of a concave f on [lo, hi] by golden-section search (the interval
+    shrinks to 1e-9.4 of itself; the ends count too)."""
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = lo, hi
+    x1, x2 = b - ratio * (b - a), a + ratio * (b - a)
+    f1, f2 = f(x1), f(x2)
+    for _ in range(steps):
+        if f1 < f2:
+            a, x1, f1 = x1, x2, f2
+            x2 = a + ratio * (b - a)
+            f2 = f(x2)
+        else:
+            b, x2, f2 = x2, x1, f1
+            x1 = b - ratio * (b - a)
+            f1 = f(x1)
+    return max(f1, f2, f(lo), f(hi))
+
+
+def _section_support(ct, cm, r, k, alpha):
+    """max of ct |(a, b)| + cm |M| over a^2 + b^2 + k |M|^alpha <= r (ct, cm >= 0): concave in
+    |M| along the section's boundary."""
+    if r <= 0.0:
+        return 0.0
+    return _golden_max(lambda m: ct * math.sqrt(max(r - k * m ** alpha, 0.0)) + cm * m, 0.0,
+                       (r / k) ** (1.0 / alpha))
+
+
+def reference_support_general(G, wg, cfg, v):
+    """h_D(v) = max over D of v . x for any alpha >= 1, from the contact sets of Eq. 2 alone (the
+    convex hull of each for alpha < 2), by nested golden-section searches (each section's
+    support is concave in N: the sections of a convex set): an independent check of the
+    general path. G : (6, 8) normalised grasp matrix on physical (a, b, N, M); wg, v : (6,)."""
+    total = -float(v @ wg)
+    k, alpha, mu, n_max = cfg.torsion_k, cfg.torsion_alpha, cfg.mu, cfg.n_max
+    for i in range(2):
+        c = -G[:, 4 * i: 4 * i + 4].T @ v
+        ct, cn, cm = math.hypot(c[0], c[1]), c[2], abs(c[3])
+        if alpha < 2.0:  # the cone over the N = n_max section
+            total += max(0.0, cn * n_max + _section_support(ct, cm, (mu * n_max) ** 2, k, alpha))
+        else:
+            total += _golden_max(lambda n: cn * n + _section_support(ct, cm, (mu * n) ** 2, k,
+                                                                     alpha), 0.0, n_max)
+    return total
+
+
+def boundary_forces(cfg, rng, count):
+    """``count`` random forces (count, 8) on the boundary of both contact sets of Eq. 2 (the
+    friction limit taken, N uniform in [0, n_max]; for alpha < 2 on its hull, the cone over the
+    N = n_max section)."""
+    k, alpha, mu, n_max = cfg.torsion_k, cfg.torsion_alpha, cfg.mu, cfg.n_max
+    out = np.zeros((count, 8))
+    for row in out:
+        for i in range(2):
+            n = rng.uniform(0.0, n_max)
+            level = n_max if alpha < 2.0 else n
+            r = (mu * level) ** 2
+            m = rng.uniform(-1.0, 1.0) * (r / k) ** (1.0 / alpha)
+            t = math.sqrt(max(r - k * abs(m) ** alpha, 0.0))
+            angle = rng.uniform(0.0, 2.0 * math.pi)
+            force = np.array([t * math.cos(angle), t * math.sin(angle), level, m])
+            row[4 * i: 4 * i + 4] = force * (n / level if alpha < 2.0 else 1.0)
+    return out

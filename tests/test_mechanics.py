@@ -8,8 +8,8 @@ import zlib
 
 import numpy as np
 import pytest
-from helpers_mechanics import (reference_grasp_matrix, reference_pair, reference_rho,
-                               shape_cloud)
+from helpers_mechanics import (boundary_forces, reference_grasp_matrix, reference_pair,
+                               reference_rho, reference_support_general, shape_cloud)
 
 from stablegrasp.mechanics import (StabilityConfig, direction_set, force_closure,
                                    literal_pair_stability, object_labels, object_stability,
@@ -146,7 +146,8 @@ def test_a_torque_length_of_zero_is_no_grasp_not_a_division_by_zero(alpha, gravi
     assert wrench_capacity(*same_point, [0, 0, 0, 1, 0, 0], center=c, mass=0.05, config=cfg) == 0.0
     points = np.array([[0.02, 0, 0], [-0.02, 0, 0], [0, 0.02, 0], [0.02, 0, 0]])
     S = object_labels(points, points / 0.02, center=c, mass=0.05, config=cfg).S
-    assert S[0, 3] == 0.0 and S[0, 1] == pytest.approx(S[3, 1], rel=1e-9) and S[0, 1] > 0
+    # the general path's solves agree to clarabel's tolerance (mechanics.config.CONE_TOL)
+    assert S[0, 3] == 0.0 and S[0, 1] == pytest.approx(S[3, 1], rel=1e-7) and S[0, 1] > 0
     at_centre = np.zeros((3, 3))  # object_radius 0: every pair coincides
     labels = object_labels(at_centre, np.eye(3), center=c, mass=0.05,
                            config=dataclasses.replace(cfg, torque_length="object_radius"))
@@ -310,15 +311,72 @@ def test_the_general_path_measures_an_origin_on_the_boundary_as_alpha_2_does():
 
 def test_the_general_path_finds_a_pure_squeeze_inside_d():
     """A centred pinch with gravity off (or no mass) is a pure squeeze, at the kink of the
-    friction cone's square root, where SLSQP's gate finds no interior point (helper-39): at
-    alpha = 1.5 it had scored 0 at 1e-6 kg, and 0 or a boundary pair's S at 0 kg."""
+    friction cone's square root, where the SLSQP of sessions up to 43 found no interior point
+    (at alpha = 1.5: S = 0 at 1e-6 kg, 0 or a boundary pair's S at 0 kg) and, once found, rays
+    that stopped at once (epsilon 0 on 2000 directions). On every direction of the set epsilon
+    is now positive, and the squeeze's S is a light object's."""
     pinch = ([0.02, 0.0, 0.0], [1, 0, 0], [-0.02, 0.0, 0.0], [-1, 0, 0])
     cfg = dataclasses.replace(CFG, torsion_alpha=1.5)
-    kw = dict(center=np.zeros(3), directions=DIRS[:8])
+    kw = dict(center=np.zeros(3), directions=direction_set(2000))
     off = pair_labels(*pinch, mass=0.1, config=dataclasses.replace(cfg, gravity=False), **kw)
     light = pair_labels(*pinch, mass=1e-6, config=cfg, **kw)
-    assert off[0] > 0 and off[1] > 0 and off[2]
-    assert light[0] == pytest.approx(off[0], rel=1e-3) and light[1] == pytest.approx(off[1], rel=1e-3)
+    assert off[0] > 0 and off[1] > 0.5 and off[2]
+    assert light[0] == pytest.approx(off[0], rel=1e-5) and light[1] == pytest.approx(off[1], rel=1e-5)
+
+
+@pytest.mark.parametrize("alpha", [1.5, 1.9, 3.0])
+def test_every_point_of_the_general_domain_lies_within_its_rays(alpha):
+    """Forces on the boundary of both contact sets (their hull below alpha = 2) make points x of
+    D, so rho(x / |x|) >= |x|: the capacity against x is at least 1. A local solve that stops
+    short inside D (a ray 35 % short at alpha = 1.9 in session 42) fails this."""
+    pinch, c, mass, length, G, wg = _tilted_pinch_domain()
+    cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
+    points = -wg - boundary_forces(cfg, np.random.default_rng(0), 100) @ G.T
+    scale = np.array([1, 1, 1, length, length, length]) * cfg.f_ref
+    capacity = [wrench_capacity(*pinch, x * scale, center=c, mass=mass, config=cfg) for x in points]
+    assert min(capacity) >= 1.0 - 1e-7
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha, count", [(1.5, 2), (1.9, 2), (3.0, 1)])
+def test_the_general_rays_meet_the_support_function_bound(alpha, count):
+    """Weak duality: rho(u) <= h_D(v) / (v . u) for every v with v . u > 0, h_D from the contact
+    sets alone (an independent computation); minimised over v it meets rho (strong duality), so
+    each ray is the global optimum, neither past D nor short of it."""
+    from scipy.optimize import minimize
+
+    pinch, c, mass, length, G, wg = _tilted_pinch_domain()
+    cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
+    scale = np.array([1, 1, 1, length, length, length]) * cfg.f_ref
+    for u in DIRS[:count]:
+        rho = wrench_capacity(*pinch, u * scale, center=c, mass=mass, config=cfg)
+        plane = np.linalg.svd(u[None, :])[2][1:].T  # v = u + plane y: v . u = 1
+        bounds = []
+
+        def bound(y):
+            bounds.append(reference_support_general(G, wg, cfg, u + plane @ y))
+            return bounds[-1]
+
+        y, last = np.zeros(5), math.inf
+        for _ in range(4):  # restarted while it gains: the simplex stalls at the kinks of h_D
+            found = minimize(bound, y, method="Nelder-Mead",
+                             options={"xatol": 1e-10, "fatol": 1e-12, "maxfev": 3000})
+            if found.fun > last * (1.0 - 1e-9):
+                break
+            y, last = found.x, found.fun
+        assert min(bounds) >= rho * (1.0 - 1e-7)
+        assert min(bounds) == pytest.approx(rho, rel=1e-4)
+
+
+def _tilted_pinch_domain():
+    """A tilted, off-centre pinch of a 0.1 kg object: the pair, centre, mass, object radius and
+    the reference normalised grasp matrix (6, 8) and weight (6,) of its domain."""
+    pinch = ([0.02, 0.001, 0.003], [1, 0.05, 0], [-0.02, 0.0, 0.0], [-1, 0, 0.02])
+    c, mass = np.zeros(3), 0.1
+    length = max(np.linalg.norm(pinch[0]), np.linalg.norm(pinch[2]))
+    G = reference_grasp_matrix([pinch[0], pinch[2]], [pinch[1], pinch[3]], c, CFG.f_ref, length)
+    wg = np.array([0.0, 0.0, -mass * CFG.g / CFG.f_ref, 0.0, 0.0, 0.0])
+    return pinch, c, mass, length, G, wg
 
 
 @pytest.mark.parametrize("alpha", [1.999, 2.001])
@@ -395,11 +453,12 @@ def test_pairs_stability_is_pair_stability_of_each_pair_on_a_prefix():
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
 
 
-@pytest.mark.parametrize("alpha", [2.0, 2.5])
+@pytest.mark.parametrize("alpha", [2.0, 2.5, 1.5])
 def test_wrench_capacity_of_a_centred_pinch_is_the_friction_budget(alpha):
     """Fingers on the x axis through the centre of mass, mass m: a push down is resisted up to
     2 mu N_max - m g, up to 2 mu N_max + m g, sideways up to sqrt((2 mu N_max)^2 - (m g)^2), and
-    a twist about the grasp axis up to the two torsion limits (alpha = 2: 2 mu N_max / sqrt(k))."""
+    a twist about the grasp axis up to the two torsion limits, each finger carrying half the
+    weight: 2 ((mu^2 N_max^2 - (m g / 2)^2) / k)^(1 / alpha) (the hull's N_max section below 2)."""
     cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
     m, c = 0.3, np.zeros(3)
     pinch = ([0.02, 0.0, 0.0], [1, 0, 0], [-0.02, 0.0, 0.0], [-1, 0, 0])
@@ -408,13 +467,11 @@ def test_wrench_capacity_of_a_centred_pinch_is_the_friction_budget(alpha):
     def capacity(wrench):
         return wrench_capacity(*pinch, wrench, center=c, mass=m, config=cfg)
 
-    tol = dict(rel=1e-6) if alpha == 2.0 else dict(rel=1e-3)
-    assert capacity([0, 0, -1, 0, 0, 0]) == pytest.approx(budget - weight, **tol)
-    assert capacity([0, 0, 2, 0, 0, 0]) == pytest.approx((budget + weight) / 2, **tol)
-    assert capacity([0, 1, 0, 0, 0, 0]) == pytest.approx(math.sqrt(budget ** 2 - weight ** 2), **tol)
-    if alpha == 2.0:
-        twist = capacity([0, 0, 0, 1, 0, 0])
-        assert twist == pytest.approx(budget / math.sqrt(cfg.torsion_k) * math.sqrt(1 - (weight / budget) ** 2))
+    assert capacity([0, 0, -1, 0, 0, 0]) == pytest.approx(budget - weight, rel=1e-6)
+    assert capacity([0, 0, 2, 0, 0, 0]) == pytest.approx((budget + weight) / 2, rel=1e-6)
+    assert capacity([0, 1, 0, 0, 0, 0]) == pytest.approx(math.sqrt(budget ** 2 - weight ** 2), rel=1e-6)
+    limit = ((budget ** 2 - weight ** 2) / (4 * cfg.torsion_k)) ** (1 / alpha)
+    assert capacity([0, 0, 0, 1, 0, 0]) == pytest.approx(2 * limit, rel=1e-6)
 
 
 def test_wrench_capacity_is_zero_where_the_pair_cannot_hold():

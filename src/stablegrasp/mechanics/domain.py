@@ -135,6 +135,18 @@ def pair_setup(Gs, wg, settings):
     return True, P, Z, f0
 
 
+#: Every N = 1/2, no tangential force, no torsion: strictly inside every contact set (any alpha).
+INTERIOR_FORCE = np.tile([0.0, 0.0, 0.5, 0.0], 2)
+
+
+def boundary_start(f0: np.ndarray, w0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the origin is on D's boundary, the start of the radial solves (f0 (8,) and w0 (2,)
+    of ``f = f0 + Z w``): BOUNDARY_SHIFT of the way from f0 + Z w0 to INTERIOR_FORCE, strictly
+    feasible; the rays are then measured from BOUNDARY_SHIFT x_c, x_c that force's point of D."""
+    return (config.BOUNDARY_SHIFT * INTERIOR_FORCE + (1.0 - config.BOUNDARY_SHIFT) * f0,
+            (1.0 - config.BOUNDARY_SHIFT) * w0)
+
+
 @njit(cache=True, fastmath=False, error_model="numpy")
 def gate(f0, Z, mu, settings):
     """Phase I: (status, margin, w (2,)). status 1: the origin is strictly inside D, w the

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from stablegrasp.mechanics import domain, torsion
-from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, EPSILON_MIN_STEP, EPSILON_PATTERN_SEED,
+from stablegrasp.mechanics.config import (EPSILON_MIN_STEP, EPSILON_PATTERN_SEED,
                                           EPSILON_SCAN_DIRECTIONS, EPSILON_SEARCH_STEPS,
                                           EPSILON_STARTS, MIN_NORMAL_NORM, REFINE_LEVELS,
                                           REFINE_MIN_PAIRS, StabilityConfig)
@@ -117,9 +117,8 @@ def _scaled_columns(config: StabilityConfig) -> np.ndarray:
 def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
     """Rank test, gate, and the factors of the radial solves of one pair.
 
-    With the origin on the boundary of D, the radial solves measure rays from
-    BOUNDARY_SHIFT * x_c instead, x_c the image of the interior force f_c (every N = 1/2):
-    f0 and w0 become BOUNDARY_SHIFT f_c + (1 - BOUNDARY_SHIFT) (f0, w0), strictly feasible.
+    With the origin on the boundary of D, the radial solves start from
+    ``domain.boundary_start`` instead.
     """
     full, P, Z, f0 = domain.pair_setup(Gs, wg, SETTINGS)
     pair = _Pair(Gs=Gs, wg=wg, holds=False)
@@ -129,12 +128,7 @@ def _factor(Gs: np.ndarray, wg: np.ndarray, mu: float) -> _Pair:
     if status < 0:
         return pair
     pair.holds, pair.interior, pair.P, pair.Z = True, status > 0, P, Z
-    if status > 0:
-        pair.f0, pair.w0 = f0, w0
-    else:
-        f_c = np.tile([0.0, 0.0, 0.5, 0.0], 2)
-        pair.f0 = BOUNDARY_SHIFT * f_c + (1.0 - BOUNDARY_SHIFT) * f0
-        pair.w0 = (1.0 - BOUNDARY_SHIFT) * w0
+    pair.f0, pair.w0 = (f0, w0) if status > 0 else domain.boundary_start(f0, w0)
     return pair
 
 

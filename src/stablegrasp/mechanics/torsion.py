@@ -1,45 +1,72 @@
-"""Stability for a torsion exponent alpha other than 2 (slow, general path).
+"""Stability for a torsion exponent alpha other than 2 (the general path): one conic programme
+per ray, solved by clarabel's interior point method.
 
-The contact set of Eq. 2, a^2 + b^2 + k |M|^alpha <= mu^2 N^2 with 0 <= N <= n_max, is convex
-for alpha >= 2 but is not a cone, so the closed-form cone machinery of
-:mod:`stablegrasp.mechanics.domain` does not apply. What is computed:
+In units where N <= 1 (the columns of G scaled by :func:`_scaled`) the contact set of Eq. 2 reads
+a^2 + b^2 + |M|^alpha <= mu^2 N^2, 0 <= N <= 1. It is convex for alpha >= 2 but is not a cone, so
+the closed-form cone machinery of :mod:`stablegrasp.mechanics.domain` does not apply. What is
+computed, each contact set written with second-order cones and clarabel's power cones
+K_pow(p) = {(x, y, z) : x^p y^(1-p) >= |z|, x, y >= 0}:
 
-* alpha >= 2: the integral of Eq. 1 over D itself (D is convex and, past the gate, star-shaped
-  about the origin);
+* alpha > 2: the integral of Eq. 1 over D itself: |(a, b, s)| <= mu N with (s, 1, M) in
+  K_pow(2 / alpha), i.e. s >= |M|^(alpha/2);
 * 1 <= alpha < 2: the contact set is not convex; the integral is taken over the convex hull of
-  D, which is D built from the convex hull of each contact set: the cone over its n_max
-  cross-section, a^2 + b^2 + k (N / n_max)^(2 - alpha) |M|^alpha <= mu^2 N^2 (each smaller
-  cross-section lies inside the scaled n_max one, so this cone is the hull).
+  D, which is D built from the convex hull of each contact set: the cone over its N = 1
+  cross-section, a^2 + b^2 + N^(2 - alpha) |M|^alpha <= mu^2 N^2 (each smaller cross-section lies
+  inside the scaled N = 1 one, so this cone is the hull). Divided by N it is the perspective
+  form s1 + s2 <= mu^2 N with s1 N >= a^2 + b^2 (a rotated second-order cone) and (s2, N, M) in
+  K_pow(1 / alpha), i.e. s2 >= N (|M| / N)^alpha (at alpha = 1, s2 >= |M|).
 
-rho(u) is a 3-unknown smooth nonlinear programme (t and the 2-D null space of G), solved by
-SLSQP (with the fallbacks of :func:`_ray`) from the gate's start: the most interior point
-SLSQP finds, or the squeeze nearest every N = 1/2 where that is further inside (where SLSQP
-fails at the square root's kink: a pure squeeze with gravity off). epsilon is the smallest rho
-over the direction set (an upper bound on the inradius, a few per cent high at 2000
-directions). Where the origin lies
-on the boundary of D (the gate's margin within GATE_TOL of 0; with gravity off, where f = 0
-holds it and no interior point was found: a pair without force closure), the rays start
-BOUNDARY_SHIFT of the way to the interior force f_c (every N = 1/2), as on the alpha = 2 path,
-and epsilon is 0.
+Both are convex, so rho(u) = max{t : t u in D} is a convex programme (t, f (8,) and two
+auxiliary unknowns per contact; six equalities t u + Gs f = Gs f0) and the interior point method
+ends at its optimum, with no start to choose and no local stop. The gate is the programme
+sigma* = max sigma with both contacts' friction and N <= 1 constraints tightened by sigma:
+sigma* > CONE_GATE_TOL, the origin is inside D and the rays start there (f0 = -Gs^+ w_g); within
++-CONE_GATE_TOL it is on D's boundary (gravity off without force closure), epsilon is 0 and the
+rays start from ``domain.boundary_start`` as on the alpha = 2 path (a strictly interior start,
+which the interior point method needs for the rays that leave D at once); below, or where no
+force has both N >= 0, S = 0. epsilon is the smallest rho over the direction set (an upper bound
+on the inradius, a few per cent high at 2000 directions).
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 
+import clarabel
 import numpy as np
-from scipy.optimize import minimize
+import scipy.sparse as sp
 
-from stablegrasp.mechanics.config import (BOUNDARY_SHIFT, GATE_TOL, RANK_RTOL, SLSQP_TOL,
-                                          StabilityConfig)
-from stablegrasp.mechanics.domain import direction_weights, radial_weight
+from stablegrasp.mechanics.config import CONE_GATE_TOL, CONE_TOL, RANK_RTOL, StabilityConfig
+from stablegrasp.mechanics.domain import boundary_start, direction_weights, radial_weight
 
 _SPHERE_AREA = math.pi ** 3
-_GATE_STARTS = ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
-_F_C = np.tile([0.0, 0.0, 0.5, 0.0], 2)  # every N = 1/2: strictly inside both contact sets
-_FALLBACK_TOL = 1e-10  # trust-constr's xtol and gtol, where SLSQP ends infeasible
-_BACKOFF_STEPS = 60  # bisections back to the feasible set, where trust-constr ends outside too
+#: Unknowns: t (sigma in the gate), f = (a1, b1, N1, M1, a2, b2, N2, M2), two auxiliaries a contact.
+_T, _F, _AUX, _N_UNKNOWNS = 0, 1, 9, 13
+_ACCEPTED = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
+_RETRIES = ({}, {"equilibrate_enable": False},
+            {"equilibrate_enable": False, "max_step_fraction": 0.9})
+
+
+class _Programme:
+    """clarabel's max t subject to A x + s = b, s in the cones, built a cone at a time."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.b: list[float] = []
+        self.cones: list = []
+
+    def add(self, cone, *rows: tuple[dict[int, float], float]) -> None:
+        """One cone over the slacks s = b - A x of ``rows``, each ({unknown: entry of A}, b)."""
+        for entries, rhs in rows:
+            row = np.zeros(_N_UNKNOWNS)
+            for k, v in entries.items():
+                row[k] = v
+            self.rows.append(row)
+            self.b.append(rhs)
+        self.cones.append(cone)
+
+    def matrices(self) -> tuple[sp.csc_matrix, np.ndarray]:
+        return sp.csc_matrix(np.array(self.rows)), np.array(self.b)
 
 
 def _scaled(G: np.ndarray, config: StabilityConfig) -> np.ndarray:
@@ -48,21 +75,67 @@ def _scaled(G: np.ndarray, config: StabilityConfig) -> np.ndarray:
     return G * np.tile([config.n_max, config.n_max, config.n_max, m_scale], 2)
 
 
-def _slacks(f: np.ndarray, mu: float, alpha: float) -> np.ndarray:
-    """Constraint values (>= 0 feasible) of both contacts, (6,) from f (8,).
-
-    The friction constraint is written mu N - sqrt(a^2 + b^2 + torsion), concave in f, so that
-    SLSQP sees a convex programme.
-    """
-    out = np.empty(6)
+def _contact_cones(programme: _Programme, mu: float, alpha: float, sigma: float) -> None:
+    """Both contact sets, their friction and N <= 1 constraints tightened by ``sigma`` times the
+    unknown t (1: the gate's margin; 0: the sets themselves)."""
     for i in range(2):
-        a, b, n, m = f[4 * i: 4 * i + 4]
-        n_pos = max(n, 0.0)
-        torsion = abs(m) ** alpha * (n_pos ** (2.0 - alpha) if alpha < 2.0 else 1.0)
-        out[3 * i] = mu * n - math.sqrt(a * a + b * b + torsion)
-        out[3 * i + 1] = n
-        out[3 * i + 2] = 1.0 - n
-    return out
+        a, b, n, m = (_F + 4 * i + k for k in range(4))
+        s1, s2 = _AUX + 2 * i, _AUX + 2 * i + 1
+        if alpha > 2.0:  # |(a, b, s1)| <= mu N - sigma t; (s1, 1, M) in K_pow(2 / alpha)
+            programme.add(clarabel.NonnegativeConeT(1), ({n: 1.0, _T: sigma}, 1.0))
+            programme.add(clarabel.SecondOrderConeT(4), ({n: -mu, _T: sigma}, 0.0),
+                          ({a: -1.0}, 0.0), ({b: -1.0}, 0.0), ({s1: -1.0}, 0.0))
+            programme.add(clarabel.PowerConeT(2.0 / alpha), ({s1: -1.0}, 0.0), ({}, 1.0),
+                          ({m: -1.0}, 0.0))
+            continue
+        # s1 + s2 <= mu^2 N - sigma t; s1 N >= a^2 + b^2; (s2, N, M) in K_pow(1 / alpha)
+        programme.add(clarabel.NonnegativeConeT(2), ({n: 1.0, _T: sigma}, 1.0),
+                      ({s1: 1.0, s2: 1.0, n: -mu * mu, _T: sigma}, 0.0))
+        programme.add(clarabel.SecondOrderConeT(4), ({s1: -1.0, n: -1.0}, 0.0),
+                      ({s1: -1.0, n: 1.0}, 0.0), ({a: -2.0}, 0.0), ({b: -2.0}, 0.0))
+        if alpha == 1.0:  # K_pow(1) is degenerate for the interior point method: |M| <= s2
+            programme.add(clarabel.SecondOrderConeT(2), ({s2: -1.0}, 0.0), ({m: -1.0}, 0.0))
+        else:
+            programme.add(clarabel.PowerConeT(1.0 / alpha), ({s2: -1.0}, 0.0), ({n: -1.0}, 0.0),
+                          ({m: -1.0}, 0.0))
+
+
+def _programme(Gs: np.ndarray, start: np.ndarray, mu: float, alpha: float, gate: bool):
+    """(A, b, cones) of the gate (t is sigma) or of the rays from -w_g - Gs ``start`` (t's column
+    of the six equalities holds the direction u, 1 here as a placeholder: A.data[:6], see
+    :func:`_ray`)."""
+    programme = _Programme()
+    target = Gs @ start
+    programme.add(clarabel.ZeroConeT(6), *(({**{_F + j: Gs[r, j] for j in range(8)},
+                                             **({} if gate else {_T: 1.0})}, target[r])
+                                           for r in range(6)))
+    _contact_cones(programme, mu, alpha, 1.0 if gate else 0.0)
+    if gate:  # sigma >= -1: only its sign counts, and bounded it stays well posed where no
+        programme.add(clarabel.NonnegativeConeT(1), ({_T: -1.0}, 1.0))  # force has both N >= 0
+    return (*programme.matrices(), programme.cones)
+
+
+def _solve(A: sp.csc_matrix, b: np.ndarray, cones: list) -> float | None:
+    """max t: t, or None where the programme is infeasible. Where clarabel ends with neither an
+    optimum nor a certificate (now and then on a boundary pair's ray that leaves D at once:
+    "insufficient progress"), it tries again without equilibration, then with shorter steps
+    too (_RETRIES); a RuntimeError if none ends."""
+    q = np.zeros(_N_UNKNOWNS)
+    q[_T] = -1.0
+    P = sp.csc_matrix((_N_UNKNOWNS, _N_UNKNOWNS))
+    for retry in _RETRIES:
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False  # keeps A's sparsity, which _ray writes into
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = CONE_TOL
+        for name, value in retry.items():
+            setattr(settings, name, value)
+        solution = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
+        if solution.status in _ACCEPTED:
+            return float(solution.x[_T])
+        if solution.status == clarabel.SolverStatus.PrimalInfeasible:
+            return None
+    raise RuntimeError(f"clarabel ended a stability programme with status {solution.status}")
 
 
 def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfig,
@@ -74,84 +147,28 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     directions : (K, 6) unit vectors.
     """
     Gs = _scaled(G, config)
-    U, sv, Vt = np.linalg.svd(Gs)
+    sv = np.linalg.svd(Gs, compute_uv=False)
     if sv[5] < RANK_RTOL * sv[0]:
         return 0.0, 0.0, 0.0
-    P = np.linalg.pinv(Gs)
-    Z = Vt[6:].T
-    f0 = -P @ wg
     mu, alpha = config.mu, config.torsion_alpha
-
-    def margin(x):
-        return _slacks(f0 + Z @ x[:2], mu, alpha) - x[2] * np.array([1.0, 0.0, 1.0] * 2)
-
-    best = None
-    for w_start in _GATE_STARTS:  # the square roots make SLSQP start-sensitive
-        x0 = np.array([*w_start, min(0.0, float(np.min(margin(np.array([*w_start, 0.0])))))])
-        res = minimize(lambda x: -x[2], x0, method="SLSQP",
-                       jac=lambda x: np.array([0.0, 0.0, -1.0]),
-                       bounds=[(None, None), (None, None), (-1.0, 1.0)],
-                       constraints=[{"type": "ineq", "fun": margin}],
-                       options={"ftol": SLSQP_TOL, "maxiter": 500})
-        if res.success and np.all(margin(res.x) > -GATE_TOL) and (best is None
-                                                                  or res.x[2] > best[2]):
-            best = res.x
-    # Where SLSQP fails (at the square root's kink: a pure squeeze with gravity off), the point
-    # of f0 + Z w nearest f_c still shows an interior origin if it is strictly inside: the rays
-    # need a strictly feasible start, not the most interior one.
-    w_c = Z.T @ (_F_C - f0)  # Z's columns are orthonormal
-    at_c = margin(np.array([*w_c, 0.0]))
-    sigma_c = float(np.min(at_c[[0, 2, 3, 5]]))  # the rows margin tightens
-    if (best is None or best[2] < sigma_c) and np.all(at_c >= 0.0):
-        best = np.array([*w_c, sigma_c])
-    if best is not None and best[2] >= -GATE_TOL:
-        interior, w0 = bool(best[2] > GATE_TOL), best[:2]
-    elif not np.any(wg):  # f = 0 holds the origin: on D's boundary (SLSQP fails at that kink)
-        interior, w0 = False, np.zeros(2)
-    else:
+    f0 = -np.linalg.pinv(Gs) @ wg
+    sigma = _solve(*_programme(Gs, f0, mu, alpha, gate=True))
+    if sigma is None or sigma < -CONE_GATE_TOL:
         return 0.0, 0.0, 0.0
-    if not interior:  # measured from a point just inside D (the module's docstring)
-        f0 = BOUNDARY_SHIFT * _F_C + (1.0 - BOUNDARY_SHIFT) * f0
-        w0 = (1.0 - BOUNDARY_SHIFT) * w0
+    interior = sigma > CONE_GATE_TOL
+    start = f0 if interior else boundary_start(f0, np.zeros(2))[0]
+    A, b, cones = _programme(Gs, start, mu, alpha, gate=False)
+    rho = np.array([_ray(A, b, cones, u) for u in directions])
     phi = direction_weights(directions)
-    rho = np.array([_ray(f0, -P @ u, Z, w0, mu, alpha) for u in directions])
     terms = np.array([radial_weight(r, a) for r, a in zip(rho, phi)])
     rho_min = float(rho.min())
     return _SPHERE_AREA * float(np.mean(terms)), rho_min if interior else 0.0, rho_min
 
 
-def _ray(f0: np.ndarray, g: np.ndarray, Z: np.ndarray, w0: np.ndarray, mu: float, alpha: float
-         ) -> float:
-    """rho along one direction: the largest t >= 0 with f0 + t g + Z w feasible for some w (2,),
-    from the strictly feasible start (t, w) = (0, w0); f0, g (8,), Z (8, 2).
-
-    SLSQP first. Where it ends outside the contact sets by more than GATE_TOL (up to 1 % of the
-    rays of a pair inside D, a fifth to a third of one on its boundary: its iteration limit at
-    a kink of the square root; at alpha < 2 up to 60 % too far out), trust-constr from the same
-    start; where that ends outside too (or at no number), the farthest feasible point on the
-    way from the start to its end (a lower bound on rho). A local solve may also stop short
-    inside, which is not caught (a ray 35 % short at alpha = 1.9 has been seen)."""
-    start = np.array([0.0, *w0])
-
-    def slacks(x):
-        return _slacks(f0 + x[0] * g + Z @ x[1:], mu, alpha)
-
-    def feasible(x):
-        return float(np.min(slacks(x))) >= -GATE_TOL
-
-    problem = dict(fun=lambda x: -x[0], x0=start, jac=lambda x: np.array([-1.0, 0.0, 0.0]),
-                   constraints=[{"type": "ineq", "fun": slacks}])
-    x = minimize(method="SLSQP", options={"ftol": SLSQP_TOL, "maxiter": 100}, **problem).x
-    if not feasible(x):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # its notes on quasi-Newton updates of a linear aim
-            x = minimize(method="trust-constr", options={"xtol": _FALLBACK_TOL, "maxiter": 100,
-                                                         "gtol": _FALLBACK_TOL}, **problem).x
-    if not feasible(x):
-        x = x if np.all(np.isfinite(x)) else start
-        low, high = 0.0, 1.0
-        for _ in range(_BACKOFF_STEPS):
-            mid = 0.5 * (low + high)
-            low, high = (mid, high) if feasible(start + mid * (x - start)) else (low, mid)
-        x = start + low * (x - start)
-    return max(float(x[0]), 0.0)
+def _ray(A: sp.csc_matrix, b: np.ndarray, cones: list, u: np.ndarray) -> float:
+    """rho along the unit direction u (6,) from the programme's start: the largest t >= 0 with
+    start + t u in D (0 where the line misses D: the origin within CONE_GATE_TOL outside it).
+    A's first column is t's: its six entries, the rows of the equalities, take u."""
+    A.data[:6] = u
+    t = _solve(A, b, cones)
+    return 0.0 if t is None else max(t, 0.0)
