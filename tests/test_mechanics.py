@@ -274,6 +274,39 @@ def test_S_grows_with_span_under_fixed_torque_length():
     assert all(b > a for a, b in zip(values, values[1:]))
 
 
+def test_a_ray_whose_centring_does_not_converge_is_solved_again():
+    """Two of sphere_040's sampled keypoints (the pipeline's own data, gravity on), a pair that
+    barely holds (epsilon 3.7e-4): from its gate's start, near D's boundary, the barrier
+    method's centring ran out of Newton steps on some rays and stopped short, S 24.53 on 128
+    directions where the reference gives 33.437 (session 44; 5 of 60 labels files of a sample
+    moved, spheres all). Such a ray is now the conic programme's."""
+    p1, o1 = [0.0002775015018414706, -0.001362661481834948, 6.27439803793095e-05], [
+        0.018590709194540977, -0.0847955122590065, -0.9962249398231506]
+    p2, o2 = [-0.015088929794728756, 0.0126663688570261, 0.025116046890616417], [
+        -0.727041482925415, 0.641937792301178, 0.24357041716575623]
+    kw = dict(center=[0.0, 0.0, 0.02029674059431316], mass=0.024463923030148976,
+              directions=direction_set(2000)[:128], radius=0.020294187220755384)
+    S = pair_stability(p1, o1, p2, o2, config=CFG, **kw)
+    assert S == pytest.approx(reference_pair(p1, o1, p2, o2, cfg=CFG, **kw), rel=1e-6)
+
+
+def test_a_boundary_pair_whose_domain_is_a_needle_keeps_its_ray():
+    """Gravity off, normals 122 degrees apart (no force closure): the origin is on D's boundary
+    and D is thin there; one of 200 directions runs 3.6 into it (helper-41). From the boundary
+    start the barrier method lost its Hessian's definiteness at once and gave S = 8e-26; the
+    conic programme takes that ray (the reference, from the origin itself, 1.7e-5 apart)."""
+    pair = ([-0.028057830420655478, 0.010618764150584563, 0.0707771985988327],
+            [-0.9352610140218494, 0.35395880501948546, 0.0],
+            [0.02377391782669913, 0.018297563530955626, 0.05345259528271762],
+            [0.7924639275566377, 0.6099187843651875, 0.0])
+    cfg = dataclasses.replace(CFG, gravity=False)
+    kw = dict(center=[0.0, 0.0, 0.04], mass=0.15833626974092554,
+              directions=direction_set(2000)[:200])
+    S, eps, closure = pair_labels(*pair, config=cfg, **kw)
+    assert eps == 0.0 and not closure
+    assert S == pytest.approx(reference_pair(*pair, cfg=cfg, **kw), rel=1e-4)
+
+
 def test_explicit_directions_give_pi_cubed_times_the_mean():
     pair = _antipodal(0.04)
     kw = dict(center=[0.0, 0.0, 0.05], mass=0.1, config=CFG)
@@ -322,6 +355,33 @@ def test_the_general_path_finds_a_pure_squeeze_inside_d():
     light = pair_labels(*pinch, mass=1e-6, config=cfg, **kw)
     assert off[0] > 0 and off[1] > 0.5 and off[2]
     assert light[0] == pytest.approx(off[0], rel=1e-5) and light[1] == pytest.approx(off[1], rel=1e-5)
+
+
+@pytest.mark.parametrize("alpha", [1.5, 3.0, 2.0 + 1e-9])
+def test_the_general_path_drops_a_pair_just_past_its_holding_limit(alpha):
+    """A centred pinch holds up to m = 2 mu N_max / g. A millionth over it the origin is outside
+    D: S = 0, as at alpha = 2, where a band of +-1e-6 about the gate's zero had taken it for a
+    boundary pair (full S, or clarabel's errors; helper-41). Well inside, S > 0."""
+    pinch = ([0.02, 0.0, 0.0], [1, 0, 0], [-0.02, 0.0, 0.0], [-1, 0, 0])
+    cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
+    limit = 2 * cfg.mu * cfg.n_max / cfg.g
+    kw = dict(center=np.zeros(3), config=cfg, directions=DIRS[:16])
+    assert pair_labels(*pinch, mass=limit * (1 + 1e-6), **kw) == (0.0, 0.0, True)
+    assert pair_stability(*pinch, mass=limit * (1 - 1e-3), **kw) > 0
+
+
+def test_the_general_path_solves_in_units_far_from_the_defaults():
+    """f_ref = 0.01 N and n_max = 1000 N make D some 10^5 times larger in its normalised units;
+    with gravity off, clarabel had ended half of 36 pairs' programmes without an answer at
+    alpha = 1.5 (a RuntimeError that stops a whole object's labels; helper-41). The
+    programmes' equalities are now written at unit scale."""
+    rng = np.random.default_rng(11)
+    cfg = StabilityConfig(f_ref=0.01, n_max=1000.0, torsion_alpha=1.5, gravity=False)
+    for kind in KINDS * 6:
+        p, n, c, m = shape_cloud(kind, rng, 40)
+        i, j = rng.choice(40, 2, replace=False)
+        assert pair_stability(p[i], n[i], p[j], n[j], center=c, mass=m, config=cfg,
+                              directions=DIRS[:32]) >= 0.0
 
 
 @pytest.mark.parametrize("alpha", [1.5, 1.9, 3.0])

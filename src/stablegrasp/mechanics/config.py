@@ -17,9 +17,9 @@ from stablegrasp.params import checked_field
 RANK_RTOL = 1e-9
 #: A normal shorter than this is no direction (bad input).
 MIN_NORMAL_NORM = 1e-12
-#: The general-alpha path (torsion.py): clarabel's gap and feasibility tolerances, and its gate's
-#: boundary band (the margin sigma* within +-CONE_GATE_TOL of 0: the origin on D's boundary;
-#: clarabel ends a boundary pair's gate up to about 1e-8 off 0).
+#: The general-alpha path (torsion.py): clarabel's gap and feasibility tolerances, and its
+#: gate's margin: the origin is inside D where sigma* > CONE_GATE_TOL (clarabel ends a boundary
+#: pair's gate up to about 1e-8 off 0 at the defaults).
 CONE_TOL = 1e-8
 CONE_GATE_TOL = 1e-6
 #: A contact normal closer than this to vertical (|n x z| below it) takes x in place of z for its

@@ -14,7 +14,9 @@ tolerances of :mod:`stablegrasp.mechanics.config` in about 27 Newton steps of a 
   solve. Where the origin is on the boundary of D (sigma* = 0: gravity off, no force closure)
   the radial solves start from the origin moved towards an interior point by BOUNDARY_SHIFT
   (see ``stability._factor``), which moves rho by about that much.
-* radial function: rho(u) = max{t : t u + w_g + Gs f = 0, f feasible}.
+* radial function: rho(u) = max{t : t u + w_g + Gs f = 0, f feasible}. A solve whose centring
+  does not converge (from a start near D's boundary) is flagged, and ``stability._pair_terms``
+  takes that ray from the conic programme of :mod:`stablegrasp.mechanics.torsion` instead.
 * support function: h(v) = sum_i max(0, c_N + mu |(c_a, c_b, c_M)|) - v . w_g with c = -Gs_i^T v.
 """
 
@@ -189,11 +191,14 @@ def gate(f0, Z, mu, settings):
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def radial_steps(P, Z, f0, w0, mu, u, settings):
-    """(rho(u), Newton steps): rho = max{t : t u in D}, u (6,) unit, the origin inside D.
+    """(rho(u), Newton steps, converged): rho = max{t : t u in D}, u (6,) unit, the origin inside D.
 
     Long-step path following: loose centring while the bound nu / tau is above the tolerance
     max(RHO_RTOL t, RHO_ATOL), one tight centring at the end (settings: solver_settings());
-    rho is the midpoint of the final bracket [t, t + nu / tau].
+    rho is the midpoint of the final bracket [t, t + nu / tau]. A centring that ends in
+    MAX_NEWTON steps or loses the Hessian's definiteness (seen from a start on D's boundary,
+    ``boundary_start``, along a thin part of D) leaves rho short: converged is then False and
+    rho the last centred t, a lower bound (``stability._pair_terms`` solves such a ray again).
     """
     F = np.empty((8, 3))
     for i in range(8):
@@ -213,14 +218,14 @@ def radial_steps(P, Z, f0, w0, mu, u, settings):
     steps = 0
     while True:
         n = _centre(f0, F, gamma, obj, mu, z, tau, settings[_LOOSE], work, max_it)
-        if n < 0:
-            return max(last[0], 0.0), steps
+        if n < 0 or n >= max_it:
+            return max(last[0], 0.0), steps, False
         steps += n
         if _NU / tau < max(settings[_RTOL] * z[0], settings[_ATOL]):
             n = _centre(f0, F, gamma, obj, mu, z, tau, settings[_NEWTON], work, max_it)
-            if n < 0:
-                return max(last[0], 0.0), steps
-            return max(z[0] + 0.5 * _NU / tau, 0.0), steps + n
+            if n < 0 or n >= max_it:
+                return max(last[0], 0.0), steps, False
+            return max(z[0] + 0.5 * _NU / tau, 0.0), steps + n, True
         last[:] = z
         tau *= settings[_GROWTH]
 
@@ -271,17 +276,24 @@ def direction_weights(directions):
 
 @njit(cache=True, fastmath=False, error_model="numpy")
 def radial_sum(P, Z, f0, w0, mu, directions, phi, start, stop, settings):
-    """Sum of radial_weight over directions[start:stop], the smallest rho and its index."""
+    """Sum of radial_weight over directions[start:stop], the smallest rho and its index, and the
+    indices of the directions whose solve did not converge (radial_steps; left out of both)."""
     total = 0.0
     rho_min = np.inf
     k_min = start
+    failed = np.empty(stop - start, dtype=np.int64)
+    n_failed = 0
     for k in range(start, stop):
-        rho = radial(P, Z, f0, w0, mu, directions[k], settings)
+        rho, _, converged = radial_steps(P, Z, f0, w0, mu, directions[k], settings)
+        if not converged:
+            failed[n_failed] = k
+            n_failed += 1
+            continue
         total += radial_weight(rho, phi[k])
         if rho < rho_min:
             rho_min = rho
             k_min = k
-    return total, rho_min, k_min
+    return total, rho_min, k_min, failed[:n_failed]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

@@ -153,8 +153,16 @@ def _epsilon(pair: _Pair, mu: float, directions: np.ndarray, rho_min: float,
 
 def _pair_terms(pair: _Pair, directions: np.ndarray, phi: np.ndarray, start: int, stop: int,
                 mu: float) -> tuple[float, float, int]:
-    return domain.radial_sum(pair.P, pair.Z, pair.f0, pair.w0, mu, directions, phi, start, stop,
-                             SETTINGS)
+    """(sum of the ray integrals over directions[start:stop], the smallest rho, its index): the
+    barrier method's rays, and the conic programme's where its centring did not converge."""
+    total, rho_min, k_min, failed = domain.radial_sum(pair.P, pair.Z, pair.f0, pair.w0, mu,
+                                                      directions, phi, start, stop, SETTINGS)
+    for k in failed:
+        rho = torsion.ray_from(pair.Gs, pair.f0 + pair.Z @ pair.w0, mu, 2.0, directions[k])
+        total += domain.radial_weight(rho, phi[k])
+        if rho < rho_min:
+            rho_min, k_min = rho, int(k)
+    return total, rho_min, k_min
 
 
 def validate_pair(p1, o1, p2, o2, center, mass):

@@ -17,15 +17,19 @@ K_pow(p) = {(x, y, z) : x^p y^(1-p) >= |z|, x, y >= 0}:
   K_pow(1 / alpha), i.e. s2 >= N (|M| / N)^alpha (at alpha = 1, s2 >= |M|).
 
 Both are convex, so rho(u) = max{t : t u in D} is a convex programme (t, f (8,) and two
-auxiliary unknowns per contact; six equalities t u + Gs f = Gs f0) and the interior point method
-ends at its optimum, with no start to choose and no local stop. The gate is the programme
-sigma* = max sigma with both contacts' friction and N <= 1 constraints tightened by sigma:
-sigma* > CONE_GATE_TOL, the origin is inside D and the rays start there (f0 = -Gs^+ w_g); within
-+-CONE_GATE_TOL it is on D's boundary (gravity off without force closure), epsilon is 0 and the
-rays start from ``domain.boundary_start`` as on the alpha = 2 path (a strictly interior start,
-which the interior point method needs for the rays that leave D at once); below, or where no
-force has both N >= 0, S = 0. epsilon is the smallest rho over the direction set (an upper bound
-on the inradius, a few per cent high at 2000 directions).
+auxiliary unknowns per contact; six equalities t u + Gs f = Gs f0, written at unit scale,
+:func:`_unit_scale`) and the interior point method ends at its optimum, with no start to choose
+and no local stop. The gate is the programme sigma* = max sigma (sigma >= -1) with both
+contacts' friction and N <= 1 constraints tightened by sigma: sigma* > CONE_GATE_TOL, the origin
+is inside D and the rays start there (f0 = -Gs^+ w_g). Otherwise, with a weight to hold
+(w_g != 0), S = 0: the origin is outside D or within CONE_GATE_TOL of leaving it (the alpha = 2
+path, exact to 1e-9, gives a pair that close its full S: S is discontinuous there). With no
+weight (gravity off, or mass 0) f = 0 holds the origin, which is then on D's boundary: epsilon
+is 0 and the rays start from ``domain.boundary_start``, as on the alpha = 2 path (a strictly
+interior start, which the interior point method needs for the rays that leave D at once).
+epsilon is the smallest rho over the direction set (an upper bound on the inradius, a few per
+cent high at 2000 directions). At alpha = 2 the same programmes (the cone itself) take the rays
+of the barrier method whose centring does not converge (:func:`ray_from`).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ _SPHERE_AREA = math.pi ** 3
 #: Unknowns: t (sigma in the gate), f = (a1, b1, N1, M1, a2, b2, N2, M2), two auxiliaries a contact.
 _T, _F, _AUX, _N_UNKNOWNS = 0, 1, 9, 13
 _ACCEPTED = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
+_INFEASIBLE = (clarabel.SolverStatus.PrimalInfeasible, clarabel.SolverStatus.AlmostPrimalInfeasible)
 _RETRIES = ({}, {"equilibrate_enable": False},
             {"equilibrate_enable": False, "max_step_fraction": 0.9})
 
@@ -81,6 +86,11 @@ def _contact_cones(programme: _Programme, mu: float, alpha: float, sigma: float)
     for i in range(2):
         a, b, n, m = (_F + 4 * i + k for k in range(4))
         s1, s2 = _AUX + 2 * i, _AUX + 2 * i + 1
+        if alpha == 2.0:  # the cone itself, for domain's fallback: |(a, b, M)| <= mu N - sigma t
+            programme.add(clarabel.NonnegativeConeT(1), ({n: 1.0, _T: sigma}, 1.0))
+            programme.add(clarabel.SecondOrderConeT(4), ({n: -mu, _T: sigma}, 0.0),
+                          ({a: -1.0}, 0.0), ({b: -1.0}, 0.0), ({m: -1.0}, 0.0))
+            continue
         if alpha > 2.0:  # |(a, b, s1)| <= mu N - sigma t; (s1, 1, M) in K_pow(2 / alpha)
             programme.add(clarabel.NonnegativeConeT(1), ({n: 1.0, _T: sigma}, 1.0))
             programme.add(clarabel.SecondOrderConeT(4), ({n: -mu, _T: sigma}, 0.0),
@@ -100,13 +110,13 @@ def _contact_cones(programme: _Programme, mu: float, alpha: float, sigma: float)
                           ({m: -1.0}, 0.0))
 
 
-def _programme(Gs: np.ndarray, start: np.ndarray, mu: float, alpha: float, gate: bool):
+def _programme(Gn: np.ndarray, start: np.ndarray, mu: float, alpha: float, gate: bool):
     """(A, b, cones) of the gate (t is sigma) or of the rays from -w_g - Gs ``start`` (t's column
     of the six equalities holds the direction u, 1 here as a placeholder: A.data[:6], see
-    :func:`_ray`)."""
+    :func:`_ray`). Gn is Gs over its largest entry (:func:`pair_stability_general`)."""
     programme = _Programme()
-    target = Gs @ start
-    programme.add(clarabel.ZeroConeT(6), *(({**{_F + j: Gs[r, j] for j in range(8)},
+    target = Gn @ start
+    programme.add(clarabel.ZeroConeT(6), *(({**{_F + j: Gn[r, j] for j in range(8)},
                                              **({} if gate else {_T: 1.0})}, target[r])
                                            for r in range(6)))
     _contact_cones(programme, mu, alpha, 1.0 if gate else 0.0)
@@ -126,14 +136,14 @@ def _solve(A: sp.csc_matrix, b: np.ndarray, cones: list) -> float | None:
     for retry in _RETRIES:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        settings.presolve_enable = False  # keeps A's sparsity, which _ray writes into
+        settings.presolve_enable = False  # nothing to remove in these programmes
         settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = CONE_TOL
         for name, value in retry.items():
             setattr(settings, name, value)
         solution = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
         if solution.status in _ACCEPTED:
             return float(solution.x[_T])
-        if solution.status == clarabel.SolverStatus.PrimalInfeasible:
+        if solution.status in _INFEASIBLE:
             return None
     raise RuntimeError(f"clarabel ended a stability programme with status {solution.status}")
 
@@ -151,24 +161,43 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     if sv[5] < RANK_RTOL * sv[0]:
         return 0.0, 0.0, 0.0
     mu, alpha = config.mu, config.torsion_alpha
+    Gn, scale = _unit_scale(Gs)
     f0 = -np.linalg.pinv(Gs) @ wg
-    sigma = _solve(*_programme(Gs, f0, mu, alpha, gate=True))
-    if sigma is None or sigma < -CONE_GATE_TOL:
+    sigma = _solve(*_programme(Gn, f0, mu, alpha, gate=True))
+    interior = sigma is not None and sigma > CONE_GATE_TOL
+    if not interior and np.any(wg):  # outside D, or within CONE_GATE_TOL of leaving it
         return 0.0, 0.0, 0.0
-    interior = sigma > CONE_GATE_TOL
-    start = f0 if interior else boundary_start(f0, np.zeros(2))[0]
-    A, b, cones = _programme(Gs, start, mu, alpha, gate=False)
-    rho = np.array([_ray(A, b, cones, u) for u in directions])
+    start = f0 if interior else boundary_start(f0, np.zeros(2))[0]  # w_g = 0: f = 0 holds it
+    A, b, cones = _programme(Gn, start, mu, alpha, gate=False)
+    rho = scale * np.array([_ray(A, b, cones, u) for u in directions])
     phi = direction_weights(directions)
     terms = np.array([radial_weight(r, a) for r, a in zip(rho, phi)])
     rho_min = float(rho.min())
     return _SPHERE_AREA * float(np.mean(terms)), rho_min if interior else 0.0, rho_min
 
 
+def _unit_scale(Gs: np.ndarray) -> tuple[np.ndarray, float]:
+    """Gs over its largest entry, and that entry: the programmes' equalities are written with the
+    first, their t in its units (rho over the second). D's size follows n_max / f_ref, and the
+    interior point method's tolerances are those of a programme of unit scale."""
+    scale = float(np.max(np.abs(Gs)))
+    return Gs / scale, scale
+
+
 def _ray(A: sp.csc_matrix, b: np.ndarray, cones: list, u: np.ndarray) -> float:
-    """rho along the unit direction u (6,) from the programme's start: the largest t >= 0 with
-    start + t u in D (0 where the line misses D: the origin within CONE_GATE_TOL outside it).
-    A's first column is t's: its six entries, the rows of the equalities, take u."""
+    """rho along the unit direction u (6,) from the programme's start, over the programme's
+    scale: the largest t >= 0 with start + t u in D (0 should the line miss D, which a start
+    inside D rules out). A's first column is t's: its six entries, the rows of the equalities,
+    take u."""
     A.data[:6] = u
     t = _solve(A, b, cones)
     return 0.0 if t is None else max(t, 0.0)
+
+
+def ray_from(Gs: np.ndarray, start: np.ndarray, mu: float, alpha: float, u: np.ndarray) -> float:
+    """rho(u) of one direction from the point -w_g - Gs ``start`` of D (``start`` (8,) a strictly
+    feasible force) by the conic programme: the alpha = 2 barrier method's fallback where its
+    centring does not converge (``domain.radial_steps``). Gs : (6, 8), scaled as :func:`_scaled`
+    (at alpha = 2 as ``stability._scaled_columns``); u : (6,) unit."""
+    Gn, scale = _unit_scale(Gs)
+    return scale * _ray(*_programme(Gn, start, mu, alpha, gate=False), u)
