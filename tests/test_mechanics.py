@@ -105,7 +105,9 @@ def test_radial_function_matches_reference_direction_by_direction():
     wg = np.array([0, 0, -0.3 * CFG.g / CFG.f_ref, 0, 0, 0])
     pair = _factor(G * np.tile(_scaled_columns(CFG), 2), wg, CFG.mu)
     for u in DIRS[:20]:
-        fast = domain.radial(pair.P, pair.Z, pair.f0, pair.w0, CFG.mu, u, SETTINGS)
+        fast, _, converged = domain.radial_steps(pair.P, pair.Z, pair.f0, pair.w0, CFG.mu, u,
+                                                 SETTINGS)
+        assert converged
         assert fast == pytest.approx(reference_rho(G, wg, CFG, u), rel=1e-5, abs=1e-7)
 
 
@@ -277,9 +279,9 @@ def test_S_grows_with_span_under_fixed_torque_length():
 def test_a_ray_whose_centring_does_not_converge_is_solved_again():
     """Two of sphere_040's sampled keypoints (the pipeline's own data, gravity on), a pair that
     barely holds (epsilon 3.7e-4): from its gate's start, near D's boundary, the barrier
-    method's centring ran out of Newton steps on some rays and stopped short, S 24.53 on 128
-    directions where the reference gives 33.437 (session 44; 5 of 60 labels files of a sample
-    moved, spheres all). Such a ray is now the conic programme's."""
+    method's centring ran out of Newton steps on one ray of 128 and stopped short, S 24.53
+    where the reference gives 33.437 (session 44; 126 of the pipeline's 1 200 labels files
+    moved). Such a ray is now the conic programme's."""
     p1, o1 = [0.0002775015018414706, -0.001362661481834948, 6.27439803793095e-05], [
         0.018590709194540977, -0.0847955122590065, -0.9962249398231506]
     p2, o2 = [-0.015088929794728756, 0.0126663688570261, 0.025116046890616417], [
@@ -293,8 +295,9 @@ def test_a_ray_whose_centring_does_not_converge_is_solved_again():
 def test_a_boundary_pair_whose_domain_is_a_needle_keeps_its_ray():
     """Gravity off, normals 122 degrees apart (no force closure): the origin is on D's boundary
     and D is thin there; one of 200 directions runs 3.6 into it (helper-41). From the boundary
-    start the barrier method lost its Hessian's definiteness at once and gave S = 8e-26; the
-    conic programme takes that ray (the reference, from the origin itself, 1.7e-5 apart)."""
+    start the barrier method lost its Hessian's definiteness in its fourth centring and gave
+    S = 8e-26; the conic programme takes that ray (the reference, from the origin itself, 1.7e-5
+    apart)."""
     pair = ([-0.028057830420655478, 0.010618764150584563, 0.0707771985988327],
             [-0.9352610140218494, 0.35395880501948546, 0.0],
             [0.02377391782669913, 0.018297563530955626, 0.05345259528271762],
@@ -361,7 +364,8 @@ def test_the_general_path_finds_a_pure_squeeze_inside_d():
 def test_the_general_path_drops_a_pair_just_past_its_holding_limit(alpha):
     """A centred pinch holds up to m = 2 mu N_max / g. A millionth over it the origin is outside
     D: S = 0, as at alpha = 2, where a band of +-1e-6 about the gate's zero had taken it for a
-    boundary pair (full S, or clarabel's errors; helper-41). Well inside, S > 0."""
+    boundary pair (here S of 1e-47; elsewhere full S, or clarabel's errors; helper-41). Well
+    inside, S > 0."""
     pinch = ([0.02, 0.0, 0.0], [1, 0, 0], [-0.02, 0.0, 0.0], [-1, 0, 0])
     cfg = dataclasses.replace(CFG, torsion_alpha=alpha)
     limit = 2 * cfg.mu * cfg.n_max / cfg.g
@@ -374,7 +378,8 @@ def test_the_general_path_solves_in_units_far_from_the_defaults():
     """f_ref = 0.01 N and n_max = 1000 N make D some 10^5 times larger in its normalised units;
     with gravity off, clarabel had ended half of 36 pairs' programmes without an answer at
     alpha = 1.5 (a RuntimeError that stops a whole object's labels; helper-41). The
-    programmes' equalities are now written at unit scale."""
+    programmes' equalities are now written at unit scale. This checks that every pair ends;
+    the values are checked at the defaults by the tests above."""
     rng = np.random.default_rng(11)
     cfg = StabilityConfig(f_ref=0.01, n_max=1000.0, torsion_alpha=1.5, gravity=False)
     for kind in KINDS * 6:

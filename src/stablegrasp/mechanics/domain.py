@@ -195,10 +195,11 @@ def radial_steps(P, Z, f0, w0, mu, u, settings):
 
     Long-step path following: loose centring while the bound nu / tau is above the tolerance
     max(RHO_RTOL t, RHO_ATOL), one tight centring at the end (settings: solver_settings());
-    rho is the midpoint of the final bracket [t, t + nu / tau]. A centring that ends in
-    MAX_NEWTON steps or loses the Hessian's definiteness (seen from a start on D's boundary,
-    ``boundary_start``, along a thin part of D) leaves rho short: converged is then False and
-    rho the last centred t, a lower bound (``stability._pair_terms`` solves such a ray again).
+    rho is the midpoint of the final bracket [t, t + nu / tau]. A centring that takes all of its
+    MAX_NEWTON steps or loses the Hessian's definiteness (seen from starts near D's boundary: a
+    boundary pair's ``boundary_start``, the gate's point of a pair that barely holds) leaves rho
+    short: converged is then False and rho the last centred t, a lower bound
+    (``stability._pair_terms`` solves such a ray again).
     """
     F = np.empty((8, 3))
     for i in range(8):
@@ -228,12 +229,6 @@ def radial_steps(P, Z, f0, w0, mu, u, settings):
             return max(z[0] + 0.5 * _NU / tau, 0.0), steps + n, True
         last[:] = z
         tau *= settings[_GROWTH]
-
-
-@njit(cache=True, fastmath=False, error_model="numpy")
-def radial(P, Z, f0, w0, mu, u, settings):
-    """rho(u) of one unit direction u (6,); see radial_steps."""
-    return radial_steps(P, Z, f0, w0, mu, u, settings)[0]
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")

@@ -22,8 +22,10 @@ auxiliary unknowns per contact; six equalities t u + Gs f = Gs f0, written at un
 and no local stop. The gate is the programme sigma* = max sigma (sigma >= -1) with both
 contacts' friction and N <= 1 constraints tightened by sigma: sigma* > CONE_GATE_TOL, the origin
 is inside D and the rays start there (f0 = -Gs^+ w_g). Otherwise, with a weight to hold
-(w_g != 0), S = 0: the origin is outside D or within CONE_GATE_TOL of leaving it (the alpha = 2
-path, exact to 1e-9, gives a pair that close its full S: S is discontinuous there). With no
+(w_g != 0), S = 0: the origin is outside D or within CONE_GATE_TOL of leaving it, which the
+alpha = 2 path, exact to 1e-9, tells apart: a pair that near its holding limit (S is
+discontinuous there anyway), and, for weights under about 1e-5 kg, a pair that holds without
+force closure, whose margin grows with the mass from 0 (it scores its full S at 0 kg). With no
 weight (gravity off, or mass 0) f = 0 holds the origin, which is then on D's boundary: epsilon
 is 0 and the rays start from ``domain.boundary_start``, as on the alpha = 2 path (a strictly
 interior start, which the interior point method needs for the rays that leave D at once).
@@ -86,17 +88,15 @@ def _contact_cones(programme: _Programme, mu: float, alpha: float, sigma: float)
     for i in range(2):
         a, b, n, m = (_F + 4 * i + k for k in range(4))
         s1, s2 = _AUX + 2 * i, _AUX + 2 * i + 1
-        if alpha == 2.0:  # the cone itself, for domain's fallback: |(a, b, M)| <= mu N - sigma t
+        if alpha >= 2.0:  # |(a, b, w)| <= mu N - sigma t: w = M at 2 (the cone itself, for
+            # domain's fallback), else w = s1 with (s1, 1, M) in K_pow(2 / alpha)
             programme.add(clarabel.NonnegativeConeT(1), ({n: 1.0, _T: sigma}, 1.0))
             programme.add(clarabel.SecondOrderConeT(4), ({n: -mu, _T: sigma}, 0.0),
-                          ({a: -1.0}, 0.0), ({b: -1.0}, 0.0), ({m: -1.0}, 0.0))
-            continue
-        if alpha > 2.0:  # |(a, b, s1)| <= mu N - sigma t; (s1, 1, M) in K_pow(2 / alpha)
-            programme.add(clarabel.NonnegativeConeT(1), ({n: 1.0, _T: sigma}, 1.0))
-            programme.add(clarabel.SecondOrderConeT(4), ({n: -mu, _T: sigma}, 0.0),
-                          ({a: -1.0}, 0.0), ({b: -1.0}, 0.0), ({s1: -1.0}, 0.0))
-            programme.add(clarabel.PowerConeT(2.0 / alpha), ({s1: -1.0}, 0.0), ({}, 1.0),
-                          ({m: -1.0}, 0.0))
+                          ({a: -1.0}, 0.0), ({b: -1.0}, 0.0),
+                          ({m if alpha == 2.0 else s1: -1.0}, 0.0))
+            if alpha > 2.0:
+                programme.add(clarabel.PowerConeT(2.0 / alpha), ({s1: -1.0}, 0.0), ({}, 1.0),
+                              ({m: -1.0}, 0.0))
             continue
         # s1 + s2 <= mu^2 N - sigma t; s1 N >= a^2 + b^2; (s2, N, M) in K_pow(1 / alpha)
         programme.add(clarabel.NonnegativeConeT(2), ({n: 1.0, _T: sigma}, 1.0),
@@ -113,7 +113,7 @@ def _contact_cones(programme: _Programme, mu: float, alpha: float, sigma: float)
 def _programme(Gn: np.ndarray, start: np.ndarray, mu: float, alpha: float, gate: bool):
     """(A, b, cones) of the gate (t is sigma) or of the rays from -w_g - Gs ``start`` (t's column
     of the six equalities holds the direction u, 1 here as a placeholder: A.data[:6], see
-    :func:`_ray`). Gn is Gs over its largest entry (:func:`pair_stability_general`)."""
+    :func:`_ray`). Gn is Gs over its largest entry (:func:`_unit_scale`)."""
     programme = _Programme()
     target = Gn @ start
     programme.add(clarabel.ZeroConeT(6), *(({**{_F + j: Gn[r, j] for j in range(8)},
