@@ -29,6 +29,8 @@ from numba import njit
 
 from stablegrasp.mechanics import config
 
+#: |S^5|, the area of the unit sphere of R^6: S is it times the mean ray integral.
+SPHERE_AREA = math.pi ** 3
 #: Barrier degree: two second-order cones (2 each) and two linear bounds.
 _NU = 6.0
 # Positions in the settings array: numba freezes module globals into its cached machine code and

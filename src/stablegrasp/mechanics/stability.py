@@ -33,7 +33,6 @@ from stablegrasp.mechanics.contact import (contact_wrench_matrices, force_closur
 from stablegrasp.mechanics.directions import check_directions, direction_set
 from stablegrasp.params import MIN_TORQUE_LENGTH
 
-SPHERE_AREA = math.pi ** 3  # |S^5|
 SETTINGS = domain.solver_settings()
 #: Moves of the epsilon pattern search: the 12 signed axes and 12 fixed oblique directions.
 _PATTERN = np.concatenate([np.eye(6), -np.eye(6),
@@ -237,7 +236,7 @@ def _domain_stability(G: np.ndarray, wg: np.ndarray, config: StabilityConfig, di
         return 0.0, 0.0, 0.0
     total, rho_min, k_min = _pair_terms(pair, dirs, phi, 0, len(dirs), config.mu)
     eps = _epsilon(pair, config.mu, dirs, rho_min, dirs[k_min]) if epsilon else 0.0
-    return SPHERE_AREA * total / len(dirs), eps, float(rho_min)
+    return domain.SPHERE_AREA * total / len(dirs), eps, float(rho_min)
 
 
 def pair_stability(p1, o1, p2, o2, *, center, mass: float, config: StabilityConfig,
@@ -360,7 +359,7 @@ def _traverse(wrench, I, J, spans, radius, mass, config, dirs, S, eps, refined) 
             h[6] = count
     errors = []
     for i, j, pair, total, rho_min, k_min, done, history in held:
-        S[i, j] = SPHERE_AREA * total / done
+        S[i, j] = domain.SPHERE_AREA * total / done
         refined[i, j] = done == n_dirs
         if refined[i, j] and len(history) == len(counts) - 1 and total > 0:
             errors.append([abs(e / (total / done) - 1.0) for e in history])

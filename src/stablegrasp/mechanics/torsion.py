@@ -36,16 +36,14 @@ of the barrier method whose centring does not converge (:func:`ray_from`).
 
 from __future__ import annotations
 
-import math
-
 import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from stablegrasp.mechanics.config import CONE_GATE_TOL, CONE_TOL, RANK_RTOL, StabilityConfig
-from stablegrasp.mechanics.domain import boundary_start, direction_weights, radial_weight
+from stablegrasp.mechanics.config import CONE_GATE_TOL, CONE_TOL, StabilityConfig
+from stablegrasp.mechanics.domain import (SPHERE_AREA, boundary_start, direction_weights,
+                                          pair_setup, radial_weight, solver_settings)
 
-_SPHERE_AREA = math.pi ** 3
 #: Unknowns: t (sigma in the gate), f = (a1, b1, N1, M1, a2, b2, N2, M2), two auxiliaries a contact.
 _T, _F, _AUX, _N_UNKNOWNS = 0, 1, 9, 13
 _ACCEPTED = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
@@ -157,12 +155,11 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     directions : (K, 6) unit vectors.
     """
     Gs = _scaled(G, config)
-    sv = np.linalg.svd(Gs, compute_uv=False)
-    if sv[5] < RANK_RTOL * sv[0]:
+    full, _, _, f0 = pair_setup(Gs, wg, solver_settings())  # the rank test, f0 = -Gs^+ w_g
+    if not full:
         return 0.0, 0.0, 0.0
     mu, alpha = config.mu, config.torsion_alpha
     Gn, scale = _unit_scale(Gs)
-    f0 = -np.linalg.pinv(Gs) @ wg
     sigma = _solve(*_programme(Gn, f0, mu, alpha, gate=True))
     interior = sigma is not None and sigma > CONE_GATE_TOL
     if not interior and np.any(wg):  # outside D, or within CONE_GATE_TOL of leaving it
@@ -173,7 +170,7 @@ def pair_stability_general(G: np.ndarray, wg: np.ndarray, config: StabilityConfi
     phi = direction_weights(directions)
     terms = np.array([radial_weight(r, a) for r, a in zip(rho, phi)])
     rho_min = float(rho.min())
-    return _SPHERE_AREA * float(np.mean(terms)), rho_min if interior else 0.0, rho_min
+    return SPHERE_AREA * float(np.mean(terms)), rho_min if interior else 0.0, rho_min
 
 
 def _unit_scale(Gs: np.ndarray) -> tuple[np.ndarray, float]:
