@@ -123,6 +123,14 @@ def _with(key: str, value) -> dict:
     ("simulate.repeats", 0, "simulate.repeats must be an integer >= 1, got 0"),
     ("simulate.jitter_um", 0, "simulate.jitter_um must be a number > 0 and <= 1000"),
     ("simulate.jitter_um", 5000, "simulate.jitter_um must be a number > 0 and <= 1000"),
+    # numpy's "Maximum allowed size exceeded" tracebacks when their stage started; 4096 sections
+    # leave holes in the two hemispheres' domes
+    ("generate.mesh.sections", 4096, "generate.mesh.sections must be an integer >= 3 and <= 1024"),
+    ("generate.mesh.sphere_subdivisions", 12,
+     "generate.mesh.sphere_subdivisions must be an integer >= 1 and <= 8, got 12"),
+    ("generate.cameras.count", 10**20, "generate.cameras.count must be an integer >= 1 and <= 64"),
+    ("predict.centroid_lines", 10**20, "predict.centroid_lines must be an integer >= 0 and <= 3600"),
+    ("predict.search_moves", 10**20, "predict.search_moves must be an integer >= 1 and <= 360"),
 ])
 def test_a_value_the_stages_read_unchecked_is_checked_when_read(tmp_path, key, value, problem):
     path = tmp_path / "params.yaml"
@@ -143,6 +151,23 @@ def test_values_that_must_come_in_order_are_checked_together(tmp_path):
                               "negative")
     path.write_text(yaml.safe_dump(_with("train.negative_ratio", 0.9)))  # equal: disjoint
     assert load_params(path)["train"]["negative_ratio"] == 0.9
+
+
+def test_the_depth_images_pixels_are_bounded_together(tmp_path):
+    """Each side within MAX_IMAGE_SIDE and the count within MAX_CAMERAS, but 64 images of
+    4096 x 4096 would want about 56 GB a generate worker."""
+    params = _with("generate.cameras.count", 64)
+    params["generate"]["cameras"].update(width=4096, height=4096)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    with pytest.raises(InputError) as err:
+        load_params(path)
+    assert str(err.value) == (f"{path}: generate.cameras asks for 1073741824 pixels in all (count "
+                              "x width x height), over 67108864: four images of 4096 x 4096, "
+                              "about 3.5 GB a generate worker")
+    params["generate"]["cameras"]["count"] = 4  # the four of the widest: taken
+    path.write_text(yaml.safe_dump(params))
+    assert load_params(path)["generate"]["cameras"]["width"] == 4096
 
 
 @pytest.mark.parametrize("key, value, problem", [

@@ -116,6 +116,23 @@ def test_volumes_match_the_formulas():
     assert domes.extents[2] == pytest.approx(0.045, rel=1e-9)
 
 
+@pytest.mark.parametrize("sections", [64, 128, 1024])
+@pytest.mark.parametrize("radius_large, ratio", [(0.01, 0.45), (0.005, 0.5), (0.026, 0.47),
+                                                 (0.038, 0.05), (0.2, 0.99)])
+def test_revolved_meshes_are_whole_at_any_size_and_sections(radius_large, ratio, sections):
+    """trimesh drops a revolution's faces under 1e-8 in area, in its units: in metres that left
+    holes near the pole of a 5 mm dome at 64 sections, and of a 1.2 cm one at 128 (`generate`
+    stopped with "not watertight"), and lost a quarter of a dome's volume at 1024."""
+    sizes = {"radius_large": radius_large, "radius_small": radius_large * ratio}
+    domes = shapes.build_mesh("two_hemispheres", sizes, 0.3, SUBDIV, sections)
+    volume = 2.0 / 3.0 * np.pi * (radius_large ** 3 + sizes["radius_small"] ** 3)
+    assert domes.is_watertight and domes.volume == pytest.approx(volume, rel=5e-3)
+    assert len(domes.faces) == 4 * sections * max(sections // 4, 4)  # none dropped
+    rod = shapes.build_mesh("cylinder", {"radius": radius_large * ratio, "height": radius_large},
+                            0.3, SUBDIV, sections)
+    assert rod.is_watertight and len(rod.faces) == 4 * sections
+
+
 def test_two_hemispheres_is_not_convex_and_exposes_the_ring():
     sizes, mesh = _mesh("two_hemispheres")
     assert not mesh.is_convex

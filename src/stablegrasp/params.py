@@ -83,6 +83,21 @@ MAX_DIRECTIONS = 1 << 20
 #: depth camera's sensor. At 4096 x 4096 a generate worker peaks at about 3.5 GB; a size
 #: it cannot allocate stops it with a C++ error, not Python's MemoryError.
 MAX_IMAGE_SIDE = 4096
+#: The most cameras of the ring (``generate.cameras.count``), one every 5.6 degrees, and the most
+#: pixels of all their images together: four of the widest, as measured above (every image is
+#: rendered and stitched, so a worker's memory grows with their sum).
+MAX_CAMERAS, MAX_PIXELS = 64, 4 * MAX_IMAGE_SIDE ** 2
+
+#: The finest meshes ``generate.mesh`` may ask for, about a million faces each: an icosphere of 8
+#: subdivisions (1.3 million faces) and 1024 ``sections`` (a cylinder's facets 0.25 mm wide at
+#: the largest radius; the two hemispheres about a million faces, built in 1 s). At 4096
+#: sections trimesh's revolution leaves holes in a dome (``shapes``); the voxels are 1 mm.
+MAX_SUBDIVISIONS, MAX_SECTIONS = 8, 1024
+
+#: The most horizontal lines through the centre of mass ``predict`` closes on (one every 0.05
+#: degrees of the half turn) and tangent moves a contact tries a step (one a degree): more would
+#: only repeat the candidates (at 10^20 numpy cannot make the angles).
+MAX_CENTROID_LINES, MAX_SEARCH_MOVES = 3600, 360
 
 #: The shortest torque length (m) the stability model takes: ``label.torque_length`` as a number,
 #: and a radius given to ``stablegrasp.mechanics``, are refused below it, and a grasp span or
@@ -115,9 +130,9 @@ RULES: dict[str, Rule] = {
     "generate.n_jobs": _count(1, MAX_WORKERS),
     "generate.sizes.*.*": Rule("range", 0, above=True),
     "generate.sizes.two_hemispheres.radius_ratio": Rule("range", 0, 1, above=True),
-    "generate.mesh.sphere_subdivisions": _count(1),
-    "generate.mesh.sections": _count(3),
-    "generate.cameras.count": _count(1),
+    "generate.mesh.sphere_subdivisions": _count(1, MAX_SUBDIVISIONS),
+    "generate.mesh.sections": _count(3, MAX_SECTIONS),
+    "generate.cameras.count": _count(1, MAX_CAMERAS),
     "generate.cameras.width": _count(1, MAX_IMAGE_SIDE),
     "generate.cameras.height": _count(1, MAX_IMAGE_SIDE),
     "generate.cameras.fov_deg": _number(0, 180, above=True, below=True),
@@ -178,7 +193,7 @@ RULES: dict[str, Rule] = {
     "predict.network_candidates": _FLAG,
     "predict.antipodes": _FLAG,
     "predict.edge_tolerance": _AT_LEAST_0,
-    "predict.centroid_lines": _count(0),
+    "predict.centroid_lines": _count(0, MAX_CENTROID_LINES),
     "predict.ray_radius": _POSITIVE,
     "predict.pad_depth": _AT_LEAST_0,
     "predict.check_pairs": _count(0),
@@ -187,7 +202,7 @@ RULES: dict[str, Rule] = {
     "predict.search_pairs": _count(0),
     "predict.search_steps": _count(0),
     "predict.search_step": _POSITIVE,
-    "predict.search_moves": _count(1),
+    "predict.search_moves": _count(1, MAX_SEARCH_MOVES),
     "predict.final_pairs": _count(1),
     "predict.final_directions": _count(1),
     "predict.max_width": _POSITIVE,
@@ -530,7 +545,7 @@ def check_values(params: dict[str, Any], path: str | Path) -> None:
     """An InputError naming ``path`` for the first key that the pipeline does not read
     (:func:`check_known`), then for the first key of :func:`required_keys` that ``params``
     lacks, then for the first value that breaks its rule in ``RULES`` or :func:`choice_rules`,
-    then for the first pair out of ``ORDERS``."""
+    then for the first pair out of ``ORDERS``, then for depth images over ``MAX_PIXELS``."""
     check_known(params, path)
     check_present(params, path)
     for pattern, rule in {**RULES, **choice_rules()}.items():
@@ -538,6 +553,12 @@ def check_values(params: dict[str, Any], path: str | Path) -> None:
             check_value(key, value, rule, path)
     check_orders({found: value for pair in ORDERS for key in pair
                   for found, value in values_at(params, key.split("."))}, path)
+    cameras = params["generate"]["cameras"]
+    pixels = cameras["count"] * cameras["width"] * cameras["height"]
+    if pixels > MAX_PIXELS:
+        raise InputError(path, f"generate.cameras asks for {pixels} pixels in all (count x width x "
+                               f"height), over {MAX_PIXELS}: four images of {MAX_IMAGE_SIDE} x "
+                               f"{MAX_IMAGE_SIDE}, about 3.5 GB a generate worker")
     objects = params["generate"]["objects_per_shape"]
     empty = [name for name, size in zip(SPLITS, split_sizes(params["train"]["split"], objects, path))
              if size == 0]

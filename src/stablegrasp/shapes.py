@@ -120,25 +120,45 @@ def _hemispheres_profile(radius_large: float, radius_small: float, sections: int
     return np.vstack([large, small])
 
 
+def _revolved(profile: np.ndarray, sections: int) -> trimesh.Trimesh:
+    """``trimesh.creation.revolve`` of a ``(m, 2)`` (radius, height) profile in metres, about
+    z in ``sections`` steps, built where its smallest nonzero radius is between 1 and 2.
+
+    trimesh drops the faces of a revolution whose area is under ``trimesh.tol.merge`` (1e-8) in
+    the units it is given: in metres that removed the faces near a dome's pole of 5 mm radius at
+    64 sections (the mesh then leaks), and at 1 024 sections a quarter of a 2 cm dome's volume.
+    A power of two scales there and back exactly, so a mesh trimesh builds whole in metres is
+    the same to the bit."""
+    radii = np.abs(profile[:, 0])
+    scale = 2.0 ** -np.floor(np.log2(radii[radii > 0].min()))
+    mesh = trimesh.creation.revolve(profile * scale, sections=sections)
+    mesh.apply_scale(1.0 / scale)
+    return mesh
+
+
+def _prism(radius: float, height: float, sections: int) -> trimesh.Trimesh:
+    """An upright prism of ``sections`` sides (a cylinder's facets), its corners ``radius`` (m)
+    from the z axis, centred at the origin."""
+    return _revolved(np.array([[0.0, -height / 2], [radius, -height / 2], [radius, height / 2],
+                               [0.0, height / 2]]), sections)
+
+
 def canonical_mesh(kind: str, sizes: Mapping[str, float], sphere_subdivisions: int,
                    sections: int) -> trimesh.Trimesh:
     """The upright mesh of ``kind``: centred on the z axis, lowest point at z = 0, yaw 0."""
     if kind == "sphere":
         mesh = trimesh.creation.icosphere(subdivisions=sphere_subdivisions, radius=sizes["radius"])
     elif kind == "cylinder":
-        mesh = trimesh.creation.cylinder(radius=sizes["radius"], height=sizes["height"],
-                                         sections=sections)
+        mesh = _prism(sizes["radius"], sizes["height"], sections)
     elif kind == "triangular_prism":
-        mesh = trimesh.creation.cylinder(radius=sizes["side"] / np.sqrt(3.0),
-                                         height=sizes["height"], sections=3)
+        mesh = _prism(sizes["side"] / np.sqrt(3.0), sizes["height"], 3)
     elif kind == "rectangular_prism":
         mesh = trimesh.creation.box(extents=(sizes["lx"], sizes["ly"], sizes["lz"]))
     elif kind == "octagonal_prism":
-        mesh = trimesh.creation.cylinder(radius=sizes["radius"], height=sizes["height"],
-                                         sections=8)
+        mesh = _prism(sizes["radius"], sizes["height"], 8)
     elif kind == "two_hemispheres":
-        profile = _hemispheres_profile(sizes["radius_large"], sizes["radius_small"], sections)
-        mesh = trimesh.creation.revolve(profile, sections=sections)
+        mesh = _revolved(_hemispheres_profile(sizes["radius_large"], sizes["radius_small"],
+                                              sections), sections)
     else:
         raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
     mesh.apply_translation([0.0, 0.0, -mesh.bounds[0, 2]])
