@@ -123,14 +123,18 @@ def _with(key: str, value) -> dict:
     ("simulate.repeats", 0, "simulate.repeats must be an integer >= 1, got 0"),
     ("simulate.jitter_um", 0, "simulate.jitter_um must be a number > 0 and <= 1000"),
     ("simulate.jitter_um", 5000, "simulate.jitter_um must be a number > 0 and <= 1000"),
-    # numpy's "Maximum allowed size exceeded" tracebacks when their stage started; 4096 sections
-    # leave holes in the two hemispheres' domes
+    # numpy's "Maximum allowed size exceeded" tracebacks when their stage started (and memory
+    # far past a million faces a mesh)
     ("generate.mesh.sections", 4096, "generate.mesh.sections must be an integer >= 3 and <= 1024"),
     ("generate.mesh.sphere_subdivisions", 12,
      "generate.mesh.sphere_subdivisions must be an integer >= 1 and <= 8, got 12"),
     ("generate.cameras.count", 10**20, "generate.cameras.count must be an integer >= 1 and <= 64"),
     ("predict.centroid_lines", 10**20, "predict.centroid_lines must be an integer >= 0 and <= 3600"),
     ("predict.search_moves", 10**20, "predict.search_moves must be an integer >= 1 and <= 360"),
+    # helper-43: a dome 10^-12 of the other overflowed trimesh's vertex merge (a leaking mesh)
+    ("generate.sizes.two_hemispheres.radius_ratio", [1e-12, 2e-12],
+     "generate.sizes.two_hemispheres.radius_ratio must be two numbers [low, high], low <= high, "
+     ">= 0.01 and <= 1"),
 ])
 def test_a_value_the_stages_read_unchecked_is_checked_when_read(tmp_path, key, value, problem):
     path = tmp_path / "params.yaml"

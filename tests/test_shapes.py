@@ -118,11 +118,11 @@ def test_volumes_match_the_formulas():
 
 @pytest.mark.parametrize("sections", [64, 128, 1024])
 @pytest.mark.parametrize("radius_large, ratio", [(0.01, 0.45), (0.005, 0.5), (0.026, 0.47),
-                                                 (0.038, 0.05), (0.2, 0.99)])
+                                                 (0.038, 0.01), (0.2, 0.99), (5.0, 0.01)])
 def test_revolved_meshes_are_whole_at_any_size_and_sections(radius_large, ratio, sections):
     """trimesh drops a revolution's faces under 1e-8 in area, in its units: in metres that left
-    holes near the pole of a 5 mm dome at 64 sections, and of a 1.2 cm one at 128 (`generate`
-    stopped with "not watertight"), and lost a quarter of a dome's volume at 1024."""
+    holes near the pole of a dome under 5 mm at 64 sections, and of a 1.2 cm one at 128
+    (`generate` stopped with "not watertight"), and lost a quarter of a dome's volume at 1024."""
     sizes = {"radius_large": radius_large, "radius_small": radius_large * ratio}
     domes = shapes.build_mesh("two_hemispheres", sizes, 0.3, SUBDIV, sections)
     volume = 2.0 / 3.0 * np.pi * (radius_large ** 3 + sizes["radius_small"] ** 3)

@@ -90,9 +90,13 @@ MAX_CAMERAS, MAX_PIXELS = 64, 4 * MAX_IMAGE_SIDE ** 2
 
 #: The finest meshes ``generate.mesh`` may ask for, about a million faces each: an icosphere of 8
 #: subdivisions (1.3 million faces) and 1024 ``sections`` (a cylinder's facets 0.25 mm wide at
-#: the largest radius; the two hemispheres about a million faces, built in 1 s). At 4096
-#: sections trimesh's revolution leaves holes in a dome (``shapes``); the voxels are 1 mm.
+#: the largest radius, against voxels of 1 mm; the two hemispheres about a million faces, built
+#: in 1 s; at 2048 sections 4.2 million, 11 s and 2.5 GB).
 MAX_SUBDIVISIONS, MAX_SECTIONS = 8, 1024
+#: The smallest ``generate.sizes.two_hemispheres.radius_ratio``: a small dome under a hundredth
+#: of the large one (0.4 mm at the largest default radius) is finer than the voxels, and under
+#: about 1e-6 its mesh leaks (``shapes``).
+MIN_RADIUS_RATIO = 0.01
 
 #: The most horizontal lines through the centre of mass ``predict`` closes on (one every 0.05
 #: degrees of the half turn) and tangent moves a contact tries a step (one a degree): more would
@@ -129,7 +133,7 @@ RULES: dict[str, Rule] = {
     "generate.density": _POSITIVE,
     "generate.n_jobs": _count(1, MAX_WORKERS),
     "generate.sizes.*.*": Rule("range", 0, above=True),
-    "generate.sizes.two_hemispheres.radius_ratio": Rule("range", 0, 1, above=True),
+    "generate.sizes.two_hemispheres.radius_ratio": Rule("range", MIN_RADIUS_RATIO, 1),
     "generate.mesh.sphere_subdivisions": _count(1, MAX_SUBDIVISIONS),
     "generate.mesh.sections": _count(3, MAX_SECTIONS),
     "generate.cameras.count": _count(1, MAX_CAMERAS),

@@ -122,15 +122,18 @@ def _hemispheres_profile(radius_large: float, radius_small: float, sections: int
 
 def _revolved(profile: np.ndarray, sections: int) -> trimesh.Trimesh:
     """``trimesh.creation.revolve`` of a ``(m, 2)`` (radius, height) profile in metres, about
-    z in ``sections`` steps, built where its smallest nonzero radius is between 1 and 2.
+    z in ``sections`` steps, built where its smallest nonzero radius is between 1 and 2 (or
+    where its largest coordinate is at most 2^20, if that is smaller).
 
     trimesh drops the faces of a revolution whose area is under ``trimesh.tol.merge`` (1e-8) in
-    the units it is given: in metres that removed the faces near a dome's pole of 5 mm radius at
-    64 sections (the mesh then leaks), and at 1 024 sections a quarter of a 2 cm dome's volume.
-    A power of two scales there and back exactly, so a mesh trimesh builds whole in metres is
-    the same to the bit."""
+    the units it is given: in metres that removed the faces near the pole of a dome under 5 mm
+    in radius at 64 sections (the mesh then leaks), and at 1 024 sections a quarter of a 2 cm
+    dome's volume. It merges vertices by rounding 1e8 times their coordinates to 64-bit
+    integers, hence the bound. A power of two scales there and back exactly, so a mesh trimesh
+    builds whole in metres is the same to the bit."""
     radii = np.abs(profile[:, 0])
-    scale = 2.0 ** -np.floor(np.log2(radii[radii > 0].min()))
+    scale = 2.0 ** min(-np.floor(np.log2(radii[radii > 0].min())),
+                       np.floor(np.log2(2.0 ** 20 / np.abs(profile).max())))
     mesh = trimesh.creation.revolve(profile * scale, sections=sections)
     mesh.apply_scale(1.0 / scale)
     return mesh
@@ -138,9 +141,10 @@ def _revolved(profile: np.ndarray, sections: int) -> trimesh.Trimesh:
 
 def _prism(radius: float, height: float, sections: int) -> trimesh.Trimesh:
     """An upright prism of ``sections`` sides (a cylinder's facets), its corners ``radius`` (m)
-    from the z axis, centred at the origin."""
-    return _revolved(np.array([[0.0, -height / 2], [radius, -height / 2], [radius, height / 2],
-                               [0.0, height / 2]]), sections)
+    from the z axis, centred at the origin (trimesh's cylinder, which takes ``|height|``)."""
+    half = abs(float(height)) / 2.0
+    return _revolved(np.array([[0.0, -half], [radius, -half], [radius, half], [0.0, half]]),
+                     sections)
 
 
 def canonical_mesh(kind: str, sizes: Mapping[str, float], sphere_subdivisions: int,
