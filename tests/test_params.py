@@ -159,7 +159,7 @@ def test_values_that_must_come_in_order_are_checked_together(tmp_path):
 
 def test_the_depth_images_pixels_are_bounded_together(tmp_path):
     """Each side within MAX_IMAGE_SIDE and the count within MAX_CAMERAS, but 64 images of
-    4096 x 4096 would want about 56 GB a generate worker."""
+    4096 x 4096 would want about 100 GB a generate worker (four took it to 6.9 GB)."""
     params = _with("generate.cameras.count", 64)
     params["generate"]["cameras"].update(width=4096, height=4096)
     path = tmp_path / "params.yaml"
@@ -168,7 +168,7 @@ def test_the_depth_images_pixels_are_bounded_together(tmp_path):
         load_params(path)
     assert str(err.value) == (f"{path}: generate.cameras asks for 1073741824 pixels in all (count "
                               "x width x height), over 67108864: four images of 4096 x 4096, "
-                              "about 3.5 GB a generate worker")
+                              "which take a generate worker to about 7 GB")
     params["generate"]["cameras"]["count"] = 4  # the four of the widest: taken
     path.write_text(yaml.safe_dump(params))
     assert load_params(path)["generate"]["cameras"]["width"] == 4096

@@ -80,12 +80,13 @@ JITTER_UM, MAX_JITTER_UM = 1.0, 1000.0
 MAX_DIRECTIONS = 1 << 20
 
 #: The widest and tallest simulated depth image (``generate.cameras``), in pixels: wider than any
-#: depth camera's sensor. At 4096 x 4096 a generate worker peaks at about 3.5 GB; a size
-#: it cannot allocate stops it with a C++ error, not Python's MemoryError.
+#: depth camera's sensor. A size it cannot allocate stops a generate worker with a C++ error,
+#: not Python's MemoryError.
 MAX_IMAGE_SIDE = 4096
 #: The most cameras of the ring (``generate.cameras.count``), one every 5.6 degrees, and the most
-#: pixels of all their images together: four of the widest, as measured above (every image is
-#: rendered and stitched, so a worker's memory grows with their sum).
+#: pixels of all their images together: four of the widest. Every image is rendered and
+#: stitched, so a worker's memory grows with their sum: one image of 4096 x 4096 took it to
+#: 2.0 GB, four to 6.9 GB (measured in session 45; at the defaults' 4 x 240 x 180, far less).
 MAX_CAMERAS, MAX_PIXELS = 64, 4 * MAX_IMAGE_SIDE ** 2
 
 #: The finest meshes ``generate.mesh`` may ask for, about a million faces each: an icosphere of 8
@@ -95,7 +96,7 @@ MAX_CAMERAS, MAX_PIXELS = 64, 4 * MAX_IMAGE_SIDE ** 2
 MAX_SUBDIVISIONS, MAX_SECTIONS = 8, 1024
 #: The smallest ``generate.sizes.two_hemispheres.radius_ratio``: a small dome under a hundredth
 #: of the large one (0.4 mm at the largest default radius) is finer than the voxels, and under
-#: about 1e-6 its mesh leaks (``shapes``).
+#: about 1e-8 its mesh leaks (``shapes._revolved``).
 MIN_RADIUS_RATIO = 0.01
 
 #: The most horizontal lines through the centre of mass ``predict`` closes on (one every 0.05
@@ -562,7 +563,7 @@ def check_values(params: dict[str, Any], path: str | Path) -> None:
     if pixels > MAX_PIXELS:
         raise InputError(path, f"generate.cameras asks for {pixels} pixels in all (count x width x "
                                f"height), over {MAX_PIXELS}: four images of {MAX_IMAGE_SIDE} x "
-                               f"{MAX_IMAGE_SIDE}, about 3.5 GB a generate worker")
+                               f"{MAX_IMAGE_SIDE}, which take a generate worker to about 7 GB")
     objects = params["generate"]["objects_per_shape"]
     empty = [name for name, size in zip(SPLITS, split_sizes(params["train"]["split"], objects, path))
              if size == 0]

@@ -122,8 +122,8 @@ def _hemispheres_profile(radius_large: float, radius_small: float, sections: int
 
 def _revolved(profile: np.ndarray, sections: int) -> trimesh.Trimesh:
     """``trimesh.creation.revolve`` of a ``(m, 2)`` (radius, height) profile in metres, about
-    z in ``sections`` steps, built where its smallest nonzero radius is between 1 and 2 (or
-    where its largest coordinate is at most 2^20, if that is smaller).
+    z in ``sections`` steps, built where its smallest nonzero radius is between 1 and 2, unless
+    a coordinate would then pass 2^20.
 
     trimesh drops the faces of a revolution whose area is under ``trimesh.tol.merge`` (1e-8) in
     the units it is given: in metres that removed the faces near the pole of a dome under 5 mm
